@@ -1,0 +1,49 @@
+"""jaxfil: differentiable Brownian microhydrodynamics of active filaments, in JAX.
+
+The model is that of Laskar & Adhikari, "Brownian microhydrodynamics of active filaments",
+Soft Matter 11, 9073 (2015). Importing jaxfil turns on float64 in JAX (`jax_enable_x64`).
+"""
+
+import importlib.metadata
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from ._geometry import (  # noqa: E402
+    arc as arc,
+    bond_lengths as bond_lengths,
+    bonds as bonds,
+    curvature_vectors as curvature_vectors,
+    frenet_frame as frenet_frame,
+    helix as helix,
+    straight as straight,
+    tangents as tangents,
+)
+from ._hydro import (  # noqa: E402
+    angular_velocity_from_forces as angular_velocity_from_forces,
+    angular_velocity_from_stresslets as angular_velocity_from_stresslets,
+    angular_velocity_from_torques as angular_velocity_from_torques,
+    flow_from_forces as flow_from_forces,
+    flow_from_quadrupoles as flow_from_quadrupoles,
+    flow_from_stresslets as flow_from_stresslets,
+    mobility_matrix as mobility_matrix,
+    rotation_mobility_matrix as rotation_mobility_matrix,
+    velocity_from_forces as velocity_from_forces,
+    velocity_from_quadrupoles as velocity_from_quadrupoles,
+    velocity_from_stresslets as velocity_from_stresslets,
+    velocity_from_torques as velocity_from_torques,
+)
+from ._model import ActiveFilament as ActiveFilament  # noqa: E402
+from ._potentials import (  # noqa: E402
+    bending_energy as bending_energy,
+    bond_energy as bond_energy,
+    clamp_energy as clamp_energy,
+    potential_forces as potential_forces,
+    self_avoidance_energy as self_avoidance_energy,
+)
+
+try:
+    __version__ = importlib.metadata.version("jaxfil")
+except importlib.metadata.PackageNotFoundError:  # running from a source tree
+    __version__ = "0.0.0+unknown"

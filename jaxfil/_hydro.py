@@ -1,0 +1,564 @@
+r"""Hydrodynamic kernels of spheres in an unbounded Stokes fluid (superposition approximation).
+
+Conventions (see `CONVENTIONS.md` of the project and Laskar & Adhikari 2015, Eqs. 12-14, 21-22):
+
+- $G_{ij}(\mathbf{x}) = \delta_{ij}/r + x_i x_j / r^3$, the Oseen tensor without $1/(8\pi\eta)$.
+- Faxen operators $\mathcal{F}^l = 1 + \frac{a^2}{4l+6}\nabla^2$.
+- The pair separation is always $\mathbf{x} = \mathbf{R}_n - \mathbf{R}_m$: receiving bead (or field
+  point) minus source bead. $r = |\mathbf{x}|$, $\hat{\mathbf{x}} = \mathbf{x}/r$.
+
+Every kernel is written for **one pair** and lifted to all pairs with `jax.vmap`. Each pair kernel
+is finite, with finite derivatives, at every separation including $r = 0$ (the double-`where`
+pattern), so `grad` and `jacfwd` never see a NaN. Self pairs are masked out of the sums.
+
+**Overlapping beads.** For $r < 2a$ the point-multipole forms are not valid:
+
+- the translational, rotational and coupling mobilities use the overlap-corrected
+  Rotne-Prager-Yamakawa forms (Rotne & Prager 1969; Wajnryb, Mizerski, Zuk & Szymczak 2013),
+  which keep the $3N\times 3N$ mobility symmetric positive definite;
+- the active couplings (stresslet and degenerate quadrupole) are regularised: for $r < 2a$ the
+  pair kernel is $(r/2a)\,K(2a\hat{\mathbf{x}})$, continuous at contact and vanishing when the
+  beads coincide. This is a documented regularisation, not physics: self-avoidance keeps beads
+  apart in practice.
+
+Flows at field points inside a bead ($r < a$) are not fluid velocities; there a bead contributes
+its rigid-body velocity ($\mathbf{F}/(6\pi\eta a)$ for a force, $\mathbf{q}$ for a motile bead,
+zero for a stresslet), so that plotted fields stay finite.
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from ._custom_types import Matrix, Points, Positions, Scalar, Tensors, Vectors
+from ._validation import check_positions, check_positive, check_same_rows
+
+__all__ = [
+    "velocity_from_forces",
+    "velocity_from_torques",
+    "angular_velocity_from_forces",
+    "angular_velocity_from_torques",
+    "velocity_from_stresslets",
+    "angular_velocity_from_stresslets",
+    "velocity_from_quadrupoles",
+    "flow_from_forces",
+    "flow_from_stresslets",
+    "flow_from_quadrupoles",
+    "mobility_matrix",
+    "rotation_mobility_matrix",
+]
+
+#: Prefactor of the minimal active stresslet, $7a^3/6$ (paper Eqs. 21-22, CONVENTIONS).
+STRESSLET_PREFACTOR = 7.0 / 6.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Gradient-safe geometry of one pair.
+
+
+def _split(x):
+    """Return `(r, xh, nonzero)` for a separation `x`, safe (finite, finite grads) at `x = 0`."""
+    r2 = jnp.sum(x * x)
+    nonzero = r2 > 0.0
+    r2_safe = jnp.where(nonzero, r2, 1.0)
+    r = jnp.where(nonzero, jnp.sqrt(r2_safe), 0.0)
+    e1 = jnp.zeros_like(x).at[0].set(1.0)
+    xh = jnp.where(nonzero, x, e1) / jnp.sqrt(r2_safe)
+    return r, xh, nonzero
+
+
+def _safe_r(r, lower):
+    """`r` clipped below at `lower` for use inside the far-field branch of a `where`.
+
+    This is the inner `where` of the double-`where` trick: the far-field formula is evaluated
+    only at `r >= lower`, so neither its value nor its derivative can be infinite, while the
+    outer `where` selects the branch that applies.
+    """
+    return jnp.where(r >= lower, r, lower)
+
+
+# ----------------------------------------------------------------------------------------------
+# Scalar coefficients of the isotropic pair tensors, A(r) I + B(r) xh xh.
+
+
+def _tt_coefficients(r, a, eta, faxen):
+    r"""$\mu^{TT}_{nm} = A\,\mathbf{I} + B\,\hat{\mathbf{x}}\hat{\mathbf{x}}$ (self pair excluded)."""
+    if not faxen:
+        # Oseen tensor; not positive definite for close beads (Jayaraman et al. 2012 model).
+        positive = r > 0.0
+        c = jnp.where(positive, 1.0 / (8.0 * jnp.pi * eta * jnp.where(positive, r, 1.0)), 0.0)
+        return c, c
+    far = r >= 2.0 * a
+    rf = _safe_r(r, 2.0 * a)
+    c = 1.0 / (8.0 * jnp.pi * eta)
+    a_far = c * (1.0 / rf + 2.0 * a**2 / (3.0 * rf**3))
+    b_far = c * (1.0 / rf - 2.0 * a**2 / rf**3)
+    c0 = 1.0 / (6.0 * jnp.pi * eta * a)
+    a_near = c0 * (1.0 - 9.0 * r / (32.0 * a))
+    b_near = c0 * (3.0 * r / (32.0 * a))
+    return jnp.where(far, a_far, a_near), jnp.where(far, b_far, b_near)
+
+
+def _rr_coefficients(r, a, eta):
+    r"""$\mu^{RR}_{nm} = C\,\mathbf{I} + D\,\hat{\mathbf{x}}\hat{\mathbf{x}}$ (self pair excluded)."""
+    far = r >= 2.0 * a
+    rf = _safe_r(r, 2.0 * a)
+    c = 1.0 / (16.0 * jnp.pi * eta * rf**3)
+    c0 = 1.0 / (8.0 * jnp.pi * eta * a**3)
+    u = r / a
+    c_near = c0 * (1.0 - 27.0 * u / 32.0 + 5.0 * u**3 / 64.0)
+    d_near = c0 * (9.0 * u / 32.0 - 3.0 * u**3 / 64.0)
+    return jnp.where(far, -c, c_near), jnp.where(far, 3.0 * c, d_near)
+
+
+def _rt_coefficient(r, a, eta):
+    r"""$\mu^{RT}_{nm}\cdot\mathbf{F} = E(r)\,\mathbf{F}\times\hat{\mathbf{x}}$ (= $\mu^{TR}$ form)."""
+    far = r >= 2.0 * a
+    rf = _safe_r(r, 2.0 * a)
+    e_far = 1.0 / (8.0 * jnp.pi * eta * rf**2)
+    u = r / a
+    e_near = u * (1.0 - 3.0 * u / 8.0) / (16.0 * jnp.pi * eta * a**2)
+    return jnp.where(far, e_far, e_near)
+
+
+# ----------------------------------------------------------------------------------------------
+# One-pair kernels: separation x (target minus source), one source value -> one 3-vector.
+
+
+def _pair_velocity_from_force(x, f, a, eta, faxen=True):
+    r, xh, _ = _split(x)
+    A, B = _tt_coefficients(r, a, eta, faxen)
+    return A * f + B * xh * jnp.dot(xh, f)
+
+
+def _pair_angular_velocity_from_force(x, f, a, eta):
+    # Omega_n = (1/2) curl of the Stokeslet flow = F x x / (8 pi eta r^3); by Onsager symmetry
+    # the velocity from a torque has the same form, V_n = T x x / (8 pi eta r^3).
+    r, xh, _ = _split(x)
+    return _rt_coefficient(r, a, eta) * jnp.cross(f, xh)
+
+
+def _pair_angular_velocity_from_torque(x, t, a, eta):
+    r, xh, _ = _split(x)
+    C, D = _rr_coefficients(r, a, eta)
+    return C * t + D * xh * jnp.dot(xh, t)
+
+
+def _stresslet_velocity_far(r, xh, s, a, faxen):
+    # V = (7a^3/6) [3 (1 - 8a^2/(3r^2)) (xh.s.xh) xh / r^2 + (16 a^2/5) (s.xh) / r^4]
+    sx = s @ xh
+    xsx = jnp.dot(xh, sx)
+    if faxen:
+        radial = 3.0 * (1.0 - 8.0 * a**2 / (3.0 * r**2)) * xsx / r**2
+        transverse = (16.0 * a**2 / 5.0) / r**4
+    else:
+        radial = 3.0 * xsx / r**2
+        transverse = 0.0
+    return STRESSLET_PREFACTOR * a**3 * (radial * xh + transverse * sx)
+
+
+def _ramp_inside_contact(far_fn, r, xh, a):
+    """`far_fn(r)` for `r >= 2a`, else `(r / 2a) * far_fn(2a)`: the overlap regularisation."""
+    far = r >= 2.0 * a
+    rf = _safe_r(r, 2.0 * a)
+    return jnp.where(far, far_fn(rf), (r / (2.0 * a)) * far_fn(2.0 * a))
+
+
+def _pair_velocity_from_stresslet(x, s, a, faxen=True):
+    r, xh, _ = _split(x)
+    return _ramp_inside_contact(lambda rr: _stresslet_velocity_far(rr, xh, s, a, faxen), r, xh, a)
+
+
+def _pair_angular_velocity_from_stresslet(x, s, a):
+    # Omega = (1/2) curl v = (7 a^3 / 2) (s.xh) x xh / r^3; Faxen terms are curl-free.
+    r, xh, _ = _split(x)
+
+    def far(rr):
+        return 3.0 * STRESSLET_PREFACTOR * a**3 * jnp.cross(s @ xh, xh) / rr**3
+
+    return _ramp_inside_contact(far, r, xh, a)
+
+
+def _quadrupole_far(r, xh, q, a):
+    # Degenerate quadrupole of a motile sphere: v = -(a^3/4) lap G . q
+    #   = (a^3 / 2) (3 xh xh - I) . q / r^3   (squirmer B1 mode; q is the swimming velocity).
+    return 0.5 * a**3 * (3.0 * xh * jnp.dot(xh, q) - q) / r**3
+
+
+def _pair_velocity_from_quadrupole(x, q, a):
+    # F^0 lap G = lap G since lap^2 G = 0: the bead velocity equals the flow at the bead centre.
+    r, xh, _ = _split(x)
+    return _ramp_inside_contact(lambda rr: _quadrupole_far(rr, xh, q, a), r, xh, a)
+
+
+# Flows at field points: the source bead's Faxen operator only.
+
+
+def _inside(r, a):
+    return r < a
+
+
+def _pair_flow_from_force(x, f, a, eta):
+    # v = (1/(8 pi eta)) F^0 G . F = (1/(8 pi eta)) [(I + xh xh)/r + (a^2/(3 r^3)) (I - 3 xh xh)] . F
+    r, xh, _ = _split(x)
+    rf = _safe_r(r, a)
+    c = 1.0 / (8.0 * jnp.pi * eta)
+    A = c * (1.0 / rf + a**2 / (3.0 * rf**3))
+    B = c * (1.0 / rf - a**2 / rf**3)
+    outside = A * f + B * xh * jnp.dot(xh, f)
+    return jnp.where(_inside(r, a), f / (6.0 * jnp.pi * eta * a), outside)
+
+
+def _pair_flow_from_stresslet(x, s, a):
+    # v = (7a^3/6) [3 (1 - a^2/r^2) (xh.s.xh) xh / r^2 + (6 a^2/5) (s.xh) / r^4]
+    r, xh, _ = _split(x)
+    rf = _safe_r(r, a)
+    sx = s @ xh
+    xsx = jnp.dot(xh, sx)
+    outside = (
+        STRESSLET_PREFACTOR
+        * a**3
+        * (3.0 * (1.0 - a**2 / rf**2) * xsx * xh / rf**2 + (6.0 * a**2 / 5.0) * sx / rf**4)
+    )
+    return jnp.where(_inside(r, a), jnp.zeros_like(outside), outside)
+
+
+def _pair_flow_from_quadrupole(x, q, a):
+    r, xh, _ = _split(x)
+    rf = _safe_r(r, a)
+    return jnp.where(_inside(r, a), q, _quadrupole_far(rf, xh, q, a))
+
+
+# ----------------------------------------------------------------------------------------------
+# Lifting one-pair kernels to sums over sources.
+
+
+def pair_sum(kernel, targets, sources, values, *, exclude_self: bool):
+    r"""$\sum_m K(\mathbf{y}_p - \mathbf{R}_m, v_m)$ for every target $\mathbf{y}_p$.
+
+    **Arguments:**
+
+    - `kernel`: `kernel(x, v) -> (3,)`, a one-pair kernel, finite at `x = 0`.
+    - `targets`: `(P, 3)` receiving points.
+    - `sources`: `(M, 3)` source positions.
+    - `values`: source values, leading axis `M` (e.g. `(M, 3)` forces, `(M, 3, 3)` stresslets).
+    - `exclude_self`: drop the pairs with equal indices (`targets` are then the `sources`).
+
+    **Returns:** `(P, 3)`.
+    """
+
+    def one_target(p, y):
+        def one_pair(m, x_m, v_m):
+            k = kernel(y - x_m, v_m)
+            if exclude_self:
+                k = jnp.where(p == m, jnp.zeros_like(k), k)
+            return k
+
+        contributions = jax.vmap(one_pair)(jnp.arange(sources.shape[0]), sources, values)
+        return jnp.sum(contributions, axis=0)
+
+    return jax.vmap(one_target)(jnp.arange(targets.shape[0]), targets)
+
+
+def _check_common(r, a, eta=None):
+    check_positions("r", r)
+    check_positive("a", a)
+    if eta is not None:
+        check_positive("eta", eta)
+
+
+# ----------------------------------------------------------------------------------------------
+# Public bead-velocity functions.
+
+
+def velocity_from_forces(
+    r: Positions, F: Vectors, a: Scalar, eta: Scalar, *, faxen: bool = True
+) -> Vectors:
+    r"""Bead velocities from bead forces, $\mathbf{V}_n = \sum_m \mu^{TT}_{nm}\cdot\mathbf{F}_m$.
+
+    Rotne-Prager-Yamakawa mobility (paper Eq. 12a), self term $\mathbf{I}/(6\pi\eta a)$ included:
+    $\mu^{TT}_{nm} = \frac{1}{8\pi\eta}\mathcal{F}^0\mathcal{F}^0\mathbf{G}
+    = \frac{1}{8\pi\eta}\left[\frac{\mathbf{I}+\hat{\mathbf{x}}\hat{\mathbf{x}}}{r}
+    + \frac{2a^2}{3r^3}(\mathbf{I}-3\hat{\mathbf{x}}\hat{\mathbf{x}})\right]$ for $r \ge 2a$,
+    the overlap-corrected form for $r < 2a$.
+
+    **Arguments:**
+
+    - `r`: bead positions, `(N, 3)` (length).
+    - `F`: forces on the beads, `(N, 3)` (force).
+    - `a`: bead radius (length), > 0.
+    - `eta`: fluid viscosity (force time / length^2), > 0.
+    - `faxen`: keep the Faxen corrections. `False` gives the Oseen tensor for $m\ne n$ (the
+      model of Jayaraman et al. 2012; not positive definite for close beads).
+
+    **Returns:** velocities `(N, 3)` (length / time).
+    """
+    _check_common(r, a, eta)
+    check_same_rows("F", F, "r", r, (3,))
+    kernel = functools.partial(_pair_velocity_from_force, a=a, eta=eta, faxen=faxen)
+    return F / (6.0 * jnp.pi * eta * a) + pair_sum(kernel, r, r, F, exclude_self=True)
+
+
+def velocity_from_torques(r: Positions, T: Vectors, a: Scalar, eta: Scalar) -> Vectors:
+    r"""Bead velocities from bead torques, $\mathbf{V}_n = \sum_m \mu^{TR}_{nm}\cdot\mathbf{T}_m$.
+
+    $\mu^{TR}_{nm}\cdot\mathbf{T} = \mathbf{T}\times\mathbf{x}/(8\pi\eta r^3)$ for $r\ge 2a$
+    (paper Eq. 12b; Faxen terms vanish), overlap-corrected below contact; no self term.
+
+    **Arguments:** `r` `(N, 3)` positions; `T` `(N, 3)` torques (force length); `a` radius;
+    `eta` viscosity.
+
+    **Returns:** velocities `(N, 3)`.
+    """
+    _check_common(r, a, eta)
+    check_same_rows("T", T, "r", r, (3,))
+    kernel = functools.partial(_pair_angular_velocity_from_force, a=a, eta=eta)
+    return pair_sum(kernel, r, r, T, exclude_self=True)
+
+
+def angular_velocity_from_forces(r: Positions, F: Vectors, a: Scalar, eta: Scalar) -> Vectors:
+    r"""Bead angular velocities from bead forces, $\mathbf{\Omega}_n = \sum_m \mu^{RT}_{nm}\cdot
+    \mathbf{F}_m$.
+
+    $\mu^{RT}_{nm}\cdot\mathbf{F} = \tfrac12\nabla\times(\mathcal{F}^0\mathbf{G}\cdot\mathbf{F})
+    /(8\pi\eta) = \mathbf{F}\times\mathbf{x}/(8\pi\eta r^3)$ for $r \ge 2a$ (paper Eq. 12c),
+    overlap-corrected below contact; no self term.
+
+    **Arguments:** `r` `(N, 3)` positions; `F` `(N, 3)` forces; `a` radius; `eta` viscosity.
+
+    **Returns:** angular velocities `(N, 3)` (1 / time).
+    """
+    _check_common(r, a, eta)
+    check_same_rows("F", F, "r", r, (3,))
+    kernel = functools.partial(_pair_angular_velocity_from_force, a=a, eta=eta)
+    return pair_sum(kernel, r, r, F, exclude_self=True)
+
+
+def angular_velocity_from_torques(r: Positions, T: Vectors, a: Scalar, eta: Scalar) -> Vectors:
+    r"""Bead angular velocities from bead torques, $\mathbf{\Omega}_n = \sum_m \mu^{RR}_{nm}\cdot
+    \mathbf{T}_m$.
+
+    Self term $\mathbf{I}/(8\pi\eta a^3)$; for $r\ge 2a$,
+    $\mu^{RR}_{nm} = -(\mathbf{I}-3\hat{\mathbf{x}}\hat{\mathbf{x}})/(16\pi\eta r^3)$ (paper
+    Eq. 12d), overlap-corrected below contact.
+
+    **Arguments:** `r` `(N, 3)` positions; `T` `(N, 3)` torques; `a` radius; `eta` viscosity.
+
+    **Returns:** angular velocities `(N, 3)` (1 / time).
+    """
+    _check_common(r, a, eta)
+    check_same_rows("T", T, "r", r, (3,))
+    kernel = functools.partial(_pair_angular_velocity_from_torque, a=a, eta=eta)
+    return T / (8.0 * jnp.pi * eta * a**3) + pair_sum(kernel, r, r, T, exclude_self=True)
+
+
+def _check_stresslets(s, r):
+    check_same_rows("s", s, "r", r, (3, 3))
+
+
+def velocity_from_stresslets(r: Positions, s: Tensors, a: Scalar, *, faxen: bool = True) -> Vectors:
+    r"""Bead velocities from the active stresslets of the other beads (paper Eqs. 14, 21).
+
+    $\mathbf{V}_n = -\frac{7a^3}{6}\sum_{m\ne n}\mathcal{F}^0\mathcal{F}^1\nabla_{\mathbf{x}}
+    \mathbf{G}(\mathbf{x}):\mathbf{s}_m = \frac{7a^3}{6}\sum_{m\ne n}\left[3\left(1-\frac{8a^2}
+    {3r^2}\right)\frac{(\hat{\mathbf{x}}\cdot\mathbf{s}_m\cdot\hat{\mathbf{x}})\hat{\mathbf{x}}}
+    {r^2} + \frac{16a^2}{5}\frac{\mathbf{s}_m\cdot\hat{\mathbf{x}}}{r^4}\right]$,
+    $\mathbf{x} = \mathbf{R}_n - \mathbf{R}_m$.
+
+    Physical sign: for $\mathbf{s} = s_0(\mathbf{t}\mathbf{t} - \mathbf{I}/3)$, $s_0 > 0$
+    (extensile) pushes two coaxial beads apart. A bead's own stresslet does not move it. The
+    prefactor $7a^3/6$ is the paper's; note that the exact flow of an isolated sphere with slip
+    $\mathbf{s}\cdot\boldsymbol{\rho}$ would have $5a^3/6$, so $s_0$ here is $7/5$ of that slip
+    amplitude.
+
+    **Arguments:**
+
+    - `r`: bead positions `(N, 3)` (length).
+    - `s`: symmetric traceless velocity-gradient coefficients `(N, 3, 3)` (1 / time).
+    - `a`: bead radius (length).
+    - `faxen`: keep the Faxen corrections (`False`: Jayaraman et al. 2012).
+
+    **Returns:** velocities `(N, 3)` (length / time).
+    """
+    check_positions("r", r)
+    check_positive("a", a)
+    _check_stresslets(s, r)
+    kernel = functools.partial(_pair_velocity_from_stresslet, a=a, faxen=faxen)
+    return pair_sum(kernel, r, r, s, exclude_self=True)
+
+
+def angular_velocity_from_stresslets(r: Positions, s: Tensors, a: Scalar) -> Vectors:
+    r"""Bead angular velocities from the stresslets of the other beads, half the vorticity.
+
+    $\mathbf{\Omega}_n = \frac{7a^3}{2}\sum_{m\ne n}(\mathbf{s}_m\cdot\hat{\mathbf{x}})
+    \times\hat{\mathbf{x}}/r^3$ (paper Eq. 14b; the Faxen terms are curl-free).
+
+    **Arguments:** `r` `(N, 3)` positions; `s` `(N, 3, 3)` stresslets (1 / time); `a` radius.
+
+    **Returns:** angular velocities `(N, 3)` (1 / time).
+    """
+    check_positions("r", r)
+    check_positive("a", a)
+    _check_stresslets(s, r)
+    kernel = functools.partial(_pair_angular_velocity_from_stresslet, a=a)
+    return pair_sum(kernel, r, r, s, exclude_self=True)
+
+
+def velocity_from_quadrupoles(r: Positions, q: Vectors, a: Scalar) -> Vectors:
+    r"""Bead velocities from the degenerate quadrupoles of the other (motile) beads.
+
+    A bead self-propelling with velocity $\mathbf{q}$ (squirmer $B_1$ mode, paper Fig. 1c) makes
+    the flow $-\frac{a^3}{4}\nabla^2\mathbf{G}\cdot\mathbf{q} = \frac{a^3}{2r^3}(3\hat{\mathbf{x}}
+    \hat{\mathbf{x}} - \mathbf{I})\cdot\mathbf{q}$; $\mathcal{F}^0$ leaves it unchanged, so
+    $\mathbf{V}_n = \sum_{m\ne n}\frac{a^3}{2r^3}(3\hat{\mathbf{x}}\hat{\mathbf{x}}-\mathbf{I})
+    \cdot\mathbf{q}_m$. The self-propulsion $\mathbf{V}^a_n = \mathbf{q}_n$ itself is **not**
+    included: the model adds it.
+
+    **Arguments:** `r` `(N, 3)` positions; `q` `(N, 3)` swimming velocities (length / time);
+    `a` radius.
+
+    **Returns:** velocities `(N, 3)` (length / time).
+    """
+    check_positions("r", r)
+    check_positive("a", a)
+    check_same_rows("q", q, "r", r, (3,))
+    kernel = functools.partial(_pair_velocity_from_quadrupole, a=a)
+    return pair_sum(kernel, r, r, q, exclude_self=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# Flows at field points.
+
+
+def _check_flow(points, r, a):
+    check_positions("points", points)
+    check_positions("r", r)
+    check_positive("a", a)
+
+
+def flow_from_forces(points: Points, r: Positions, F: Vectors, a: Scalar, eta: Scalar) -> Points:
+    r"""Fluid velocity at field points from forces on spheres, $\frac{1}{8\pi\eta}\sum_m
+    \mathcal{F}^0\mathbf{G}(\mathbf{y}-\mathbf{R}_m)\cdot\mathbf{F}_m$ (paper Eq. 22, Fig. 1a).
+
+    **Arguments:** `points` `(P, 3)` field points; `r` `(N, 3)` sphere centres; `F` `(N, 3)`
+    forces; `a` radius; `eta` viscosity. Points inside a sphere get that sphere's rigid-body
+    velocity $\mathbf{F}/(6\pi\eta a)$ as its contribution.
+
+    **Returns:** fluid velocities `(P, 3)` (length / time).
+    """
+    _check_flow(points, r, a)
+    check_positive("eta", eta)
+    check_same_rows("F", F, "r", r, (3,))
+    kernel = functools.partial(_pair_flow_from_force, a=a, eta=eta)
+    return pair_sum(kernel, points, r, F, exclude_self=False)
+
+
+def flow_from_stresslets(points: Points, r: Positions, s: Tensors, a: Scalar) -> Points:
+    r"""Fluid velocity at field points from active stresslets (paper Eq. 22, Fig. 1b).
+
+    $\mathbf{v}(\mathbf{y}) = -\frac{7a^3}{6}\sum_m\mathcal{F}^1\nabla_{\mathbf{x}}\mathbf{G}(
+    \mathbf{x}):\mathbf{s}_m = \frac{7a^3}{6}\sum_m\left[3\left(1-\frac{a^2}{r^2}\right)
+    \frac{(\hat{\mathbf{x}}\cdot\mathbf{s}_m\cdot\hat{\mathbf{x}})\hat{\mathbf{x}}}{r^2}
+    + \frac{6a^2}{5}\frac{\mathbf{s}_m\cdot\hat{\mathbf{x}}}{r^4}\right]$,
+    $\mathbf{x} = \mathbf{y} - \mathbf{R}_m$. Points inside a sphere get no contribution from it.
+
+    **Arguments:** `points` `(P, 3)`; `r` `(N, 3)`; `s` `(N, 3, 3)` (1 / time); `a` radius.
+
+    **Returns:** fluid velocities `(P, 3)` (length / time).
+    """
+    _check_flow(points, r, a)
+    _check_stresslets(s, r)
+    kernel = functools.partial(_pair_flow_from_stresslet, a=a)
+    return pair_sum(kernel, points, r, s, exclude_self=False)
+
+
+def flow_from_quadrupoles(points: Points, r: Positions, q: Vectors, a: Scalar) -> Points:
+    r"""Fluid velocity at field points from motile spheres' degenerate quadrupoles (Fig. 1c).
+
+    $\mathbf{v}(\mathbf{y}) = \sum_m \frac{a^3}{2r^3}(3\hat{\mathbf{x}}\hat{\mathbf{x}}
+    - \mathbf{I})\cdot\mathbf{q}_m$, `q` the swimming velocity of each sphere. Points inside a
+    sphere get its swimming velocity $\mathbf{q}_m$.
+
+    **Arguments:** `points` `(P, 3)`; `r` `(N, 3)`; `q` `(N, 3)` (length / time); `a` radius.
+
+    **Returns:** fluid velocities `(P, 3)` (length / time).
+    """
+    _check_flow(points, r, a)
+    check_same_rows("q", q, "r", r, (3,))
+    kernel = functools.partial(_pair_flow_from_quadrupole, a=a)
+    return pair_sum(kernel, points, r, q, exclude_self=False)
+
+
+# ----------------------------------------------------------------------------------------------
+# Dense mobility matrices.
+
+
+def _dense(pair_block, self_block, r):
+    n = r.shape[0]
+    idx = jnp.arange(n)
+
+    def row(i, x_i):
+        def col(j, x_j):
+            return jnp.where(i == j, self_block, pair_block(x_i - x_j))
+
+        return jax.vmap(col)(idx, r)
+
+    blocks = jax.vmap(row)(idx, r)  # (N, N, 3, 3)
+    return blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+
+
+def mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
+    r"""The dense translational mobility $\mu^{TT}$, shape `(3N, 3N)`.
+
+    Bead-major ordering: row `3 n + i` is component `i` of bead `n`, so that
+    `mobility_matrix(r, a, eta) @ F.reshape(-1) == velocity_from_forces(r, F, a, eta).reshape(-1)`.
+    Overlap-corrected Rotne-Prager-Yamakawa: symmetric positive definite for every
+    configuration of equal spheres, overlapping or not, as Cholesky factorisation needs.
+
+    **Arguments:** `r` `(N, 3)` positions; `a` radius; `eta` viscosity.
+
+    **Returns:** `(3N, 3N)` (length / (force time)).
+    """
+    _check_common(r, a, eta)
+
+    def block(x):
+        rr, xh, _ = _split(x)
+        A, B = _tt_coefficients(rr, a, eta, True)
+        return A * jnp.eye(3) + B * jnp.outer(xh, xh)
+
+    return _dense(block, jnp.eye(3) / (6.0 * jnp.pi * eta * a), r)
+
+
+def rotation_mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
+    r"""The dense translation-rotation mobility $\begin{pmatrix}\mu^{TT} & \mu^{TR}\\ \mu^{RT} &
+    \mu^{RR}\end{pmatrix}$, shape `(6N, 6N)`, first the `3N` translations then the `3N` rotations,
+    each bead-major. Symmetric positive definite (overlap-corrected RPY).
+
+    **Arguments:** `r` `(N, 3)` positions; `a` radius; `eta` viscosity.
+
+    **Returns:** `(6N, 6N)`.
+    """
+    _check_common(r, a, eta)
+
+    def rt_block(x):
+        rr, xh, _ = _split(x)
+        # The matrix M with M @ F = e F x xh = -e [xh]_x @ F.
+        e = _rt_coefficient(rr, a, eta)
+        return -e * _cross_matrix(xh)
+
+    def rr_block(x):
+        rr, xh, _ = _split(x)
+        C, D = _rr_coefficients(rr, a, eta)
+        return C * jnp.eye(3) + D * jnp.outer(xh, xh)
+
+    tt = mobility_matrix(r, a, eta)
+    rt = _dense(rt_block, jnp.zeros((3, 3)), r)
+    rot = _dense(rr_block, jnp.eye(3) / (8.0 * jnp.pi * eta * a**3), r)
+    return jnp.block([[tt, rt.T], [rt, rot]])
+
+
+def _cross_matrix(v):
+    """The matrix `[v]_x` with `[v]_x @ w == cross(v, w)`."""
+    return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+

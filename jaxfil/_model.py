@@ -1,0 +1,358 @@
+r"""The active filament: bead-spring chain with RPY hydrodynamics and active stresslets.
+
+Equations of motion (Laskar & Adhikari 2015, Eq. 20, with the special cases of section VI):
+
+$$\dot{\mathbf{R}}_n = \sum_m \mu^{TT}_{nm}\cdot\mathbf{F}_m
+  - \frac{7a^3}{6}\sum_{m\ne n}\mathcal{F}^0\mathcal{F}^1\nabla\mathbf{G}:\mathbf{s}_m
+  + \mathbf{V}^a_n + \sum_{m\ne n}(\text{quadrupole of }\mathbf{V}^a_m),$$
+
+$\mathbf{F}_n = -\nabla_n U + \alpha\mathbf{t}_n$ (+ the tether's constraint force on bead 1),
+$\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$ and $\mathbf{V}^a_n = v_s\mathbf{t}_n$.
+"""
+
+import math
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _hydro as hydro
+from ._custom_types import Points, Positions, ScalarOrProfile, Tensors, Vectors
+from ._geometry import bond_lengths, check_filament_positions, tangents
+from ._potentials import (
+    bending_energy,
+    bond_energy,
+    clamp_energy,
+    self_avoidance_energy,
+)
+from ._validation import check_positions, check_positive, is_concrete
+
+__all__ = ["ActiveFilament"]
+
+BOUNDARIES = ("free", "tethered", "clamped")
+HYDRODYNAMICS = ("full", "local")
+
+
+def _as_float(name, value, *, allow_zero=False, positive=True):
+    if positive:
+        check_positive(name, value, allow_zero=allow_zero)
+    elif np.ndim(value) != 0:
+        raise ValueError(f"`{name}` must be a scalar; got shape {np.shape(value)}.")
+    elif is_concrete(value) and not math.isfinite(float(value)):
+        raise ValueError(f"`{name}` must be finite; got {value!r}.")
+    return jnp.asarray(value, dtype=jnp.float64)
+
+
+class ActiveFilament(eqx.Module):
+    r"""A minimally active filament (Laskar & Adhikari 2015), with its special cases.
+
+    Built from named physical parameters; every float parameter is a JAX array leaf, so the
+    model can be differentiated with respect to any of them (`eqx.filter_grad`) and changing a
+    value never triggers recompilation. Defaults are the paper's, in units of the bead radius
+    with $\eta = 1/6$ (so $6\pi\eta a = \pi$).
+
+    **Arguments:**
+
+    - `n_beads`: number of beads $N$, >= 3.
+    - `bead_radius`: $a$ (length), > 0.
+    - `bond_length`: rest bond length $b_0$ (length), > 0; the straight rest shape must be clear
+      of self-avoidance, $2b_0 \ge 2^{1/6}\sigma$.
+    - `spring_constant`: $k$ (energy / length^2), > 0.
+    - `bending_rigidity`: $\bar\kappa$ of $U^E = \bar\kappa(1-\cos\phi)$ (energy), > 0. The
+      paper's bending rigidity, used in the activity number, is $\kappa = \bar\kappa/b_0$; the
+      mechanical rigidity of the discretised rod is $EI = \bar\kappa b_0$.
+    - `viscosity`: $\eta$, > 0.
+    - `stresslet`: $s_0$ (1 / time), a scalar or a per-bead profile of shape `(N,)`. $s_0 > 0$ is
+      extensile, $s_0 < 0$ contractile.
+    - `boundary`: `"free"`, `"tethered"` (bead 1 pinned, free to turn; the constraint force is
+      solved with hydrodynamic interactions, Appendix B) or `"clamped"` (bead 1 pinned and the
+      first bond held along `clamp_direction` by a ghost bead carrying bending energy).
+    - `hydrodynamics`: `"full"` (all pairs) or `"local"` (every $m\ne n$ term deleted; the
+      stresslets then produce no motion at all).
+    - `faxen`: keep the finite-size Faxen corrections (`False`: Jayaraman et al. 2012).
+    - `self_avoidance_strength`: WCA $\epsilon$ (energy), >= 0 (0 switches it off).
+    - `self_avoidance_range`: WCA $\sigma$ (length), > 0; default $2a$.
+    - `self_propulsion`: $v_s$ (length / time): motile beads swimming along the tangent,
+      $\mathbf{V}^a_n = v_s\mathbf{t}_n$, with their degenerate-quadrupole flows when
+      `hydrodynamics="full"` (Chelakkot et al. 2014 use `hydrodynamics="local"`).
+    - `tangential_force`: $\alpha$ (force): tangential active forces $\alpha\mathbf{t}_n$ on
+      passive beads (Jiang & Hou 2014, with `stresslet=0`).
+    - `clamp_direction`: `(3,)` direction of the clamped first bond (normalised); default $+x$.
+    """
+
+    n_beads: int = eqx.field(static=True)
+    bead_radius: jax.Array
+    bond_length: jax.Array
+    spring_constant: jax.Array
+    bending_rigidity: jax.Array
+    viscosity: jax.Array
+    stresslet: jax.Array
+    self_avoidance_strength: jax.Array
+    self_avoidance_range: jax.Array
+    self_propulsion: jax.Array
+    tangential_force: jax.Array
+    clamp_direction: jax.Array
+    boundary: str = eqx.field(static=True)
+    hydrodynamics: str = eqx.field(static=True)
+    faxen: bool = eqx.field(static=True)
+    motile: bool = eqx.field(static=True)
+
+    def __init__(
+        self,
+        n_beads: int = 32,
+        bead_radius: float = 1.0,
+        bond_length: float = 4.0,
+        spring_constant: float = 1.0,
+        bending_rigidity: float = 0.4,
+        viscosity: float = 1.0 / 6.0,
+        stresslet: ScalarOrProfile = 0.3,
+        boundary: Literal["free", "tethered", "clamped"] = "free",
+        hydrodynamics: Literal["full", "local"] = "full",
+        *,
+        faxen: bool = True,
+        self_avoidance_strength: float = 1.0,
+        self_avoidance_range: float | None = None,
+        self_propulsion: float = 0.0,
+        tangential_force: float = 0.0,
+        clamp_direction=(1.0, 0.0, 0.0),
+    ):
+        if isinstance(n_beads, bool) or int(n_beads) != n_beads or n_beads < 3:
+            raise ValueError(f"`n_beads` must be an integer >= 3; got {n_beads!r}.")
+        if boundary not in BOUNDARIES:
+            raise ValueError(f"`boundary` must be one of {BOUNDARIES}; got {boundary!r}.")
+        if hydrodynamics not in HYDRODYNAMICS:
+            raise ValueError(
+                f"`hydrodynamics` must be one of {HYDRODYNAMICS}; got {hydrodynamics!r}."
+            )
+        self.n_beads = int(n_beads)
+        self.boundary = boundary
+        self.hydrodynamics = hydrodynamics
+        self.faxen = bool(faxen)
+        self.bead_radius = _as_float("bead_radius", bead_radius)
+        self.bond_length = _as_float("bond_length", bond_length)
+        self.spring_constant = _as_float("spring_constant", spring_constant)
+        self.bending_rigidity = _as_float("bending_rigidity", bending_rigidity)
+        self.viscosity = _as_float("viscosity", viscosity)
+        self.self_avoidance_strength = _as_float(
+            "self_avoidance_strength", self_avoidance_strength, allow_zero=True
+        )
+        if self_avoidance_range is None:
+            self_avoidance_range = 2.0 * self.bead_radius
+        self.self_avoidance_range = _as_float("self_avoidance_range", self_avoidance_range)
+        self.self_propulsion = _as_float("self_propulsion", self_propulsion, positive=False)
+        self.tangential_force = _as_float("tangential_force", tangential_force, positive=False)
+        self.motile = not (is_concrete(self_propulsion) and float(self_propulsion) == 0.0)
+
+        s0 = jnp.asarray(stresslet, dtype=jnp.float64)
+        if s0.shape not in ((), (self.n_beads,)):
+            raise ValueError(
+                f"`stresslet` must be a scalar or have shape ({self.n_beads},) (one value per "
+                f"bead); got shape {s0.shape}."
+            )
+        if is_concrete(s0) and not bool(jnp.all(jnp.isfinite(s0))):
+            raise ValueError("`stresslet` must be finite.")
+        self.stresslet = s0
+
+        d = jnp.asarray(clamp_direction, dtype=jnp.float64)
+        if d.shape != (3,):
+            raise ValueError(f"`clamp_direction` must have shape (3,); got shape {d.shape}.")
+        if is_concrete(d):
+            norm = float(jnp.linalg.norm(d))
+            if not (math.isfinite(norm) and norm > 0):
+                raise ValueError("`clamp_direction` must be a finite, non-zero vector.")
+        self.clamp_direction = d / jnp.linalg.norm(d)
+
+        if is_concrete((self.bond_length, self.self_avoidance_range)):
+            reach = 2.0 ** (1.0 / 6.0) * float(self.self_avoidance_range)
+            if float(self.self_avoidance_strength) > 0 and 2.0 * float(self.bond_length) < reach:
+                raise ValueError(
+                    f"`bond_length` must be >= 2^(1/6) * self_avoidance_range / 2 = "
+                    f"{reach / 2:.6g}, so that the straight rest shape is free of self-avoidance "
+                    f"forces; got {float(self.bond_length)!r}."
+                )
+
+    # ------------------------------------------------------------------------------------------
+    # Derived parameters.
+
+    @property
+    def contour_length(self) -> jax.Array:
+        r"""$L = (N - 1) b_0$, the contour length of the straight filament at rest (length)."""
+        return (self.n_beads - 1) * self.bond_length
+
+    @property
+    def kappa(self) -> jax.Array:
+        r"""The paper's bending rigidity $\kappa = \bar\kappa / b_0$ (used in $\mathcal{A}_s$)."""
+        return self.bending_rigidity / self.bond_length
+
+    @property
+    def activity_number(self) -> jax.Array:
+        r"""$\mathcal{A}_s = L s_0 / \kappa$ (dimensionless); the mean $s_0$ for a profile."""
+        return self.contour_length * jnp.mean(self.stresslet) / self.kappa
+
+    @classmethod
+    def from_activity_number(cls, activity_number: float, **kwargs) -> "ActiveFilament":
+        r"""Build a filament whose uniform stresslet gives the activity number $\mathcal{A}_s$.
+
+        $s_0 = \mathcal{A}_s\kappa/L = \mathcal{A}_s\bar\kappa/((N-1)b_0^2)$. The other keyword
+        arguments are those of `ActiveFilament`; `stresslet` may not be given.
+        """
+        if "stresslet" in kwargs:
+            raise ValueError("Give either `activity_number` or `stresslet`, not both.")
+        if is_concrete(activity_number) and not math.isfinite(float(activity_number)):
+            raise ValueError(f"`activity_number` must be finite; got {activity_number!r}.")
+        template = cls(**kwargs, stresslet=0.0)
+        s0 = activity_number * template.kappa / template.contour_length
+        return eqx.tree_at(lambda f: f.stresslet, template, jnp.asarray(s0, jnp.float64))
+
+    # ------------------------------------------------------------------------------------------
+    # Potentials and active terms.
+
+    def energy(self, positions: Positions) -> jax.Array:
+        r"""Total potential energy $U = U^C + U^E + U^S$ (+ the clamp's bending term), a scalar."""
+        u = bond_energy(positions, self.spring_constant, self.bond_length)
+        u = u + bending_energy(positions, self.bending_rigidity)
+        u = u + self_avoidance_energy(
+            positions, self.self_avoidance_strength, self.self_avoidance_range
+        )
+        if self.boundary == "clamped":
+            u = u + clamp_energy(positions, self.bending_rigidity, self.clamp_direction)
+        return u
+
+    def forces(self, positions: Positions) -> Vectors:
+        r"""Forces on the beads, $-\nabla_n U + \alpha\mathbf{t}_n$, shape `(N, 3)`.
+
+        The tether's constraint force is not included (see `constraint_force`).
+        """
+        f = -jax.grad(self.energy)(positions)
+        return f + self.tangential_force * tangents(positions)
+
+    def stresslets(self, positions: Positions) -> Tensors:
+        r"""Active stresslets $\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$,
+        shape `(N, 3, 3)` (1 / time)."""
+        t = tangents(positions)
+        s0 = jnp.broadcast_to(self.stresslet, (self.n_beads,))
+        tt = t[:, :, None] * t[:, None, :]
+        return s0[:, None, None] * (tt - jnp.eye(3) / 3.0)
+
+    def swimming_velocities(self, positions: Positions) -> Vectors:
+        r"""Self-propulsion $\mathbf{V}^a_n = v_s\mathbf{t}_n$, shape `(N, 3)` (length / time)."""
+        return self.self_propulsion * tangents(positions)
+
+    # ------------------------------------------------------------------------------------------
+    # Velocities.
+
+    def _mobility_times(self, positions, forces):
+        a, eta = self.bead_radius, self.viscosity
+        if self.hydrodynamics == "local":
+            return forces / (6.0 * jnp.pi * eta * a)
+        return hydro.velocity_from_forces(positions, forces, a, eta, faxen=self.faxen)
+
+    def _active_velocity(self, positions):
+        a = self.bead_radius
+        v = jnp.zeros_like(positions)
+        if self.hydrodynamics == "full":
+            s = self.stresslets(positions)
+            v = v + hydro.velocity_from_stresslets(positions, s, a, faxen=self.faxen)
+        if self.motile:
+            q = self.swimming_velocities(positions)
+            v = v + q
+            if self.hydrodynamics == "full":
+                v = v + hydro.velocity_from_quadrupoles(positions, q, a)
+        return v
+
+    def _unconstrained_velocity(self, positions):
+        return self._mobility_times(positions, self.forces(positions)) + self._active_velocity(
+            positions
+        )
+
+    def _constrained(self, positions):
+        """Velocities and the constraint force on bead 1, `(V (N, 3), F_c (3,))`."""
+        v = self._unconstrained_velocity(positions)
+        if self.boundary == "free":
+            return v, jnp.zeros(3, positions.dtype)
+        # V_1 = V_1^u + mu_11 F_c = 0 with mu_11 = I / (6 pi eta a); F_c is a real force on the
+        # fluid and moves every other bead through mu^TT_{n1}.
+        a, eta = self.bead_radius, self.viscosity
+        f_c = -6.0 * jnp.pi * eta * a * v[0]
+        if self.hydrodynamics == "full":
+            column = jax.vmap(
+                lambda x: hydro._pair_velocity_from_force(x, f_c, a, eta, faxen=self.faxen)
+            )(positions - positions[0])
+            v = v + column.at[0].set(0.0)
+        # Bead 1 is pinned exactly (no round-off drift of the pivot).
+        return v.at[0].set(0.0), f_c
+
+    def velocity_unchecked(self, positions: Positions) -> Vectors:
+        """`velocity` without the run-time checks: the vector field used by the integrators."""
+        return self._constrained(positions)[0]
+
+    def constraint_force(self, positions: Positions) -> jax.Array:
+        r"""Force `(3,)` that the tether or clamp exerts on bead 1 (zeros when `"free"`)."""
+        check_filament_positions(positions, self.n_beads)
+        return self._constrained(positions)[1]
+
+    def velocity(self, positions: Positions) -> Vectors:
+        r"""The deterministic bead velocities $\dot{\mathbf{R}}_n$ of paper Eq. (20), `(N, 3)`.
+
+        Includes the boundary constraint: for `"tethered"` and `"clamped"` the force on bead 1
+        that makes its velocity vanish, including hydrodynamic interactions, is solved for and
+        drives the other beads through $\mu^{TT}$; bead 1's velocity is exactly zero.
+
+        **Arguments:** `positions` `(N, 3)` (length).
+
+        **Returns:** velocities `(N, 3)` (length / time).
+
+        **Raises:** `ValueError` for a wrong shape or (outside `jit`) non-finite positions; under
+        `jit`, an `EquinoxRuntimeError` if positions are non-finite, two bonded beads coincide,
+        or the result is not finite (e.g. non-neighbouring beads coincide).
+        """
+        check_filament_positions(positions, self.n_beads)
+        positions = eqx.error_if(
+            positions,
+            ~jnp.all(jnp.isfinite(positions)),
+            "`positions` contain non-finite values.",
+        )
+        positions = eqx.error_if(
+            positions,
+            jnp.any(bond_lengths(positions) <= 1e-12 * self.bead_radius),
+            "two bonded beads coincide: tangents and bond angles are undefined.",
+        )
+        v = self.velocity_unchecked(positions)
+        return eqx.error_if(
+            v,
+            ~jnp.all(jnp.isfinite(v)),
+            "the filament velocity is not finite (beads coincide or overlap deeply).",
+        )
+
+    def vector_field(self, t, y, args=None) -> Vectors:
+        """`velocity_unchecked` with the `(t, y, args)` signature of a diffrax `ODETerm`."""
+        del t, args
+        return self.velocity_unchecked(y)
+
+    def flow(self, positions: Positions, points: Points) -> Points:
+        r"""Fluid velocity at field points (paper Eq. 22), shape `(P, 3)`.
+
+        $\mathbf{v}(\mathbf{r}) = \frac{1}{8\pi\eta}\sum_n\mathcal{F}^0\mathbf{G}\cdot\mathbf{F}_n
+        - \frac{7a^3}{6}\sum_n\mathcal{F}^1\nabla\mathbf{G}:\mathbf{s}_n$, with the forces of the
+        potentials and of the constraint (tethered or clamped), plus the quadrupoles of motile
+        beads. The $\mathcal{F}^0$ average of this flow at a bead, from the other beads, plus the
+        bead's own terms, is its velocity (tested). The flow is the physical one also when
+        `hydrodynamics="local"` is used for the bead motion.
+
+        **Arguments:** `positions` `(N, 3)`; `points` `(P, 3)` field points (length).
+
+        **Returns:** fluid velocities `(P, 3)` (length / time).
+        """
+        check_filament_positions(positions, self.n_beads)
+        check_positions("points", points)
+        a, eta = self.bead_radius, self.viscosity
+        _, f_c = self._constrained(positions)
+        forces = self.forces(positions).at[0].add(f_c)
+        v = hydro.flow_from_forces(points, positions, forces, a, eta)
+        v = v + hydro.flow_from_stresslets(points, positions, self.stresslets(positions), a)
+        if self.motile:
+            q = self.swimming_velocities(positions)
+            v = v + hydro.flow_from_quadrupoles(points, positions, q, a)
+        return v
