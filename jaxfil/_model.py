@@ -234,7 +234,7 @@ class ActiveFilament(eqx.Module):
         t = tangents(positions)
         s0 = jnp.broadcast_to(self.stresslet, (self.n_beads,))
         tt = t[:, :, None] * t[:, None, :]
-        return s0[:, None, None] * (tt - jnp.eye(3) / 3.0)
+        return s0[:, None, None] * (tt - jnp.eye(3)[None] / 3.0)
 
     def swimming_velocities(self, positions: Positions) -> Vectors:
         r"""Self-propulsion $\mathbf{V}^a_n = v_s\mathbf{t}_n$, shape `(N, 3)` (length / time)."""
@@ -279,7 +279,7 @@ class ActiveFilament(eqx.Module):
         if self.hydrodynamics == "full":
             column = jax.vmap(
                 lambda x: hydro._pair_velocity_from_force(x, f_c, a, eta, faxen=self.faxen)
-            )(positions - positions[0])
+            )(positions - positions[0:1])
             v = v + column.at[0].set(0.0)
         # Bead 1 is pinned exactly (no round-off drift of the pivot).
         return v.at[0].set(0.0), f_c
