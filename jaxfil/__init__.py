@@ -34,6 +34,11 @@ from ._hydro import (  # noqa: E402
     velocity_from_stresslets as velocity_from_stresslets,
     velocity_from_torques as velocity_from_torques,
 )
+from ._integrate import (  # noqa: E402
+    SolveError as SolveError,
+    Trajectory as Trajectory,
+    simulate as simulate,
+)
 from ._model import ActiveFilament as ActiveFilament  # noqa: E402
 from ._potentials import (  # noqa: E402
     bending_energy as bending_energy,

@@ -83,7 +83,7 @@ def _safe_r(r, lower):
 
 
 def _tt_coefficients(r, a, eta, faxen):
-    r"""$\mu^{TT}_{nm} = A\,\mathbf{I} + B\,\hat{\mathbf{x}}\hat{\mathbf{x}}$ (self pair excluded)."""
+    r"""$\mu^{TT}_{nm} = A\,\mathbf{I} + B\,\hat{\mathbf{x}}\hat{\mathbf{x}}$ (no self pair)."""
     if not faxen:
         # Oseen tensor; not positive definite for close beads (Jayaraman et al. 2012 model).
         positive = r > 0.0
@@ -101,7 +101,7 @@ def _tt_coefficients(r, a, eta, faxen):
 
 
 def _rr_coefficients(r, a, eta):
-    r"""$\mu^{RR}_{nm} = C\,\mathbf{I} + D\,\hat{\mathbf{x}}\hat{\mathbf{x}}$ (self pair excluded)."""
+    r"""$\mu^{RR}_{nm} = C\,\mathbf{I} + D\,\hat{\mathbf{x}}\hat{\mathbf{x}}$ (no self pair)."""
     far = r >= 2.0 * a
     rf = _safe_r(r, 2.0 * a)
     c = 1.0 / (16.0 * jnp.pi * eta * rf**3)
@@ -113,7 +113,7 @@ def _rr_coefficients(r, a, eta):
 
 
 def _rt_coefficient(r, a, eta):
-    r"""$\mu^{RT}_{nm}\cdot\mathbf{F} = E(r)\,\mathbf{F}\times\hat{\mathbf{x}}$ (= $\mu^{TR}$ form)."""
+    r"""$\mu^{RT}_{nm}\cdot\mathbf{F} = E(r)\,\mathbf{F}\times\hat{\mathbf{x}}$ (and TR)."""
     far = r >= 2.0 * a
     rf = _safe_r(r, 2.0 * a)
     e_far = 1.0 / (8.0 * jnp.pi * eta * rf**2)
@@ -200,7 +200,8 @@ def _inside(r, a):
 
 
 def _pair_flow_from_force(x, f, a, eta):
-    # v = (1/(8 pi eta)) F^0 G . F = (1/(8 pi eta)) [(I + xh xh)/r + (a^2/(3 r^3)) (I - 3 xh xh)] . F
+    # v = (1/(8 pi eta)) F^0 G . F
+    #   = (1/(8 pi eta)) [(I + xh xh)/r + (a^2/(3 r^3)) (I - 3 xh xh)] . F
     r, xh, _ = _split(x)
     rf = _safe_r(r, a)
     c = 1.0 / (8.0 * jnp.pi * eta)
@@ -561,4 +562,3 @@ def rotation_mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
 def _cross_matrix(v):
     """The matrix `[v]_x` with `[v]_x @ w == cross(v, w)`."""
     return jnp.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-

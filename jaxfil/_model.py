@@ -7,7 +7,8 @@ $$\dot{\mathbf{R}}_n = \sum_m \mu^{TT}_{nm}\cdot\mathbf{F}_m
   + \mathbf{V}^a_n + \sum_{m\ne n}(\text{quadrupole of }\mathbf{V}^a_m),$$
 
 $\mathbf{F}_n = -\nabla_n U + \alpha\mathbf{t}_n$ (+ the tether's constraint force on bead 1),
-$\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$ and $\mathbf{V}^a_n = v_s\mathbf{t}_n$.
+$\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$ and
+$\mathbf{V}^a_n = v_s\mathbf{t}_n$.
 """
 
 import math

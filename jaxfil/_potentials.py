@@ -49,7 +49,8 @@ def bending_energy(positions: Positions, bending_rigidity: Scalar) -> jax.Array:
 def clamp_energy(
     positions: Positions, bending_rigidity: Scalar, clamp_direction: jax.Array
 ) -> jax.Array:
-    r"""Bending energy of a clamp at bead 1: $\bar\kappa(1 - \hat{\mathbf{d}}\cdot\hat{\mathbf{b}}_1)$.
+    r"""Bending energy of a clamp at bead 1,
+    $\bar\kappa(1 - \hat{\mathbf{d}}\cdot\hat{\mathbf{b}}_1)$.
 
     A ghost bead at $\mathbf{R}_1 - b_0\hat{\mathbf{d}}$ before bead 1 makes a bending angle with
     the first bond; $\hat{\mathbf{d}}$ is the fixed clamp direction (Laskar et al. 2013).

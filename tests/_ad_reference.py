@@ -24,9 +24,9 @@ def laplacian(f):
     return lap
 
 
-def faxen(f, a, l):
-    """F^l f = f + a^2/(4l+6) lap f."""
-    c = a**2 / (4 * l + 6)
+def faxen(f, a, order):
+    """F^l f = f + a^2/(4l+6) lap f, l = order."""
+    c = a**2 / (4 * order + 6)
     lap = laplacian(f)
     return lambda x: f(x) + c * lap(x)
 

@@ -189,7 +189,9 @@ def test_closed_form_kernel_equals_autodiff_of_green_function(name, rng):
     fn, reference, kind, where = CASES[name]
     rmin = 2.0 * A if where == "bead" else 1.0 * A
     for x in random_separations(rng, 8, rmin * 1.0001, 12 * A):
-        value = rng.standard_normal(3) if kind == "vector" else random_traceless_symmetric(rng, 1)[0]
+        value = (
+            rng.standard_normal(3) if kind == "vector" else random_traceless_symmetric(rng, 1)[0]
+        )
         got = _coupling(fn, x, value) if where == "bead" else _flow(fn, x, value)
         want = reference(jnp.asarray(value))(jnp.asarray(x))
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
@@ -319,7 +321,9 @@ def test_active_regularisation_is_continuous_at_contact(rng):
         lambda: jaxfil.velocity_from_forces(jnp.zeros((3, 3)), jnp.zeros((3, 3)), -1.0, 1.0),
         lambda: jaxfil.velocity_from_forces(jnp.zeros((3, 3)), jnp.zeros((3, 3)), 1.0, 0.0),
         lambda: jaxfil.velocity_from_stresslets(jnp.zeros((3, 3)), jnp.zeros((3, 3)), 1.0),
-        lambda: jaxfil.flow_from_forces(jnp.zeros((3,)), jnp.zeros((3, 3)), jnp.zeros((3, 3)), 1, 1),
+        lambda: jaxfil.flow_from_forces(
+            jnp.zeros((3,)), jnp.zeros((3, 3)), jnp.zeros((3, 3)), 1, 1
+        ),
         lambda: jaxfil.mobility_matrix(jnp.full((3, 3), jnp.nan), 1.0, 1.0),
     ],
 )

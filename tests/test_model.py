@@ -23,7 +23,9 @@ def fd_jacobian(f, x, h=1e-6):
     for idx in np.ndindex(x.shape):
         e = np.zeros_like(x)
         e[idx] = h
-        cols.append((np.asarray(f(jnp.asarray(x + e))) - np.asarray(f(jnp.asarray(x - e)))) / (2 * h))
+        cols.append(
+            (np.asarray(f(jnp.asarray(x + e))) - np.asarray(f(jnp.asarray(x - e)))) / (2 * h)
+        )
     return np.stack(cols, axis=-1).reshape(np.shape(f(jnp.asarray(x))) + x.shape)
 
 
@@ -199,9 +201,7 @@ def test_jayaraman_model_has_no_faxen_corrections():
 
 def test_chelakkot_motile_beads_with_local_mobility():
     vs = 0.05
-    fil = jaxfil.ActiveFilament(
-        n_beads=N, stresslet=0.0, self_propulsion=vs, hydrodynamics="local"
-    )
+    fil = jaxfil.ActiveFilament(n_beads=N, stresslet=0.0, self_propulsion=vs, hydrodynamics="local")
     r = wavy()
     expected = fil.forces(r) / (6 * np.pi * fil.viscosity) + vs * jaxfil.tangents(r)
     np.testing.assert_allclose(fil.velocity(r), expected, rtol=1e-14)
@@ -285,9 +285,7 @@ def test_grad_with_respect_to_parameters_matches_finite_differences():
 
     p = jnp.array([0.3, 0.4, 4.0, 1.0])
     g = jax.grad(loss)(p)
-    fd = np.array(
-        [(loss(p.at[i].add(1e-6)) - loss(p.at[i].add(-1e-6))) / 2e-6 for i in range(4)]
-    )
+    fd = np.array([(loss(p.at[i].add(1e-6)) - loss(p.at[i].add(-1e-6))) / 2e-6 for i in range(4)])
     np.testing.assert_allclose(g, fd, rtol=1e-6)
     # and through the model as a pytree, with a per-bead activity profile
     fil = jaxfil.ActiveFilament(n_beads=6, stresslet=jnp.full(6, 0.3))
@@ -295,8 +293,13 @@ def test_grad_with_respect_to_parameters_matches_finite_differences():
     h = 1e-6
     fd_profile = [
         (
-            jnp.sum(eqx.tree_at(lambda f: f.stresslet, fil, fil.stresslet.at[i].add(h)).velocity(r) ** 2)
-            - jnp.sum(eqx.tree_at(lambda f: f.stresslet, fil, fil.stresslet.at[i].add(-h)).velocity(r) ** 2)
+            jnp.sum(
+                eqx.tree_at(lambda f: f.stresslet, fil, fil.stresslet.at[i].add(h)).velocity(r) ** 2
+            )
+            - jnp.sum(
+                eqx.tree_at(lambda f: f.stresslet, fil, fil.stresslet.at[i].add(-h)).velocity(r)
+                ** 2
+            )
         )
         / (2 * h)
         for i in range(6)

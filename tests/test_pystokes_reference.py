@@ -69,13 +69,17 @@ def test_stresslet_kernels_match_pystokes_up_to_its_sign_trap(case):
     np.testing.assert_allclose(
         jaxfil.angular_velocity_from_stresslets(r, s, a), -a * case["propulsionR2s"], RTOL
     )
-    np.testing.assert_allclose(jaxfil.flow_from_stresslets(points, r, s, a), case["flowField2s"], RTOL)
+    np.testing.assert_allclose(
+        jaxfil.flow_from_stresslets(points, r, s, a), case["flowField2s"], RTOL
+    )
 
 
 def test_force_flow_matches_pystokes(case):
     r, a, eta, points = _inputs(case)
     F = jnp.asarray(case["F"])
-    np.testing.assert_allclose(jaxfil.flow_from_forces(points, r, F, a, eta), case["flowField1s"], RTOL)
+    np.testing.assert_allclose(
+        jaxfil.flow_from_forces(points, r, F, a, eta), case["flowField1s"], RTOL
+    )
 
 
 def test_quadrupole_kernels_match_pystokes_normalisations(case):
