@@ -165,7 +165,7 @@ class ActiveFilament(eqx.Module):
                 raise ValueError("`clamp_direction` must be a finite, non-zero vector.")
         self.clamp_direction = d / jnp.linalg.norm(d)
 
-        if is_concrete((self.bond_length, self.self_avoidance_range)):
+        if is_concrete((self.bond_length, self.self_avoidance_range, self.self_avoidance_strength)):
             reach = 2.0 ** (1.0 / 6.0) * float(self.self_avoidance_range)
             if float(self.self_avoidance_strength) > 0 and 2.0 * float(self.bond_length) < reach:
                 raise ValueError(

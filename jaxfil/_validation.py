@@ -50,8 +50,3 @@ def check_positive(name: str, value, *, allow_zero: bool = False) -> None:
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"`{name}` must be finite and {bound}; got {v!r}.")
 
-
-def check_finite(name: str, value) -> None:
-    """Raise `ValueError` if a concrete `value` holds NaN or inf."""
-    if is_concrete(value) and not np.all(np.isfinite(np.asarray(value))):
-        raise ValueError(f"`{name}` must be finite; got {value!r}.")

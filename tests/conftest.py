@@ -7,9 +7,6 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 import jaxfil  # noqa: E402,F401  (imports after the config so x64 holds everywhere)
 
-#: Relative tolerance of "equal to round-off" comparisons in float64.
-RTOL = {np.dtype("float64"): 1e-12, np.dtype("float32"): 1e-5}
-
 
 def random_configuration(rng, n, a, min_sep, box=None):
     """`n` points in a cube, all pairwise distances > `min_sep` (rejection sampling)."""

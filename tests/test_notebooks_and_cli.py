@@ -83,3 +83,11 @@ def test_passive_filament_relaxes_monotonically_with_a_single_slowest_rate():
     # late times are dominated by the slowest relaxation mode: equal decay ratios per interval
     ratios = energies[1:-1] / energies[2:]
     np.testing.assert_allclose(ratios[1:], ratios[:-1], rtol=0.02)
+
+
+def test_readme_python_examples_run():
+    text = (ROOT / "README.md").read_text()
+    blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]
+    assert blocks
+    for block in blocks:
+        exec(compile(block, "README.md", "exec"), {})
