@@ -49,4 +49,3 @@ def check_positive(name: str, value, *, allow_zero: bool = False) -> None:
     if not ok:
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"`{name}` must be finite and {bound}; got {v!r}.")
-
