@@ -37,6 +37,7 @@ from ._hydro import (  # noqa: E402
 from ._integrate import (  # noqa: E402
     SolveError as SolveError,
     Trajectory as Trajectory,
+    brownian_dynamics as brownian_dynamics,
     simulate as simulate,
 )
 from ._model import ActiveFilament as ActiveFilament  # noqa: E402

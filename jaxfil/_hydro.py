@@ -509,6 +509,13 @@ def _dense(pair_block, self_block, r):
     return blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
 
 
+def _pair_velocity_tensor(x, a, eta, faxen=True):
+    r"""The `(3, 3)` block $\mu^{TT}_{nm}$ of one pair."""
+    rr, xh, _ = _split(x)
+    A, B = _tt_coefficients(rr, a, eta, faxen)
+    return A * jnp.eye(3) + B * jnp.outer(xh, xh)
+
+
 def mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
     r"""The dense translational mobility $\mu^{TT}$, shape `(3N, 3N)`.
 
@@ -522,12 +529,7 @@ def mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
     **Returns:** `(3N, 3N)` (length / (force time)).
     """
     _check_common(r, a, eta)
-
-    def block(x):
-        rr, xh, _ = _split(x)
-        A, B = _tt_coefficients(rr, a, eta, True)
-        return A * jnp.eye(3) + B * jnp.outer(xh, xh)
-
+    block = functools.partial(_pair_velocity_tensor, a=a, eta=eta)
     return _dense(block, jnp.eye(3) / (6.0 * jnp.pi * eta * a), r)
 
 

@@ -1,9 +1,19 @@
-r"""Deterministic time integration of the filament equations with diffrax.
+r"""Time integration with diffrax: stiff deterministic solves and Brownian (Ito) SDE solves.
 
 The straight-filament dynamics is stiff (spring modes relax at rates ~1, the activity-driven
-instability grows at rates ~1e-5 at the paper's parameters), so the default solver is the
-implicit, L-stable `diffrax.Kvaerno5` with a PID step-size controller.
+instability grows at rates ~1e-5 at the paper's parameters), so deterministic runs default to the
+implicit, L-stable `diffrax.Kvaerno5` with a PID step-size controller. Brownian runs integrate the
+Ito SDE of paper Eq. (17),
+
+$$d\mathbf{R} = \left[\mathbf{V}(\mathbf{R}) + k_BT\,\nabla\cdot\mathbf{D}\right]dt
+  + \sqrt{2k_BT}\,\mathbf{B}(\mathbf{R})\,d\mathbf{W},\qquad \mathbf{B}\mathbf{B}^T = \mathbf{D},$$
+
+with Euler-Maruyama steps of fixed size on a `diffrax.VirtualBrownianTree` (reproducible from the
+key, and differentiable). $\mathbf{D}$ is the RPY mobility (free filament, $\nabla\cdot\mathbf{D}
+= 0$) or its constrained form for a pinned bead (see `ActiveFilament.noise_factor`).
 """
+
+import math
 
 import diffrax
 import equinox as eqx
@@ -13,9 +23,9 @@ import jax.numpy as jnp
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
 from ._model import ActiveFilament
-from ._validation import check_positive
+from ._validation import check_positive, is_concrete
 
-__all__ = ["Trajectory", "simulate", "SolveError"]
+__all__ = ["Trajectory", "simulate", "brownian_dynamics", "SolveError"]
 
 
 class SolveError(RuntimeError):
@@ -29,16 +39,33 @@ class Trajectory(eqx.Module):
 
     - `t`: save times `(T,)`.
     - `positions`: bead positions `(T, N, 3)`.
-    - `stats`: solver statistics (`num_steps`, `num_accepted_steps`, `num_rejected_steps`).
+    - `stats`: solver statistics (`num_steps`, `num_accepted_steps`, `num_rejected_steps`), as
+      arrays (scalars when the solve ran outside any JAX transformation).
+    - `result`: the diffrax result code (`diffrax.RESULTS.successful` for a completed solve).
     """
 
     t: jax.Array
     positions: jax.Array
     stats: dict
+    result: diffrax.RESULTS
+
+
+def _as_key(key):
+    if key is None:
+        raise ValueError(
+            "`key` is required when `temperature > 0` (a jax PRNG key or an int seed)."
+        )
+    if isinstance(key, int):
+        return jax.random.key(key)
+    return key
+
+
+def _progress(progress):
+    return diffrax.TqdmProgressMeter() if progress else diffrax.NoProgressMeter()
 
 
 @eqx.filter_jit
-def _solve(filament, positions0, ts, rtol, atol, solver, max_steps):
+def _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, throw):
     term = diffrax.ODETerm(filament.vector_field)
     controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
     return diffrax.diffeqsolve(
@@ -47,12 +74,132 @@ def _solve(filament, positions0, ts, rtol, atol, solver, max_steps):
         t0=ts[0],
         t1=ts[-1],
         dt0=None,
-        y0=positions0,
+        y0=y0,
         saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=controller,
         max_steps=max_steps,
-        throw=False,
+        progress_meter=_progress(progress),
+        throw=throw,
     )
+
+
+class _FilamentDrift(eqx.Module):
+    """The Brownian drift of a filament: its velocity plus the Ito drift of a pinned bead."""
+
+    filament: ActiveFilament
+    temperature: jax.Array
+
+    def __call__(self, r):
+        return self.filament.velocity_unchecked(r) + self.filament.ito_drift(r, self.temperature)
+
+
+@eqx.filter_jit
+def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progress, throw):
+    shape = y0.shape
+    n3 = y0.size
+    amplitude = jnp.sqrt(2.0 * temperature)
+    dt = (ts[-1] - ts[0]) / n_steps
+
+    def drift_vf(t, y, args):
+        drift_fn, _ = args
+        return drift_fn(y)
+
+    def diffusion_vf(t, y, args):
+        _, factor_fn = args
+        return (amplitude * factor_fn(y)).reshape(*shape, n3)
+
+    brownian = diffrax.VirtualBrownianTree(
+        ts[0], ts[-1], tol=dt / 2.0, shape=jax.ShapeDtypeStruct((n3,), y0.dtype), key=key
+    )
+    terms = diffrax.MultiTerm(
+        diffrax.ODETerm(drift_vf), diffrax.ControlTerm(diffusion_vf, brownian)
+    )
+    return diffrax.diffeqsolve(
+        terms,
+        solver,
+        t0=ts[0],
+        t1=ts[-1],
+        dt0=dt,
+        y0=y0,
+        args=(drift, factor),
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=diffrax.ConstantStepSize(),
+        max_steps=n_steps + 1,
+        progress_meter=_progress(progress),
+        throw=throw,
+    )
+
+
+def _finish(sol, ts, t_final, traced):
+    if traced:
+        return Trajectory(t=sol.ts, positions=sol.ys, stats=dict(sol.stats), result=sol.result)
+    finite = jnp.all(jnp.isfinite(sol.ys), axis=tuple(range(1, sol.ys.ndim)))
+    if not bool(sol.result == diffrax.RESULTS.successful) or not bool(jnp.all(finite)):
+        good = ts[finite]
+        last = float(good[-1]) if good.size else float(ts[0])
+        raise SolveError(
+            f"the solve failed ({diffrax.RESULTS[sol.result]!s}): last finite saved state at "
+            f"t = {last:.6g} of t_final = {float(t_final):.6g}; nothing after it is returned."
+        )
+    stats = {k: int(v) for k, v in sol.stats.items() if k.startswith("num_")}
+    return Trajectory(t=sol.ts, positions=sol.ys, stats=stats, result=sol.result)
+
+
+def _save_times(t_final, n_saves, t0):
+    if int(n_saves) != n_saves or n_saves < 2:
+        raise ValueError(f"`n_saves` must be an integer >= 2; got {n_saves!r}.")
+    return jnp.linspace(t0, t0 + t_final, int(n_saves))
+
+
+def brownian_dynamics(
+    drift,
+    noise_factor,
+    positions0: Positions,
+    t_final: float,
+    *,
+    temperature: float,
+    key,
+    dt: float,
+    n_saves: int = 101,
+    t0: float = 0.0,
+    solver: diffrax.AbstractSolver | None = None,
+    progress: bool = False,
+) -> Trajectory:
+    r"""Brownian dynamics of any set of spheres: $d\mathbf{R} = \mathbf{u}(\mathbf{R})\,dt
+    + \sqrt{2k_BT}\,\mathbf{B}(\mathbf{R})\,d\mathbf{W}$ (Ito, Euler-Maruyama).
+
+    **Arguments:**
+
+    - `drift`: `drift(R) -> (N, 3)`, the deterministic velocity including any Ito drift
+      (for an unbounded fluid with RPY mobility, $\nabla\cdot\mu = 0$).
+    - `noise_factor`: `noise_factor(R) -> (3N, 3N)`, $\mathbf{B}$ with $\mathbf{B}\mathbf{B}^T$ the
+      mobility (e.g. `jnp.linalg.cholesky(jaxfil.mobility_matrix(R, a, eta))`).
+    - `positions0`: `(N, 3)`.
+    - `t_final`: duration (time), > 0; `t0` the start time.
+    - `temperature`: $k_BT$ (energy), > 0.
+    - `key`: a `jax.random` key, or an int seed.
+    - `dt`: step size (time), > 0 (rounded down so that a whole number of steps fits).
+    - `n_saves`: equally spaced save times including both ends, >= 2.
+    - `solver`: default `diffrax.Euler()` (Euler-Maruyama, converges to the Ito solution).
+    - `progress`: show a tqdm progress bar.
+
+    **Returns:** a `Trajectory`.
+    """
+    check_positive("t_final", t_final)
+    check_positive("temperature", temperature)
+    check_positive("dt", dt)
+    if not is_concrete((t_final, dt)):
+        raise ValueError("`t_final` and `dt` of a Brownian run must be concrete (not traced).")
+    ts = _save_times(t_final, n_saves, t0)
+    n_steps = max(1, int(math.ceil(float(t_final) / float(dt) - 1e-9)))
+    solver = diffrax.Euler() if solver is None else solver
+    y0 = jnp.asarray(positions0, jnp.float64)
+    key = _as_key(key)
+    traced = not is_concrete((drift, noise_factor, y0, temperature, key))
+    sol = _solve_sde(
+        drift, noise_factor, y0, ts, n_steps, temperature, key, solver, progress, traced
+    )
+    return _finish(sol, ts, t_final, traced)
 
 
 def simulate(
@@ -64,44 +211,78 @@ def simulate(
     rtol: float = 1e-6,
     atol: float = 1e-8,
     solver: diffrax.AbstractSolver | None = None,
+    temperature: float = 0.0,
+    key=None,
+    dt: float | None = None,
+    progress: bool = False,
     max_steps: int = 100_000,
+    t0: float = 0.0,
 ) -> Trajectory:
-    r"""Integrate $\dot{\mathbf{R}} = $ `filament.velocity(R)` from `positions0` to `t_final`.
+    r"""Integrate the filament from `positions0` for a time `t_final`.
+
+    Deterministic when `temperature == 0` ($\dot{\mathbf{R}}$ = `filament.velocity`, adaptive
+    implicit solve); Brownian when `temperature > 0` (the Ito SDE of paper Eq. 17 with the
+    Cholesky factor of the mobility, fixed steps `dt`). The whole solve is one compiled diffrax
+    call and is differentiable with respect to the filament's parameters and `positions0`
+    (`jax.grad`, `eqx.filter_grad`): under a transformation the solve raises through
+    `eqx.error_if` instead of `SolveError`.
 
     **Arguments:**
 
     - `filament`: the model.
     - `positions0`: initial positions `(N, 3)` (length).
-    - `t_final`: final time (time), > 0.
-    - `n_saves`: number of equally spaced save times including 0 and `t_final`, >= 2.
-    - `rtol`, `atol`: tolerances of the PID step-size controller, > 0.
-    - `solver`: a diffrax solver; default `diffrax.Kvaerno5()` (implicit, for stiff problems).
-    - `max_steps`: step limit, >= 1.
+    - `t_final`: duration (time), > 0.
+    - `n_saves`: number of equally spaced save times, including both ends, >= 2.
+    - `rtol`, `atol`: tolerances of the PID step-size controller (deterministic runs), > 0.
+    - `solver`: a diffrax solver; default `Kvaerno5()` (deterministic), `Euler()` (Brownian).
+    - `temperature`: $k_BT$ (energy), >= 0.
+    - `key`: `jax.random` key or int seed; required when `temperature > 0`.
+    - `dt`: Brownian step (time); default $0.02\cdot 6\pi\eta a/k$, a fiftieth of the bond
+      relaxation time.
+    - `progress`: show a tqdm progress bar.
+    - `max_steps`: step limit of deterministic solves.
+    - `t0`: start time (save times run from `t0` to `t0 + t_final`).
 
     **Returns:** a `Trajectory`.
 
-    **Raises:** `SolveError`, naming the time reached, if the solve stops early or the state
-    becomes non-finite; no NaN is ever returned.
+    **Raises:** `ValueError` for bad arguments; `SolveError`, naming the last time with a finite
+    state, if the solve stops early or the state becomes non-finite. No NaN is returned.
     """
     check_filament_positions(positions0, filament.n_beads)
     check_positive("t_final", t_final)
     check_positive("rtol", rtol)
     check_positive("atol", atol)
-    if int(n_saves) != n_saves or n_saves < 2:
-        raise ValueError(f"`n_saves` must be an integer >= 2; got {n_saves!r}.")
+    check_positive("temperature", temperature, allow_zero=True)
     if int(max_steps) != max_steps or max_steps < 1:
         raise ValueError(f"`max_steps` must be an integer >= 1; got {max_steps!r}.")
-    solver = diffrax.Kvaerno5() if solver is None else solver
-    ts = jnp.linspace(0.0, t_final, int(n_saves))
-    sol = _solve(filament, jnp.asarray(positions0, jnp.float64), ts, rtol, atol, solver, max_steps)
-    finite = jnp.all(jnp.isfinite(sol.ys), axis=(1, 2))
-    if not bool(sol.result == diffrax.RESULTS.successful) or not bool(jnp.all(finite)):
-        reached = float(ts[jnp.argmin(finite)] if not bool(jnp.all(finite)) else ts[-1])
-        good = ts[finite]
-        last = float(good[-1]) if good.size else 0.0
-        raise SolveError(
-            f"the solve failed ({diffrax.RESULTS[sol.result]!s}); last finite save at "
-            f"t = {last:.6g} of t_final = {float(t_final):.6g} (first bad save {reached:.6g})."
+    ts = _save_times(t_final, n_saves, t0)
+    y0 = jnp.asarray(positions0, jnp.float64)
+    brownian = not (is_concrete(temperature) and float(temperature) == 0.0)
+    if not brownian:
+        traced = not is_concrete((filament, y0, t_final))
+        solver = diffrax.Kvaerno5() if solver is None else solver
+        sol = _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, traced)
+        return _finish(sol, ts, t_final, traced)
+
+    if filament.hydrodynamics == "full" and not filament.faxen:
+        raise ValueError(
+            "`temperature` must be 0 when `faxen=False`: the Oseen mobility is not positive "
+            "definite, so it has no Cholesky factor."
         )
-    stats = {k: int(v) for k, v in sol.stats.items() if k.startswith("num_")}
-    return Trajectory(t=sol.ts, positions=sol.ys, stats=stats)
+    if dt is None:
+        drag = 6.0 * jnp.pi * filament.viscosity * filament.bead_radius
+        dt = float(0.02 * drag / filament.spring_constant)
+
+    return brownian_dynamics(
+        _FilamentDrift(filament, jnp.asarray(temperature, jnp.float64)),
+        filament.noise_factor,
+        y0,
+        t_final,
+        temperature=temperature,
+        key=key,
+        dt=dt,
+        n_saves=n_saves,
+        t0=t0,
+        solver=solver,
+        progress=progress,
+    )

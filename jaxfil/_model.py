@@ -332,6 +332,72 @@ class ActiveFilament(eqx.Module):
         del t, args
         return self.velocity_unchecked(y)
 
+    # ------------------------------------------------------------------------------------------
+    # Brownian motion.
+
+    def mobility(self, positions: Positions) -> jax.Array:
+        r"""The translational mobility of the model, `(3N, 3N)`, bead-major.
+
+        `hydrodynamics="full"`: the overlap-corrected RPY `mobility_matrix` (Oseen off-diagonal
+        when `faxen=False`, which is not positive definite); `"local"`: $\mathbf{I}/(6\pi\eta a)$.
+        """
+        a, eta = self.bead_radius, self.viscosity
+        n3 = 3 * self.n_beads
+        if self.hydrodynamics == "local":
+            return jnp.eye(n3) / (6.0 * jnp.pi * eta * a)
+        if self.faxen:
+            return hydro.mobility_matrix(positions, a, eta)
+        return hydro._dense(
+            lambda x: hydro._pair_velocity_tensor(x, a, eta, False),
+            jnp.eye(3) / (6.0 * jnp.pi * eta * a),
+            positions,
+        )
+
+    def _constraint_projection(self, mobility):
+        """`P`: `P @ V` is `V` after the pin reacts, `V - mu[:, :3] (6 pi eta a) V_1`."""
+        n3 = 3 * self.n_beads
+        if self.boundary == "free":
+            return jnp.eye(n3)
+        drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
+        e1 = jnp.eye(n3)[:3]  # selects bead 1
+        return jnp.eye(n3) - drag * mobility[:, :3] @ e1
+
+    def noise_factor(self, positions: Positions) -> jax.Array:
+        r"""A matrix $\mathbf{B}$, `(3N, 3N)`, with $\mathbf{B}\mathbf{B}^T$ the mobility of the
+        constrained filament: the Brownian displacement is $\sqrt{2k_BT}\,\mathbf{B}\,d\mathbf{W}$.
+
+        Free: the Cholesky factor $\mathbf{L}$ of `mobility` (paper Eq. 17). Tethered or clamped:
+        $\mathbf{P}\mathbf{L}$, where $\mathbf{P}$ applies the pin's reaction force exactly as
+        for the deterministic velocity, so the noise covariance is the Schur complement
+        $\mu - \mu_{:,1}\mu_{11}^{-1}\mu_{1,:}$ and bead 1 never moves.
+        """
+        mu = self.mobility(positions)
+        chol = jnp.linalg.cholesky(mu)
+        return self._constraint_projection(mu) @ chol
+
+    def ito_drift(self, positions: Positions, temperature) -> Vectors:
+        r"""The Ito drift $k_BT\,\nabla\cdot\mathbf{D}$ of the constrained mobility
+        $\mathbf{D} = \mathbf{P}\mu\mathbf{P}^T$, shape `(N, 3)`.
+
+        Zero for a free filament in an unbounded fluid (RPY is divergence-free) and for local
+        hydrodynamics; for a tethered or clamped filament with hydrodynamic interactions the
+        pin makes the mobility of the other beads configuration dependent in a way that is not
+        divergence-free, and this drift keeps the Gibbs distribution stationary. Computed by
+        forward-mode differentiation of $\mathbf{D}$.
+        """
+        n3 = 3 * self.n_beads
+        if self.boundary == "free" or self.hydrodynamics == "local":
+            return jnp.zeros_like(positions)
+
+        def constrained(flat):
+            mu = self.mobility(flat.reshape(-1, 3))
+            p = self._constraint_projection(mu)
+            return p @ mu @ p.T
+
+        jac = jax.jacfwd(constrained)(positions.reshape(n3))  # (3N, 3N, 3N)
+        div = jnp.einsum("ijj->i", jac)
+        return temperature * div.reshape(-1, 3)
+
     def flow(self, positions: Positions, points: Points) -> Points:
         r"""Fluid velocity at field points (paper Eq. 22), shape `(P, 3)`.
 
