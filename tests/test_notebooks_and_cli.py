@@ -67,24 +67,6 @@ def test_run_rejects_bad_values(tmp_path, capsys):
     assert "--t-final" in capsys.readouterr().err
 
 
-def test_simulate_raises_on_failed_solve():
-    fil = jaxfil.ActiveFilament(n_beads=6, stresslet=0.3)
-    with pytest.raises(jaxfil.SolveError, match="t = "):
-        jaxfil.simulate(fil, jaxfil.straight(6, perturbation=0.5), 1e4, max_steps=2)
-
-
-def test_passive_filament_relaxes_monotonically_with_a_single_slowest_rate():
-    fil = jaxfil.ActiveFilament(n_beads=6, stresslet=0.0)
-    r0 = jaxfil.straight(6, perturbation=0.3, seed=2)
-    traj = jaxfil.simulate(fil, r0, 3e3, n_saves=5, rtol=1e-8, atol=1e-10)
-    energies = np.array([float(fil.energy(r)) for r in traj.positions])
-    assert np.all(np.diff(energies) < 0)
-    assert energies[-1] < 1e-8 * energies[0]
-    # late times are dominated by the slowest relaxation mode: equal decay ratios per interval
-    ratios = energies[1:-1] / energies[2:]
-    np.testing.assert_allclose(ratios[1:], ratios[:-1], rtol=0.02)
-
-
 def test_readme_python_examples_run():
     text = (ROOT / "README.md").read_text()
     blocks = [b.split("```", 1)[0] for b in text.split("```python\n")[1:]]

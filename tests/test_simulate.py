@@ -1,0 +1,99 @@
+"""Deterministic solves: stiffness handling, failure reporting, differentiability."""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxfil
+
+
+def test_simulate_raises_on_failed_solve_naming_the_time_reached():
+    fil = jaxfil.ActiveFilament(n_beads=6, stresslet=0.3)
+    with pytest.raises(jaxfil.SolveError, match=r"t = .* of t_final = 10000"):
+        jaxfil.simulate(fil, jaxfil.straight(6, perturbation=0.5), 1e4, max_steps=2)
+
+
+def test_passive_filament_relaxes_monotonically_with_a_single_slowest_rate():
+    fil = jaxfil.ActiveFilament(n_beads=6, stresslet=0.0)
+    r0 = jaxfil.straight(6, perturbation=0.3, seed=2)
+    traj = jaxfil.simulate(fil, r0, 3e3, n_saves=5, rtol=1e-8, atol=1e-10)
+    energies = np.array([float(fil.energy(r)) for r in traj.positions])
+    assert np.all(np.diff(energies) < 0)
+    assert energies[-1] < 1e-8 * energies[0]
+    # late times are dominated by the slowest relaxation mode: equal decay ratios per interval
+    ratios = energies[1:-1] / energies[2:]
+    np.testing.assert_allclose(ratios[1:], ratios[:-1], rtol=0.02)
+
+
+def test_implicit_default_takes_few_steps_on_the_stiff_problem():
+    # spring modes relax at rate ~1; an explicit method would need ~t_final steps
+    fil = jaxfil.ActiveFilament(n_beads=8, stresslet=0.3)
+    traj = jaxfil.simulate(fil, jaxfil.straight(8, perturbation=0.05), 2e4, n_saves=3)
+    assert traj.stats["num_steps"] < 500
+    assert np.all(np.isfinite(traj.positions))
+
+
+def test_implicit_and_explicit_solvers_agree():
+    # two routes to the same trajectory: the stiff default and an explicit Runge-Kutta method
+    fil = jaxfil.ActiveFilament(n_beads=5, stresslet=0.3, boundary="tethered")
+    r0 = jaxfil.straight(5, perturbation=0.5)
+    kw = {"n_saves": 5, "rtol": 1e-10, "atol": 1e-12}
+    implicit = jaxfil.simulate(fil, r0, 20.0, **kw)
+    explicit = jaxfil.simulate(fil, r0, 20.0, solver=diffrax.Tsit5(), **kw)
+    moved = np.abs(implicit.positions[-1] - r0).max()
+    assert moved > 1e-2
+    np.testing.assert_allclose(implicit.positions, explicit.positions, atol=1e-8 * moved)
+
+
+def test_gradients_through_the_solve_match_finite_differences():
+    r0 = jaxfil.straight(5, perturbation=0.4, seed=1)
+    target = jaxfil.straight(5, 4.2)
+
+    def loss(s0, kbar, positions0):
+        fil = jaxfil.ActiveFilament(n_beads=5, stresslet=s0, bending_rigidity=kbar)
+        traj = jaxfil.simulate(fil, positions0, 200.0, n_saves=3, rtol=1e-10, atol=1e-12)
+        return jnp.sum((traj.positions[-1] - target) ** 2)
+
+    g_s0, g_kbar, g_r0 = jax.grad(loss, argnums=(0, 1, 2))(0.3, 0.4, r0)
+    h = 1e-5
+    fd_s0 = (loss(0.3 + h, 0.4, r0) - loss(0.3 - h, 0.4, r0)) / (2 * h)
+    fd_kbar = (loss(0.3, 0.4 + h, r0) - loss(0.3, 0.4 - h, r0)) / (2 * h)
+    e = jnp.zeros_like(r0).at[3, 1].set(h)
+    fd_r0 = (loss(0.3, 0.4, r0 + e) - loss(0.3, 0.4, r0 - e)) / (2 * h)
+    np.testing.assert_allclose(g_s0, fd_s0, rtol=1e-5)
+    np.testing.assert_allclose(g_kbar, fd_kbar, rtol=1e-5)
+    np.testing.assert_allclose(g_r0[3, 1], fd_r0, rtol=1e-5)
+
+
+def test_simulate_under_jit_does_not_retrace_for_new_parameters():
+    traces = []
+
+    @eqx.filter_jit
+    def final(fil, r0):
+        traces.append(1)
+        return jaxfil.simulate(fil, r0, 50.0, n_saves=2).positions[-1]
+
+    r0 = jaxfil.straight(5, perturbation=0.3)
+    final(jaxfil.ActiveFilament(n_beads=5, stresslet=0.3), r0)
+    final(jaxfil.ActiveFilament(n_beads=5, stresslet=0.2), r0 + 0.01)
+    assert len(traces) == 1
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        ({"t_final": -1.0}, "t_final"),
+        ({"n_saves": 1}, "n_saves"),
+        ({"rtol": 0.0}, "rtol"),
+        ({"max_steps": 0}, "max_steps"),
+    ],
+)
+def test_simulate_argument_errors(kwargs, name):
+    fil = jaxfil.ActiveFilament(n_beads=4)
+    args = {"t_final": 1.0, **kwargs}
+    t_final = args.pop("t_final")
+    with pytest.raises(ValueError, match=f"`{name}`"):
+        jaxfil.simulate(fil, jaxfil.straight(4), t_final, **args)
