@@ -1,37 +1,46 @@
 """The `jaxfil` command line."""
 
 import argparse
-import pathlib
 import sys
 import time
 
-DEFAULT_RUN = {
-    "n_beads": 32,
-    "stresslet": 0.5,
-    "t_final": 3e5,
-    "n_saves": 61,
-    "perturbation": 0.05,
-    "seed": 0,
-}
+RUN_DESCRIPTION = """\
+Simulate an active filament and write its trajectory (HDF5), a picture (PNG) and a movie (GIF).
+
+With no CONFIG, the built-in default runs: a free extensile filament at the paper's parameters
+(N = 32, k = 1, b0 = 4a, kbar = 0.4, eta = 1/6, s0 = 0.5, A_s = 620), with full hydrodynamic
+interactions, from a straight shape with a small random transverse perturbation, to t = 3e5: it
+buckles and becomes motile.
+
+CONFIG is a TOML file; every key is optional and defaults to the built-in run:
+
+  [filament]  n_beads (>= 3), bead_radius (> 0), bond_length (> 0), spring_constant (> 0),
+              bending_rigidity (kbar, > 0), boundary ("free" | "tethered" | "clamped"),
+              self_avoidance_strength (WCA epsilon, >= 0), self_avoidance_range (sigma, > 0),
+              clamp_direction ([x, y, z])
+  [fluid]     viscosity (> 0), temperature (kT, >= 0; > 0 runs Brownian dynamics),
+              hydrodynamics ("full" | "local"), faxen (true | false)
+  [activity]  stresslet (s0: a number or n_beads numbers) or activity_number (A_s = L s0 / kappa,
+              kappa = kbar / b0), self_propulsion (v_s), tangential_force (alpha)
+  [initial]   shape ("straight" | "arc" | "helix"), perturbation (>= 0, random displacement
+              scale), seed, radius and pitch (arc, helix); or positions_file (.npy, (N, 3))
+  [run]       t_final (> 0), n_saves (>= 2 frames, both ends included), rtol, atol (> 0),
+              solver ("kvaerno5" | "kvaerno3" | "tsit5" | "dopri8"; "euler" when Brownian),
+              chunks (>= 1: the run is written to disk chunk by chunk), seed (noise), dt (Brownian)
+  [output]    path (.h5, relative to the working directory), picture (true | false),
+              movie (true | false)
+
+Unknown keys and out-of-range values are errors naming the key. The HDF5 file holds /t (T,),
+/positions (T, N, 3) and attributes config (the resolved configuration as TOML text),
+jaxfil_version, status, num_steps, wall_time_s. An interrupted run keeps every completed chunk;
+`jaxfil run --resume OUT.h5` continues it.
+"""
 
 
 def _version() -> str:
     from . import __version__
 
     return __version__
-
-
-def _positive_float(name):
-    def parse(text):
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number; got {text!r}") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"{name} must be > 0; got {text!r}")
-        return value
-
-    return parse
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -46,96 +55,78 @@ def _parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     run = sub.add_parser(
         "run",
-        help="simulate an active filament and write a trajectory (HDF5) and a picture (PNG)",
-        description=(
-            "Simulate a free extensile filament at the paper's parameters (k = 1, b0 = 4a, "
-            "kbar = 0.4, eta = 1/6) from a slightly perturbed straight shape, with full "
-            "hydrodynamic interactions. Writes OUTPUT (HDF5: /t (T,), /positions (T, N, 3), the "
-            "parameters and the jaxfil version as attributes) and OUTPUT with suffix .png."
-        ),
+        help="simulate a filament: trajectory (HDF5), picture (PNG), movie (GIF)",
+        description=RUN_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    run.add_argument("--output", "-o", default="jaxfil-output/run.h5", help="HDF5 path to write")
-    run.add_argument("--n-beads", type=int, default=DEFAULT_RUN["n_beads"], help="beads (>= 3)")
-    run.add_argument(
-        "--stresslet", type=float, default=DEFAULT_RUN["stresslet"], help="s0 (> 0 extensile)"
-    )
-    run.add_argument(
-        "--t-final",
-        type=_positive_float("--t-final"),
-        default=DEFAULT_RUN["t_final"],
-        help="final time",
-    )
-    run.add_argument("--n-saves", type=int, default=DEFAULT_RUN["n_saves"], help="saved frames")
-    run.add_argument("--quiet", "-q", action="store_true", help="print nothing but errors")
+    run.add_argument("config", nargs="?", metavar="CONFIG.toml", help="run configuration")
+    run.add_argument("--output", "-o", metavar="PATH", help="HDF5 file (overrides output.path)")
+    run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or messages")
+    run.add_argument("--resume", metavar="PATH", help="continue the interrupted run stored in PATH")
     return parser
 
 
-def _write_outputs(path, trajectory, params):
+def _outputs(path, config, quiet):
     import h5py
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    t = np.asarray(trajectory.t)
-    pos = np.asarray(trajectory.positions)
-    with h5py.File(path, "w") as f:
-        f.create_dataset("t", data=t)
-        f.create_dataset("positions", data=pos)
-        f.attrs["jaxfil_version"] = _version()
-        f.attrs["config"] = "\n".join(f"{k} = {v!r}" for k, v in params.items())
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
-    colours = plt.cm.viridis(np.linspace(0, 1, len(t)))
-    for k in range(0, len(t), max(1, len(t) // 12)):
-        ax.plot(pos[k, :, 0], pos[k, :, 1], "o-", ms=2.5, lw=1, color=colours[k])
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x / a")
-    ax.set_ylabel("y / a")
-    sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(t[0], t[-1]))
-    fig.colorbar(sm, ax=ax, label="time")
-    ax.set_title(f"free active filament, N = {pos.shape[1]}, $s_0$ = {params['stresslet']}")
-    fig.tight_layout()
-    png = path.with_suffix(".png")
-    fig.savefig(png)
-    plt.close(fig)
-    return path, png
+    from .plotting import animate, plot_conformations
+
+    with h5py.File(path, "r") as f:
+        t, positions = f["t"][...], f["positions"][...]
+    fil = config["filament"]
+    act = config["activity"]
+    activity = (
+        f"$A_s$ = {act['activity_number']:g}"
+        if "activity_number" in act
+        else f"$s_0$ = {act['stresslet']}"
+    )
+    title = f"{fil['boundary']} filament, N = {fil['n_beads']}, {activity}"
+    written = []
+    if config["output"]["picture"]:
+        fig = plot_conformations(t, positions, title=title)
+        png = path.with_suffix(".png")
+        fig.savefig(png)
+        plt.close(fig)
+        written.append(png)
+    if config["output"]["movie"]:
+        gif = path.with_suffix(".gif")
+        animate(t, positions, gif, title=title)
+        written.append(gif)
+    return written
 
 
 def _run(args) -> int:
-    from . import ActiveFilament, SolveError, simulate, straight
+    from ._integrate import SolveError
+    from ._io import load_config, resolve_config
+    from ._run import resume, run
 
+    def log(message):
+        if not args.quiet:
+            from tqdm import tqdm
+
+            tqdm.write(f"jaxfil run: {message}", file=sys.stderr)
+            sys.stderr.flush()
+
+    start = time.perf_counter()
     try:
-        fil = ActiveFilament(n_beads=args.n_beads, stresslet=args.stresslet)
-        r0 = straight(
-            args.n_beads,
-            float(fil.bond_length),
-            perturbation=DEFAULT_RUN["perturbation"],
-            seed=DEFAULT_RUN["seed"],
-        )
-        start = time.perf_counter()
-        traj = simulate(fil, r0, args.t_final, n_saves=args.n_saves)
+        if args.resume:
+            if args.config or args.output:
+                raise ValueError("--resume takes the configuration and path from the file.")
+            path, config = resume(args.resume, progress=not args.quiet, log=log)
+        else:
+            config = load_config(args.config) if args.config else resolve_config()
+            path, config = run(config, args.output, progress=not args.quiet, log=log)
+        written = _outputs(path, config, args.quiet)
     except (ValueError, SolveError) as e:
         print(f"jaxfil run: error: {e}", file=sys.stderr)
         return 2
-    elapsed = time.perf_counter() - start
-    params = {
-        "n_beads": args.n_beads,
-        "stresslet": args.stresslet,
-        "activity_number": float(fil.activity_number),
-        "t_final": args.t_final,
-        "n_saves": args.n_saves,
-        **{k: v for k, v in DEFAULT_RUN.items() if k in ("perturbation", "seed")},
-    }
-    h5, png = _write_outputs(args.output, traj, params)
     if not args.quiet:
-        print(
-            f"jaxfil run: N = {args.n_beads}, A_s = {float(fil.activity_number):.4g}, "
-            f"t = 0..{args.t_final:g}: {traj.stats['num_steps']} steps in {elapsed:.1f} s; "
-            f"wrote {h5} and {png}"
-        )
+        names = ", ".join(str(p) for p in [path, *written])
+        print(f"jaxfil run: done in {time.perf_counter() - start:.1f} s; wrote {names}")
     return 0
 
 

@@ -5,8 +5,6 @@ import runpy
 import subprocess
 import sys
 
-import h5py
-import numpy as np
 import pytest
 
 import jaxfil
@@ -43,28 +41,6 @@ def test_console_script_version():
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "jaxfil"]
     out = subprocess.run([*cmd, "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == f"jaxfil {jaxfil.__version__}"
-
-
-def test_run_writes_trajectory_and_picture(tmp_path):
-    out = tmp_path / "short.h5"
-    code = main(
-        ["run", "--output", str(out), "--n-beads", "8", "--t-final", "200", "--n-saves", "5", "-q"]
-    )
-    assert code == 0
-    with h5py.File(out) as f:
-        t, pos = f["t"][...], f["positions"][...]
-        assert f.attrs["jaxfil_version"] == jaxfil.__version__
-    assert t.shape == (5,) and pos.shape == (5, 8, 3)
-    assert np.all(np.isfinite(pos))
-    assert out.with_suffix(".png").stat().st_size > 1000
-
-
-def test_run_rejects_bad_values(tmp_path, capsys):
-    assert main(["run", "--output", str(tmp_path / "x.h5"), "--n-beads", "2", "-q"]) == 2
-    assert "n_beads" in capsys.readouterr().err
-    with pytest.raises(SystemExit):
-        main(["run", "--t-final", "-1"])
-    assert "--t-final" in capsys.readouterr().err
 
 
 def test_readme_python_examples_run():

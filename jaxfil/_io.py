@@ -1,0 +1,284 @@
+"""Run configuration (TOML), and trajectories on disk (HDF5, written in chunks, resumable)."""
+
+import copy
+import math
+import pathlib
+import tomllib
+
+import numpy as np
+
+__all__ = ["DEFAULT_CONFIG", "load_config", "resolve_config", "config_to_toml"]
+
+#: The built-in run: a free extensile filament at the paper's parameters, above the instability
+#: threshold (A_s = 620), from a slightly perturbed straight shape; it buckles and becomes motile.
+DEFAULT_CONFIG = {
+    "filament": {
+        "n_beads": 32,
+        "bead_radius": 1.0,
+        "bond_length": 4.0,
+        "spring_constant": 1.0,
+        "bending_rigidity": 0.4,
+        "boundary": "free",
+        "self_avoidance_strength": 1.0,
+        "self_avoidance_range": 2.0,
+        "clamp_direction": [1.0, 0.0, 0.0],
+    },
+    "fluid": {"viscosity": 1.0 / 6.0, "temperature": 0.0, "hydrodynamics": "full", "faxen": True},
+    "activity": {"stresslet": 0.5, "self_propulsion": 0.0, "tangential_force": 0.0},
+    "initial": {"shape": "straight", "perturbation": 0.05, "seed": 0},
+    "run": {
+        "t_final": 3e5,
+        "n_saves": 61,
+        "rtol": 1e-6,
+        "atol": 1e-8,
+        "solver": "kvaerno5",
+        "chunks": 10,
+        "seed": 0,
+    },
+    "output": {"path": "jaxfil-output/run.h5", "picture": True, "movie": True},
+}
+
+_POSITIVE = ("positive", None)
+_NONNEG = ("nonnegative", None)
+_FINITE = ("finite", None)
+
+#: section -> key -> (type, constraint); `None` in DEFAULT_CONFIG means "optional, no default".
+_SCHEMA = {
+    "filament": {
+        "n_beads": (int, ("min", 3)),
+        "bead_radius": (float, _POSITIVE),
+        "bond_length": (float, _POSITIVE),
+        "spring_constant": (float, _POSITIVE),
+        "bending_rigidity": (float, _POSITIVE),
+        "boundary": (str, ("choice", ("free", "tethered", "clamped"))),
+        "self_avoidance_strength": (float, _NONNEG),
+        "self_avoidance_range": (float, _POSITIVE),
+        "clamp_direction": (list, ("vector3", None)),
+    },
+    "fluid": {
+        "viscosity": (float, _POSITIVE),
+        "temperature": (float, _NONNEG),
+        "hydrodynamics": (str, ("choice", ("full", "local"))),
+        "faxen": (bool, None),
+    },
+    "activity": {
+        "stresslet": (float, _FINITE),  # or a list of n_beads floats
+        "activity_number": (float, _FINITE),
+        "self_propulsion": (float, _FINITE),
+        "tangential_force": (float, _FINITE),
+    },
+    "initial": {
+        "shape": (str, ("choice", ("straight", "arc", "helix"))),
+        "perturbation": (float, _NONNEG),
+        "seed": (int, ("min", 0)),
+        "radius": (float, _POSITIVE),
+        "pitch": (float, _NONNEG),
+        "positions_file": (str, None),
+    },
+    "run": {
+        "t_final": (float, _POSITIVE),
+        "n_saves": (int, ("min", 2)),
+        "rtol": (float, _POSITIVE),
+        "atol": (float, _POSITIVE),
+        "solver": (str, ("choice", ("kvaerno5", "kvaerno3", "tsit5", "dopri8", "euler"))),
+        "chunks": (int, ("min", 1)),
+        "seed": (int, ("min", 0)),
+        "dt": (float, _POSITIVE),
+    },
+    "output": {
+        "path": (str, None),
+        "picture": (bool, None),
+        "movie": (bool, None),
+    },
+}
+
+
+def _check_value(where, value, kind, constraint):
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ValueError(f"`{where}` must be a number; got {value!r}.")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"`{where}` must be finite; got {value!r}.")
+    elif kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"`{where}` must be an integer; got {value!r}.")
+    elif kind is bool:
+        if not isinstance(value, bool):
+            raise ValueError(f"`{where}` must be true or false; got {value!r}.")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise ValueError(f"`{where}` must be a string; got {value!r}.")
+    elif kind is list and not isinstance(value, list):
+        raise ValueError(f"`{where}` must be an array; got {value!r}.")
+    if constraint is None:
+        return value
+    name, arg = constraint
+    if name == "positive" and not value > 0:
+        raise ValueError(f"`{where}` must be > 0; got {value!r}.")
+    if name == "nonnegative" and not value >= 0:
+        raise ValueError(f"`{where}` must be >= 0; got {value!r}.")
+    if name == "min" and value < arg:
+        raise ValueError(f"`{where}` must be >= {arg}; got {value!r}.")
+    if name == "choice" and value not in arg:
+        raise ValueError(f"`{where}` must be one of {list(arg)}; got {value!r}.")
+    if name == "vector3":
+        if len(value) != 3 or not all(isinstance(v, int | float) for v in value):
+            raise ValueError(f"`{where}` must be an array of 3 numbers; got {value!r}.")
+        value = [float(v) for v in value]
+        if not all(math.isfinite(v) for v in value) or not any(value):
+            raise ValueError(f"`{where}` must be finite and non-zero; got {value!r}.")
+    return value
+
+
+def resolve_config(user: dict | None = None) -> dict:
+    """Merge a user configuration over `DEFAULT_CONFIG` and validate every key.
+
+    **Raises:** `ValueError` naming `section.key` for an unknown section or key, a wrong type or
+    a value out of range.
+    """
+    config = copy.deepcopy(DEFAULT_CONFIG)
+    user = user or {}
+    for section, entries in user.items():
+        if section not in _SCHEMA:
+            raise ValueError(f"unknown config section `[{section}]`; allowed: {list(_SCHEMA)}.")
+        if not isinstance(entries, dict):
+            raise ValueError(f"`[{section}]` must be a table of keys.")
+        for key, value in entries.items():
+            if key not in _SCHEMA[section]:
+                raise ValueError(
+                    f"unknown config key `{section}.{key}`; allowed: {list(_SCHEMA[section])}."
+                )
+            kind, constraint = _SCHEMA[section][key]
+            where = f"{section}.{key}"
+            if section == "activity" and key == "stresslet" and isinstance(value, list):
+                value = [_check_value(where, v, float, _FINITE) for v in value]
+            else:
+                value = _check_value(where, value, kind, constraint)
+            config[section][key] = value
+    activity = user.get("activity", {})
+    if "activity_number" in activity:
+        if "stresslet" in activity:
+            raise ValueError("give `activity.stresslet` or `activity.activity_number`, not both.")
+        del config["activity"]["stresslet"]
+    s0 = config["activity"].get("stresslet")
+    n = config["filament"]["n_beads"]
+    if isinstance(s0, list) and len(s0) != n:
+        raise ValueError(f"`activity.stresslet` must be a number or {n} numbers; got {len(s0)}.")
+    if config["fluid"]["temperature"] > 0 and config["run"]["solver"] != "euler":
+        if "solver" in user.get("run", {}):
+            raise ValueError('`run.solver` must be "euler" when `fluid.temperature` > 0.')
+        config["run"]["solver"] = "euler"
+    if config["fluid"]["temperature"] == 0 and config["run"]["solver"] == "euler":
+        raise ValueError('`run.solver = "euler"` is for Brownian runs (`fluid.temperature` > 0).')
+    if config["initial"]["shape"] == "straight":
+        for key in ("radius", "pitch"):
+            if key in config["initial"]:
+                raise ValueError(f"`initial.{key}` applies to arc and helix shapes only.")
+    if config["run"]["chunks"] > config["run"]["n_saves"] - 1:
+        raise ValueError(
+            f"`run.chunks` must be <= run.n_saves - 1 = {config['run']['n_saves'] - 1}; "
+            f"got {config['run']['chunks']}."
+        )
+    return config
+
+
+def load_config(path) -> dict:
+    """Read a TOML file and return the resolved configuration (see `resolve_config`)."""
+    path = pathlib.Path(path)
+    try:
+        with path.open("rb") as f:
+            user = tomllib.load(f)
+    except FileNotFoundError:
+        raise ValueError(f"config file {str(path)!r} does not exist.") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"config file {str(path)!r} is not valid TOML: {e}") from None
+    config = resolve_config(user)
+    positions_file = config["initial"].get("positions_file")
+    if positions_file is not None and not pathlib.Path(positions_file).is_absolute():
+        config["initial"]["positions_file"] = str((path.parent / positions_file).resolve())
+    return config
+
+
+def _toml_value(value):
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def config_to_toml(config: dict) -> str:
+    """The configuration as TOML text (round-trips through `tomllib` exactly)."""
+    lines = []
+    for section, entries in config.items():
+        lines.append(f"[{section}]")
+        lines.extend(f"{key} = {_toml_value(value)}" for key, value in entries.items())
+        lines.append("")
+    return "\n".join(lines)
+
+
+def build(config: dict):
+    """The `ActiveFilament` and initial positions `(N, 3)` of a resolved configuration."""
+    import jax.numpy as jnp
+
+    from ._geometry import arc, helix, straight
+    from ._model import ActiveFilament
+
+    fil_cfg, fluid, act = config["filament"], config["fluid"], config["activity"]
+    kwargs = {
+        "n_beads": fil_cfg["n_beads"],
+        "bead_radius": fil_cfg["bead_radius"],
+        "bond_length": fil_cfg["bond_length"],
+        "spring_constant": fil_cfg["spring_constant"],
+        "bending_rigidity": fil_cfg["bending_rigidity"],
+        "viscosity": fluid["viscosity"],
+        "boundary": fil_cfg["boundary"],
+        "hydrodynamics": fluid["hydrodynamics"],
+        "faxen": fluid["faxen"],
+        "self_avoidance_strength": fil_cfg["self_avoidance_strength"],
+        "self_avoidance_range": fil_cfg["self_avoidance_range"],
+        "self_propulsion": act["self_propulsion"],
+        "tangential_force": act["tangential_force"],
+        "clamp_direction": fil_cfg["clamp_direction"],
+    }
+    if "activity_number" in act:
+        fil = ActiveFilament.from_activity_number(act["activity_number"], **kwargs)
+    else:
+        s0 = act["stresslet"]
+        fil = ActiveFilament(**kwargs, stresslet=jnp.asarray(s0, jnp.float64))
+
+    init = config["initial"]
+    n, b0 = fil_cfg["n_beads"], fil_cfg["bond_length"]
+    if init.get("positions_file"):
+        try:
+            r0 = np.load(init["positions_file"])
+        except (OSError, ValueError) as e:
+            raise ValueError(f"`initial.positions_file` could not be read: {e}") from None
+        if r0.shape != (n, 3) or not np.all(np.isfinite(r0)):
+            raise ValueError(
+                f"`initial.positions_file` must hold a finite array of shape ({n}, 3); "
+                f"got shape {r0.shape}."
+            )
+        r0 = jnp.asarray(r0, jnp.float64)
+    elif init["shape"] == "straight":
+        r0 = straight(n, b0, perturbation=init["perturbation"], seed=init["seed"])
+    elif init["shape"] == "arc":
+        r0 = arc(n, b0, radius=init.get("radius", 10.0 * n * b0))
+    else:
+        r0 = helix(n, b0, radius=init.get("radius", 10.0), pitch=init.get("pitch", 40.0))
+    if init["shape"] != "straight" and init["perturbation"] > 0 and not init.get("positions_file"):
+        rng = np.random.default_rng(init["seed"])
+        r0 = r0 + init["perturbation"] * jnp.asarray(rng.standard_normal((n, 3)))
+    return fil, r0
+
+
+def chunk_edges(n_saves: int, chunks: int) -> list[int]:
+    """Save indices at which chunks start and end: `chunks + 1` increasing ints, 0 to T - 1."""
+    return [round(i * (n_saves - 1) / chunks) for i in range(chunks + 1)]

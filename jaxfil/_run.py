@@ -1,0 +1,172 @@
+"""The main job: run a configured simulation in chunks, writing each to HDF5 as it completes."""
+
+import pathlib
+import time
+
+import h5py
+import jax
+import numpy as np
+
+from ._integrate import simulate
+from ._io import build, chunk_edges, config_to_toml, resolve_config
+
+__all__ = ["run", "resume"]
+
+_SOLVERS = {
+    "kvaerno5": "Kvaerno5",
+    "kvaerno3": "Kvaerno3",
+    "tsit5": "Tsit5",
+    "dopri8": "Dopri8",
+    "euler": "Euler",
+}
+
+
+def _version():
+    from . import __version__
+
+    return __version__
+
+
+def _solver(name):
+    import diffrax
+
+    return getattr(diffrax, _SOLVERS[name])()
+
+
+def _create(path, config, r0):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as f:
+        f.create_dataset("t", data=np.zeros(1), maxshape=(None,), chunks=True)
+        n = r0.shape[0]
+        f.create_dataset(
+            "positions", data=np.asarray(r0)[None], maxshape=(None, n, 3), chunks=(1, n, 3)
+        )
+        f.attrs["config"] = config_to_toml(config)
+        f.attrs["jaxfil_version"] = _version()
+        f.attrs["status"] = "running"
+        f.attrs["num_steps"] = 0
+        f.attrs["wall_time_s"] = 0.0
+
+
+def _append(path, t, positions, steps, wall):
+    # The file is open only while a finished chunk is appended: a run killed while computing
+    # leaves a consistent file holding every chunk completed so far.
+    with h5py.File(path, "a") as f:
+        old = f["t"].shape[0]
+        new = old + len(t)
+        f["t"].resize((new,))
+        f["t"][old:] = t
+        f["positions"].resize((new, *f["positions"].shape[1:]))
+        f["positions"][old:] = positions
+        f.attrs["num_steps"] = int(f.attrs["num_steps"]) + steps
+        f.attrs["wall_time_s"] = float(f.attrs["wall_time_s"]) + wall
+
+
+def _integrate(path, config, fil, start_chunk, r_start, *, progress, log):
+    run_cfg = config["run"]
+    n_saves, chunks = run_cfg["n_saves"], run_cfg["chunks"]
+    edges = chunk_edges(n_saves, chunks)
+    times = np.linspace(0.0, run_cfg["t_final"], n_saves)
+    temperature = config["fluid"]["temperature"]
+    base_key = jax.random.key(run_cfg["seed"])
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=float(run_cfg["t_final"]),
+            initial=float(times[edges[start_chunk]]),
+            unit="t",
+            desc="jaxfil run",
+            bar_format="{l_bar}{bar}| t = {n:.4g}/{total:.4g} [{elapsed}<{remaining}]",
+        )
+    r = r_start
+    try:
+        for c in range(start_chunk, chunks):
+            i0, i1 = edges[c], edges[c + 1]
+            start = time.perf_counter()
+            kwargs = {}
+            if temperature > 0:
+                kwargs = {"temperature": temperature, "key": jax.random.fold_in(base_key, c)}
+                if "dt" in run_cfg:
+                    kwargs["dt"] = run_cfg["dt"]
+            traj = simulate(
+                fil,
+                r,
+                float(times[i1] - times[i0]),
+                t0=float(times[i0]),
+                n_saves=i1 - i0 + 1,
+                rtol=run_cfg["rtol"],
+                atol=run_cfg["atol"],
+                solver=_solver(run_cfg["solver"]),
+                **kwargs,
+            )
+            positions = np.asarray(traj.positions)
+            wall = time.perf_counter() - start
+            _append(path, times[i0 + 1 : i1 + 1], positions[1:], traj.stats["num_steps"], wall)
+            r = traj.positions[-1]
+            if log is not None:
+                log(f"chunk {c + 1}/{chunks} written: t = {times[i1]:.6g}")
+            if bar is not None:
+                bar.update(float(times[i1] - times[i0]))
+    finally:
+        if bar is not None:
+            bar.close()
+    with h5py.File(path, "a") as f:
+        f.attrs["status"] = "complete"
+
+
+def run(config=None, path=None, *, progress=False, log=None):
+    """Run a configuration (a dict as in the TOML file; defaults fill the rest).
+
+    Integrates in `run.chunks` chunks; after each, its frames are appended to the HDF5 file at
+    `path` (default `output.path`), so an interrupted run keeps every completed chunk and can be
+    continued with `resume`. Datasets: `/t` `(T,)`, `/positions` `(T, N, 3)`; attributes:
+    `config` (the fully resolved configuration as TOML), `jaxfil_version`, `status`
+    (`"running"` or `"complete"`), `num_steps`, `wall_time_s`.
+
+    **Returns:** `(path, config)`.
+
+    **Raises:** `ValueError` for a bad configuration; `SolveError` if a chunk fails (the file
+    then holds every chunk before it).
+    """
+    config = resolve_config(config)  # idempotent: a resolved configuration passes unchanged
+    path = pathlib.Path(path or config["output"]["path"])
+    fil, r0 = build(config)
+    _create(path, config, r0)
+    _integrate(path, config, fil, 0, r0, progress=progress, log=log)
+    return path, config
+
+
+def resume(path, *, progress=False, log=None):
+    """Continue the run stored in `path` from its last complete chunk.
+
+    **Returns:** `(path, config)`. A run already complete is left untouched.
+
+    **Raises:** `ValueError` if the file is not a jaxfil run or is inconsistent.
+    """
+    import tomllib
+
+    path = pathlib.Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            text = f.attrs["config"]
+            status = f.attrs["status"]
+            n_done = f["t"].shape[0]
+            r_last = f["positions"][n_done - 1]
+    except (OSError, KeyError) as e:
+        raise ValueError(f"{str(path)!r} is not a readable jaxfil run file: {e}") from None
+    config = resolve_config(tomllib.loads(text))
+    if status == "complete":
+        if log is not None:
+            log("run already complete; nothing to do")
+        return path, config
+    edges = chunk_edges(config["run"]["n_saves"], config["run"]["chunks"])
+    if n_done - 1 not in edges:
+        raise ValueError(f"{str(path)!r} holds {n_done} frames, not a whole number of chunks.")
+    fil, _ = build(config)
+    start = edges.index(n_done - 1)
+    if log is not None:
+        log(f"resuming at chunk {start + 1}/{config['run']['chunks']} ({n_done} frames on disk)")
+    _integrate(path, config, fil, start, jax.numpy.asarray(r_last), progress=progress, log=log)
+    return path, config
