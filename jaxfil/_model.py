@@ -11,6 +11,7 @@ $\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$ and
 $\mathbf{V}^a_n = v_s\mathbf{t}_n$.
 """
 
+import functools
 import math
 from typing import Literal
 
@@ -22,15 +23,40 @@ import numpy as np
 from . import _hydro as hydro
 from ._custom_types import Points, Positions, ScalarOrProfile, Tensors, Vectors
 from ._geometry import bond_lengths, check_filament_positions, tangents
+from ._jacobian import banded_jacobian, pair_potential_force_jacobian, pair_sum_jacobian
 from ._potentials import (
     bending_energy,
     bond_energy,
     clamp_energy,
     self_avoidance_energy,
+    wca_pair_energy,
 )
 from ._validation import check_positions, check_positive, is_concrete
 
 __all__ = ["ActiveFilament"]
+
+
+@eqx.filter_custom_jvp
+def _velocity(filament, positions):
+    return filament._constrained(positions)[0]
+
+
+@_velocity.def_jvp
+def _velocity_jvp(primals, tangents):
+    filament, positions = primals
+    t_filament, t_positions = tangents
+    out = _velocity(filament, positions)
+    tangent = jnp.zeros_like(out)
+    if t_positions is not None:
+        jac = filament.velocity_jacobian(positions)
+        tangent = tangent + jnp.einsum("nipj,pj->ni", jac, t_positions)
+    if any(leaf is not None for leaf in jax.tree_util.tree_leaves(t_filament)):
+        _, t_params = eqx.filter_jvp(
+            lambda f: f._constrained(positions)[0], (filament,), (t_filament,)
+        )
+        tangent = tangent + t_params
+    return out, tangent
+
 
 BOUNDARIES = ("free", "tethered", "clamped")
 HYDRODYNAMICS = ("full", "local")
@@ -210,24 +236,47 @@ class ActiveFilament(eqx.Module):
     # ------------------------------------------------------------------------------------------
     # Potentials and active terms.
 
-    def energy(self, positions: Positions) -> jax.Array:
-        r"""Total potential energy $U = U^C + U^E + U^S$ (+ the clamp's bending term), a scalar."""
+    def _local_energy(self, positions):
+        """Bonds, bending and the clamp: the chain-local part of the energy."""
         u = bond_energy(positions, self.spring_constant, self.bond_length)
         u = u + bending_energy(positions, self.bending_rigidity)
-        u = u + self_avoidance_energy(
-            positions, self.self_avoidance_strength, self.self_avoidance_range
-        )
         if self.boundary == "clamped":
             u = u + clamp_energy(positions, self.bending_rigidity, self.clamp_direction)
         return u
+
+    def _self_avoidance_energy(self, positions):
+        return self_avoidance_energy(
+            positions, self.self_avoidance_strength, self.self_avoidance_range
+        )
+
+    def energy(self, positions: Positions) -> jax.Array:
+        r"""Total potential energy $U = U^C + U^E + U^S$ (+ the clamp's bending term), a scalar."""
+        return self._local_energy(positions) + self._self_avoidance_energy(positions)
+
+    def _local_forces(self, positions):
+        """Forces that depend on beads at most two bonds away (bonds, bending, clamp, alpha t)."""
+        f = -jax.grad(self._local_energy)(positions)
+        return f + self.tangential_force * tangents(positions)
 
     def forces(self, positions: Positions) -> Vectors:
         r"""Forces on the beads, $-\nabla_n U + \alpha\mathbf{t}_n$, shape `(N, 3)`.
 
         The tether's constraint force is not included (see `constraint_force`).
         """
-        f = -jax.grad(self.energy)(positions)
-        return f + self.tangential_force * tangents(positions)
+        return self._local_forces(positions) - jax.grad(self._self_avoidance_energy)(positions)
+
+    def _force_jacobian(self, positions):
+        """Exact `(N, 3, N, 3)` Jacobian of `forces`: banded local part plus WCA pairs."""
+        local = banded_jacobian(self._local_forces, positions, 2)
+        n = self.n_beads
+        i = jnp.arange(n)
+        pairs = jnp.abs(i[:, None] - i[None, :]) >= 2
+        wca = pair_potential_force_jacobian(
+            lambda x: wca_pair_energy(x, self.self_avoidance_strength, self.self_avoidance_range),
+            positions,
+            pairs,
+        )
+        return local + wca
 
     def stresslets(self, positions: Positions) -> Tensors:
         r"""Active stresslets $\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$,
@@ -286,8 +335,72 @@ class ActiveFilament(eqx.Module):
         return v.at[0].set(0.0), f_c
 
     def velocity_unchecked(self, positions: Positions) -> Vectors:
-        """`velocity` without the run-time checks: the vector field used by the integrators."""
-        return self._constrained(positions)[0]
+        """`velocity` without the run-time checks: the vector field used by the integrators.
+
+        Its derivative with respect to the positions is the exact structured Jacobian
+        (`velocity_jacobian`), so `jax.jacfwd` and the implicit solvers' Newton matrices cost a
+        few pair passes instead of $3N$ forward passes.
+        """
+        return _velocity(self, positions)
+
+    def _channels(self, positions):
+        """The pair-sum channels of the unconstrained velocity: `(kernel, w, dw/dR, self_map)`."""
+        a, eta = self.bead_radius, self.viscosity
+        drag = 6.0 * jnp.pi * eta * a
+        channels = []
+        force_kernel = functools.partial(
+            hydro._pair_velocity_from_force, a=a, eta=eta, faxen=self.faxen
+        )
+        f = self.forces(positions)
+        channels.append((force_kernel, f, self._force_jacobian(positions), lambda w: w / drag))
+        if self.hydrodynamics == "full":
+            s_kernel = functools.partial(hydro._pair_velocity_from_stresslet, a=a, faxen=self.faxen)
+            ds = banded_jacobian(self.stresslets, positions, 1)
+            channels.append((s_kernel, self.stresslets(positions), ds, None))
+        if self.motile:
+            q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
+            dq = banded_jacobian(self.swimming_velocities, positions, 1)
+            channels.append((q_kernel, self.swimming_velocities(positions), dq, lambda w: w))
+        return channels
+
+    def velocity_jacobian(self, positions: Positions) -> jax.Array:
+        r"""The exact Jacobian $\partial\dot{\mathbf{R}}_n/\partial\mathbf{R}_p$ of
+        `velocity`, shape `(N, 3, N, 3)`, boundary constraint included.
+
+        Built from the structure of the model (see `jaxfil._jacobian`): one pass over the pairs
+        for the geometric derivative of each kernel, coloured forward-mode passes for the
+        banded Jacobians of forces and stresslets, and dense products with the pair tensors.
+        Equal to `jax.jacfwd` of the plain velocity to round-off (tested), and much cheaper.
+        """
+        n = self.n_beads
+        jac = jnp.zeros((n, 3, n, 3), positions.dtype)
+        for kernel, w, dw, self_map in self._channels(positions):
+            if self.hydrodynamics == "local":
+                lifted = self_map(dw) if self_map is not None else 0.0
+                jac = jac + jnp.reshape(lifted, (n, 3, n, 3))
+            else:
+                jac = jac + pair_sum_jacobian(kernel, positions, w, dw, self_map)
+        if self.boundary == "free":
+            return jac
+        a, eta = self.bead_radius, self.viscosity
+        drag = 6.0 * jnp.pi * eta * a
+        v_u = self._unconstrained_velocity(positions)
+        f_c = -drag * v_u[0]
+        d_fc = -drag * jac[0]  # (3, N, 3)
+        if self.hydrodynamics == "full":
+            kernel = functools.partial(
+                hydro._pair_velocity_from_force, a=a, eta=eta, faxen=self.faxen
+            )
+            x = positions - positions[0:1]
+            g = jax.vmap(lambda xx: jax.jacfwd(kernel, argnums=0)(xx, f_c))(x)  # (N, 3, 3)
+            mu = jax.vmap(lambda xx: jax.jacfwd(kernel, argnums=1)(xx, f_c))(x)  # (N, 3, 3)
+            column = jnp.einsum("nik,kpj->nipj", mu, d_fc)
+            e0 = jnp.zeros((n,), positions.dtype).at[0].set(1.0)
+            eye_n = jnp.eye(n, dtype=positions.dtype)
+            # d mu(R_n - R_1)/dR_p = g_n (delta_np - delta_1p)
+            geo = g[:, :, None, :] * (eye_n - e0[None, :])[:, None, :, None]
+            jac = jac + column + geo
+        return jac.at[0].set(0.0)
 
     def constraint_force(self, positions: Positions) -> jax.Array:
         r"""Force `(3,)` that the tether or clamp exerts on bead 1 (zeros when `"free"`)."""

@@ -16,6 +16,7 @@ __all__ = [
     "bending_energy",
     "clamp_energy",
     "self_avoidance_energy",
+    "wca_pair_energy",
     "potential_forces",
 ]
 
@@ -75,13 +76,21 @@ def self_avoidance_energy(positions: Positions, strength: Scalar, sigma: Scalar)
     i = jnp.arange(n)
     pairs = (i[None, :] - i[:, None]) >= 2  # each non-neighbouring pair once
     d = positions[:, None, :] - positions[None, :, :]
-    r2 = jnp.sum(d * d, axis=-1)
+    u = jax.vmap(jax.vmap(lambda x: wca_pair_energy(x, strength, sigma)))(
+        jnp.where(pairs[..., None], d, 2.0 * sigma)
+    )
+    return jnp.sum(jnp.where(pairs, u, 0.0))
+
+
+def wca_pair_energy(x, strength: Scalar, sigma: Scalar) -> jax.Array:
+    r"""WCA energy of one pair at separation `x` `(3,)`; zero (with zero derivatives) beyond the
+    cut-off $2^{1/6}\sigma$ and at `x = 0` handled as infinitely repulsive only if reached."""
+    r2 = jnp.sum(x * x)
     cutoff2 = 2.0 ** (1.0 / 3.0) * sigma**2
-    active = pairs & (r2 < cutoff2)
+    active = r2 < cutoff2
     r2_safe = jnp.where(active, r2, cutoff2)
     inv6 = (sigma**2 / r2_safe) ** 3
-    u = 4.0 * strength * (inv6 * inv6 - inv6) + strength
-    return jnp.sum(jnp.where(active, u, 0.0))
+    return jnp.where(active, 4.0 * strength * (inv6 * inv6 - inv6) + strength, 0.0)
 
 
 def potential_forces(energy, positions: Positions) -> Vectors:

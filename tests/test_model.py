@@ -367,3 +367,45 @@ def test_overlapping_beads_are_regularised_not_nan():
     v = fil.velocity(r)
     assert np.all(np.isfinite(v))
     assert np.all(np.isfinite(jax.jacfwd(fil.velocity)(r)))
+
+
+JACOBIAN_CASES = {
+    "free": {},
+    "tethered": {"boundary": "tethered"},
+    "clamped": {"boundary": "clamped"},
+    "local": {"hydrodynamics": "local"},
+    "no-faxen": {"faxen": False},
+    "motile": {"self_propulsion": 0.05},
+    "tangential-forces": {"tangential_force": 0.02, "stresslet": 0.0},
+    "tethered-local-motile": {
+        "boundary": "tethered",
+        "hydrodynamics": "local",
+        "self_propulsion": 0.03,
+    },
+    "profile": {"stresslet": jnp.linspace(-0.2, 0.4, 9)},
+}
+
+
+@pytest.mark.parametrize("name", sorted(JACOBIAN_CASES))
+def test_structured_jacobian_equals_autodiff_of_plain_velocity(name):
+    fil = jaxfil.ActiveFilament(n_beads=9, **{"stresslet": 0.3, **JACOBIAN_CASES[name]})
+    r = jaxfil.straight(9, perturbation=0.8, seed=1)
+    r = r.at[6].set(r[2] + jnp.array([0.5, 2.0, 0.3]))  # beads 3 and 7 within WCA range
+    assert float(fil._self_avoidance_energy(r)) > 0
+    plain = jax.jacfwd(lambda q: fil._constrained(q)[0])(r)  # no custom rule involved
+    np.testing.assert_allclose(
+        fil.velocity_jacobian(r), plain, rtol=0, atol=1e-14 * np.abs(plain).max()
+    )
+    np.testing.assert_allclose(
+        jax.jacfwd(fil.velocity)(r), plain, rtol=0, atol=1e-14 * np.abs(plain).max()
+    )
+    # reverse mode through the custom rule, and a second derivative through it
+    ct = jnp.asarray(np.random.default_rng(0).standard_normal((9, 3)))
+    vjp = jax.grad(lambda q: jnp.sum(ct * fil.velocity(q)))(r)
+    np.testing.assert_allclose(vjp, jnp.einsum("ni,nipj->pj", ct, plain), atol=1e-13)
+    d = jnp.asarray(np.random.default_rng(1).standard_normal((9, 3)))
+    second = jax.jvp(lambda q: jax.jvp(fil.velocity, (q,), (d,))[1], (r,), (d,))[1]
+    second_plain = jax.jvp(
+        lambda q: jax.jvp(lambda p: fil._constrained(p)[0], (q,), (d,))[1], (r,), (d,)
+    )[1]
+    np.testing.assert_allclose(second, second_plain, atol=1e-12 * np.abs(second_plain).max())

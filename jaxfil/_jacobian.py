@@ -1,0 +1,116 @@
+r"""Structured, exact Jacobians of pair sums and of chain-local functions.
+
+`jax.jacfwd` of a velocity built from pair sums pushes $3N$ tangents through every pair, an
+$O(N^3)$ cost with a large constant. The velocity has structure that makes its exact Jacobian
+much cheaper:
+
+- a pair sum $\mathbf{V}_n = \sum_{m\ne n}\mathbf{K}(\mathbf{R}_n-\mathbf{R}_m, w_m)$ with
+  $\mathbf{K}$ linear in the source value $w_m$ has the Jacobian
+  $\partial\mathbf{V}_n/\partial\mathbf{R}_p = \sum_{m\ne n}\partial_{\mathbf{x}}\mathbf{K}_{nm}
+  (\delta_{np}-\delta_{mp}) + \sum_m \mathbf{K}_{w,nm}\,\partial w_m/\partial\mathbf{R}_p$:
+  one pass over the pairs plus one dense matrix product;
+- the source values (forces of bonded potentials, tangents, stresslets) depend only on a few
+  neighbouring beads, so their Jacobians are banded and come from a handful of coloured
+  forward-mode passes (`banded_jacobian`).
+"""
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["banded_jacobian", "pair_sum_jacobian", "pair_potential_force_jacobian"]
+
+
+def banded_jacobian(fn, positions, halfwidth: int):
+    r"""Exact Jacobian of a chain-local function by coloured forward-mode differentiation.
+
+    `fn(positions)` returns an array whose leading axis is the bead index, with row `n`
+    depending only on beads `n - halfwidth ... n + halfwidth`. Beads of equal index modulo
+    `2 * halfwidth + 1` never share an output row, so one JVP per colour and component
+    ($3(2w+1)$ JVPs instead of $3N$) recovers every entry.
+
+    **Arguments:** `fn`; `positions` `(N, 3)`; `halfwidth` $w \ge 0$.
+
+    **Returns:** the Jacobian, shape `fn(positions).shape + (N, 3)`.
+    """
+    n = positions.shape[0]
+    n_colours = min(2 * halfwidth + 1, n)
+    colour = jnp.arange(n) % n_colours
+    seeds = (colour[None, :, None] == jnp.arange(n_colours)[:, None, None]).astype(positions.dtype)
+    # seeds[c, p, 0] = 1 where bead p has colour c; one tangent per (colour, component)
+    tangents = seeds[:, None, :, :] * jnp.eye(3, dtype=positions.dtype)[None, :, None, :]
+    tangents = tangents.reshape(n_colours * 3, n, 3)
+
+    def jvp(t):
+        return jax.jvp(fn, (positions,), (t,))[1]
+
+    compressed = jax.vmap(jvp)(tangents).reshape(n_colours, 3, *jax.eval_shape(fn, positions).shape)
+    out_rank = compressed.ndim - 2
+    rows = jnp.arange(n)
+    # output row n, input bead p: nonzero only for |n - p| <= halfwidth, read from colour p
+    p = jnp.arange(n)
+    value = compressed[colour[p]]  # (N_p, 3_j, N_n, ...)
+    band = jnp.abs(rows[:, None] - p[None, :]) <= halfwidth  # (N_n, N_p)
+    value = jnp.moveaxis(value, (0, 1), (-2, -1))  # (N_n, ..., N_p, 3_j)
+    mask = band.reshape(n, *([1] * (out_rank - 1)), n, 1)
+    return jnp.where(mask, value, 0.0)
+
+
+def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None):
+    r"""Exact Jacobian `(N, 3, N, 3)` of $\mathbf{V}_n = S(w_n) + \sum_{m\ne n}
+    \mathbf{K}(\mathbf{R}_n-\mathbf{R}_m, w_m)$ with $w = w(\mathbf{R})$.
+
+    **Arguments:**
+
+    - `kernel`: `kernel(x, w) -> (3,)`, linear in `w`, finite with finite derivatives at every
+      separation (the project's one-pair kernels).
+    - `positions`: `(N, 3)`.
+    - `values`: $w$, leading axis `N` (e.g. `(N, 3)` forces or `(N, 3, 3)` stresslets).
+    - `d_values`: $\partial w/\partial\mathbf{R}$, shape `values.shape + (N, 3)`.
+    - `self_map`: the linear self term $S$ applied along the leading axes of `d_values`
+      (e.g. `lambda w: w / (6 pi eta a)`), or `None`.
+    """
+    n = positions.shape[0]
+    idx = jnp.arange(n)
+
+    def pair_terms(i, m):
+        x = positions[i] - positions[m]
+        w = values[m]
+        g = jax.jacfwd(kernel, argnums=0)(x, w)  # (3, 3): d K / d x
+        k_w = jax.jacfwd(kernel, argnums=1)(x, w)  # (3, *w.shape): K is linear in w
+        off = i != m
+        return jnp.where(off, g, 0.0), jnp.where(off, k_w, 0.0)
+
+    g, k_w = jax.vmap(lambda i: jax.vmap(lambda m: pair_terms(i, m))(idx))(idx)
+    # geometric part: the kernel moves with both beads of the pair
+    eye_n = jnp.eye(n, dtype=positions.dtype)
+    geo = eye_n[:, None, :, None] * jnp.sum(g, axis=1)[:, :, None, :] - jnp.transpose(
+        g, (0, 2, 1, 3)
+    )
+    # source part: sum over sources m and their value components
+    w_axes = values.ndim - 1
+    k_flat = k_w.reshape(n, n, 3, -1)  # (N_n, N_m, 3, W)
+    d_flat = d_values.reshape(n, -1, n, 3)  # (N_m, W, N_p, 3)
+    src = jnp.einsum("nmiw,mwpj->nipj", k_flat, d_flat)
+    if self_map is not None:
+        src = src + self_map(d_values).reshape(n, 3, n, 3)
+    del w_axes
+    return geo + src
+
+
+def pair_potential_force_jacobian(pair_energy, positions, mask):
+    r"""Exact Jacobian `(N, 3, N, 3)` of the forces $-\nabla U$ of a pair potential
+    $U = \sum_{n<m,\ \mathrm{mask}} u(\mathbf{R}_n - \mathbf{R}_m)$.
+
+    **Arguments:** `pair_energy(x) -> u`; `positions` `(N, 3)`; `mask` `(N, N)` boolean,
+    symmetric, false on the diagonal: the pairs that interact.
+    """
+    n = positions.shape[0]
+    x = positions[:, None, :] - positions[None, :, :]
+    safe = jnp.where(mask[..., None], x, 1.0)
+    h = jax.vmap(jax.vmap(jax.hessian(pair_energy)))(safe)  # (N, N, 3, 3)
+    h = jnp.where(mask[..., None, None], h, 0.0)
+    eye_n = jnp.eye(n, dtype=positions.dtype)
+    # F_n = -sum_m u'(x_nm): dF_n/dR_n = -sum_m H_nm, dF_n/dR_m = +H_nm
+    return -eye_n[:, None, :, None] * jnp.sum(h, axis=1)[:, :, None, :] + jnp.transpose(
+        h, (0, 2, 1, 3)
+    )
