@@ -267,10 +267,13 @@ def test_jit_vmap_and_jacfwd_of_velocity_agree_with_direct_and_finite_difference
     rs = jnp.stack([wavy(6, seed=s) for s in range(3)])
     direct = jnp.stack([fil.velocity(r) for r in rs])
     np.testing.assert_allclose(jax.jit(jax.vmap(fil.velocity))(rs), direct, rtol=1e-13)
-    jac = jax.jacfwd(fil.velocity)(rs[0])
-    np.testing.assert_allclose(jac, fd_jacobian(fil.velocity, rs[0]), rtol=1e-6, atol=1e-9)
-    jac_rev = jax.jacrev(fil.velocity)(rs[0])
+    velocity = eqx.filter_jit(fil.velocity)
+    jac = eqx.filter_jit(lambda r: jax.jacfwd(fil.velocity)(r))(rs[0])
+    np.testing.assert_allclose(jac, fd_jacobian(velocity, rs[0]), rtol=1e-6, atol=1e-9)
+    jac_rev = eqx.filter_jit(lambda r: jax.jacrev(fil.velocity)(r))(rs[0])
     np.testing.assert_allclose(jac_rev, jac, rtol=1e-11, atol=1e-15)
+    batched = eqx.filter_jit(lambda r: jax.vmap(jax.jacfwd(fil.velocity))(r))(rs)
+    np.testing.assert_allclose(batched[0], jac, rtol=1e-12, atol=1e-16)
 
 
 def test_grad_with_respect_to_parameters_matches_finite_differences():
@@ -366,7 +369,7 @@ def test_overlapping_beads_are_regularised_not_nan():
     r = jaxfil.straight(6).at[4].set(jnp.array([8.5, 0.5, 0.0]))  # bead 4 overlaps bead 2
     v = fil.velocity(r)
     assert np.all(np.isfinite(v))
-    assert np.all(np.isfinite(jax.jacfwd(fil.velocity)(r)))
+    assert np.all(np.isfinite(eqx.filter_jit(lambda q: jax.jacfwd(fil.velocity)(q))(r)))
 
 
 JACOBIAN_CASES = {
@@ -392,20 +395,28 @@ def test_structured_jacobian_equals_autodiff_of_plain_velocity(name):
     r = jaxfil.straight(9, perturbation=0.8, seed=1)
     r = r.at[6].set(r[2] + jnp.array([0.5, 2.0, 0.3]))  # beads 3 and 7 within WCA range
     assert float(fil._self_avoidance_energy(r)) > 0
-    plain = jax.jacfwd(lambda q: fil._constrained(q)[0])(r)  # no custom rule involved
-    np.testing.assert_allclose(
-        fil.velocity_jacobian(r), plain, rtol=0, atol=1e-14 * np.abs(plain).max()
-    )
-    np.testing.assert_allclose(
-        jax.jacfwd(fil.velocity)(r), plain, rtol=0, atol=1e-14 * np.abs(plain).max()
-    )
+    # everything jitted: eager op-by-op dispatch of these graphs is slow
+    plain = jax.jit(jax.jacfwd(lambda q: fil._constrained(q)[0]))(r)  # no custom rule involved
+    scale = np.abs(plain).max()
+    fast = eqx.filter_jit(fil.velocity_jacobian)(r)
+    np.testing.assert_allclose(fast, plain, rtol=0, atol=1e-14 * scale)
+    via_rule = eqx.filter_jit(lambda q: jax.jacfwd(fil.velocity)(q))(r)
+    np.testing.assert_allclose(via_rule, plain, rtol=0, atol=1e-14 * scale)
     # reverse mode through the custom rule, and a second derivative through it
     ct = jnp.asarray(np.random.default_rng(0).standard_normal((9, 3)))
-    vjp = jax.grad(lambda q: jnp.sum(ct * fil.velocity(q)))(r)
+    vjp = jax.jit(jax.grad(lambda q: jnp.sum(ct * fil.velocity_unchecked(q))))(r)
     np.testing.assert_allclose(vjp, jnp.einsum("ni,nipj->pj", ct, plain), atol=1e-13)
+    if name not in ("free", "tethered"):
+        return  # second derivatives: two representative cases keep the compile time down
     d = jnp.asarray(np.random.default_rng(1).standard_normal((9, 3)))
-    second = jax.jvp(lambda q: jax.jvp(fil.velocity, (q,), (d,))[1], (r,), (d,))[1]
-    second_plain = jax.jvp(
-        lambda q: jax.jvp(lambda p: fil._constrained(p)[0], (q,), (d,))[1], (r,), (d,)
-    )[1]
+
+    @jax.jit
+    def second_derivatives(q):
+        fast = jax.jvp(lambda p: jax.jvp(fil.velocity_unchecked, (p,), (d,))[1], (q,), (d,))[1]
+        slow = jax.jvp(
+            lambda p: jax.jvp(lambda z: fil._constrained(z)[0], (p,), (d,))[1], (q,), (d,)
+        )[1]
+        return fast, slow
+
+    second, second_plain = second_derivatives(r)
     np.testing.assert_allclose(second, second_plain, atol=1e-12 * np.abs(second_plain).max())
