@@ -145,51 +145,119 @@ def _pair_angular_velocity_from_torque(x, t, a, eta):
     return C * t + D * xh * jnp.dot(xh, t)
 
 
-def _stresslet_velocity_far(r, xh, s, a, faxen):
-    # V = (7a^3/6) [3 (1 - 8a^2/(3r^2)) (xh.s.xh) xh / r^2 + (16 a^2/5) (s.xh) / r^4]
-    sx = s @ xh
-    xsx = jnp.dot(xh, sx)
-    if faxen:
-        radial = 3.0 * (1.0 - 8.0 * a**2 / (3.0 * r**2)) * xsx / r**2
-        transverse = (16.0 * a**2 / 5.0) / r**4
-    else:
-        radial = 3.0 * xsx / r**2
-        transverse = 0.0
-    return STRESSLET_PREFACTOR * a**3 * (radial * xh + transverse * sx)
+def _ramp_inside_contact(far_fn, r, a):
+    """`far_fn(r)` for `r >= 2a`, else `(r / 2a) * far_fn(2a)`: the overlap regularisation.
 
-
-def _ramp_inside_contact(far_fn, r, xh, a):
-    """`far_fn(r)` for `r >= 2a`, else `(r / 2a) * far_fn(2a)`: the overlap regularisation."""
+    `far_fn` returns the radial coefficients of an active kernel; since the angular factors
+    depend on the direction only, ramping the coefficients ramps the kernel.
+    """
     far = r >= 2.0 * a
     rf = _safe_r(r, 2.0 * a)
-    return jnp.where(far, far_fn(rf), (r / (2.0 * a)) * far_fn(2.0 * a))
+    at_contact = far_fn(2.0 * a)
+    return jax.tree_util.tree_map(
+        lambda f, c: jnp.where(far, f, (r / (2.0 * a)) * c), far_fn(rf), at_contact
+    )
+
+
+def _stresslet_coefficients(r, a, faxen):
+    r"""`(rho, tau)` of the stresslet coupling $\rho(r)(\hat{x}\cdot s\cdot\hat{x})\hat{x}
+    + \tau(r)\,s\cdot\hat{x}$, ramped inside contact."""
+
+    def far(rr):
+        # (7a^3/6) [3 (1 - 8a^2/(3r^2)) / r^2, (16 a^2/5) / r^4]
+        c = STRESSLET_PREFACTOR * a**3
+        if faxen:
+            return c * 3.0 * (1.0 - 8.0 * a**2 / (3.0 * rr**2)) / rr**2, c * (
+                16.0 * a**2 / 5.0
+            ) / rr**4
+        return c * 3.0 / rr**2, 0.0 * rr
+
+    return _ramp_inside_contact(far, r, a)
 
 
 def _pair_velocity_from_stresslet(x, s, a, faxen=True):
     r, xh, _ = _split(x)
-    return _ramp_inside_contact(lambda rr: _stresslet_velocity_far(rr, xh, s, a, faxen), r, xh, a)
+    rho, tau = _stresslet_coefficients(r, a, faxen)
+    sx = s @ xh
+    return rho * jnp.dot(xh, sx) * xh + tau * sx
 
 
 def _pair_angular_velocity_from_stresslet(x, s, a):
     # Omega = (1/2) curl v = (7 a^3 / 2) (s.xh) x xh / r^3; Faxen terms are curl-free.
     r, xh, _ = _split(x)
-
-    def far(rr):
-        return 3.0 * STRESSLET_PREFACTOR * a**3 * jnp.cross(s @ xh, xh) / rr**3
-
-    return _ramp_inside_contact(far, r, xh, a)
+    (c,) = _ramp_inside_contact(lambda rr: (3.0 * STRESSLET_PREFACTOR * a**3 / rr**3,), r, a)
+    return c * jnp.cross(s @ xh, xh)
 
 
-def _quadrupole_far(r, xh, q, a):
-    # Degenerate quadrupole of a motile sphere: v = -(a^3/4) lap G . q
-    #   = (a^3 / 2) (3 xh xh - I) . q / r^3   (squirmer B1 mode; q is the swimming velocity).
-    return 0.5 * a**3 * (3.0 * xh * jnp.dot(xh, q) - q) / r**3
+def _quadrupole_coefficients(r, a):
+    r"""`(A, B)` of the degenerate quadrupole $A\,q + B\,\hat{x}(\hat{x}\cdot q)$: the
+    flow $-\frac{a^3}{4}\nabla^2 G\cdot q = \frac{a^3}{2r^3}(3\hat{x}\hat{x} - I)\cdot q$
+    of a sphere swimming at $q$ (squirmer $B_1$ mode), ramped inside contact."""
+    return _ramp_inside_contact(lambda rr: (-0.5 * a**3 / rr**3, 1.5 * a**3 / rr**3), r, a)
 
 
 def _pair_velocity_from_quadrupole(x, q, a):
     # F^0 lap G = lap G since lap^2 G = 0: the bead velocity equals the flow at the bead centre.
     r, xh, _ = _split(x)
-    return _ramp_inside_contact(lambda rr: _quadrupole_far(rr, xh, q, a), r, xh, a)
+    A, B = _quadrupole_coefficients(r, a)
+    return A * q + B * xh * jnp.dot(xh, q)
+
+
+# ----------------------------------------------------------------------------------------------
+# Closed-form pair Jacobians (for `jaxfil._jacobian.pair_sum_jacobian`): `(dK/dx, dK/dw)`.
+
+
+def _radial(coefficients, r):
+    """Values and r-derivatives of radial coefficient functions (forward mode on a scalar)."""
+    return jax.jvp(coefficients, (r,), (jnp.ones_like(r),))
+
+
+def _isotropic_pair_jacobians(x, w, coefficients):
+    r"""For $K = A(r)\,w + B(r)\,\hat{x}(\hat{x}\cdot w)$: $\partial K/\partial x$ (3, 3) and
+    $\partial K/\partial w$ (3, 3) in closed form."""
+    r, xh, nonzero = _split(x)
+    (A, B), (dA, dB) = _radial(coefficients, r)
+    r_safe = jnp.where(nonzero, r, 1.0)
+    xw = jnp.dot(xh, w)
+    eye = jnp.eye(3, dtype=x.dtype)
+    proj = eye - jnp.outer(xh, xh)
+    g = (
+        dA * jnp.outer(w, xh)
+        + dB * xw * jnp.outer(xh, xh)
+        + (B / r_safe) * (xw * proj + jnp.outer(xh, w - xw * xh))
+    )
+    return g, A * eye + B * jnp.outer(xh, xh)
+
+
+def _stresslet_pair_jacobians(x, s, a, faxen=True):
+    r"""For $K = \rho(r)\,\sigma\,\hat{x} + \tau(r)\,u$ with $\sigma = \hat{x}\cdot s\cdot
+    \hat{x}$, $u = s\cdot\hat{x}$: $\partial K/\partial x$ (3, 3) and $\partial K/\partial s$
+    (3, 3, 3) in closed form."""
+    r, xh, nonzero = _split(x)
+    (rho, tau), (drho, dtau) = _radial(lambda rr: _stresslet_coefficients(rr, a, faxen), r)
+    r_safe = jnp.where(nonzero, r, 1.0)
+    u = s @ xh
+    sigma = jnp.dot(xh, u)
+    eye = jnp.eye(3, dtype=x.dtype)
+    proj = eye - jnp.outer(xh, xh)
+    g = (
+        drho * sigma * jnp.outer(xh, xh)
+        + (rho / r_safe) * (2.0 * jnp.outer(xh, u - sigma * xh) + sigma * proj)
+        + dtau * jnp.outer(u, xh)
+        + (tau / r_safe) * (s - jnp.outer(u, xh))
+    )
+    k_w = rho * xh[:, None, None] * xh[None, :, None] * xh[None, None, :] + tau * (
+        eye[:, :, None] * xh[None, None, :]
+    )
+    return g, k_w
+
+
+def _force_pair_jacobians(x, f, a, eta, faxen=True):
+    return _isotropic_pair_jacobians(x, f, lambda rr: _tt_coefficients(rr, a, eta, faxen))
+
+
+def _quadrupole_pair_jacobians(x, q, a):
+    return _isotropic_pair_jacobians(x, q, lambda rr: _quadrupole_coefficients(rr, a))
 
 
 # Flows at field points: the source bead's Faxen operator only.
@@ -228,7 +296,8 @@ def _pair_flow_from_stresslet(x, s, a):
 def _pair_flow_from_quadrupole(x, q, a):
     r, xh, _ = _split(x)
     rf = _safe_r(r, a)
-    return jnp.where(_inside(r, a), q, _quadrupole_far(rf, xh, q, a))
+    outside = 0.5 * a**3 * (3.0 * xh * jnp.dot(xh, q) - q) / rf**3
+    return jnp.where(_inside(r, a), q, outside)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -55,7 +55,7 @@ def banded_jacobian(fn, positions, halfwidth: int):
     return jnp.where(mask, value, 0.0)
 
 
-def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None):
+def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None, pair_jacobians=None):
     r"""Exact Jacobian `(N, 3, N, 3)` of $\mathbf{V}_n = S(w_n) + \sum_{m\ne n}
     \mathbf{K}(\mathbf{R}_n-\mathbf{R}_m, w_m)$ with $w = w(\mathbf{R})$.
 
@@ -68,6 +68,8 @@ def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None):
     - `d_values`: $\partial w/\partial\mathbf{R}$, shape `values.shape + (N, 3)`.
     - `self_map`: the linear self term $S$ applied along the leading axes of `d_values`
       (e.g. `lambda w: w / (6 pi eta a)`), or `None`.
+    - `pair_jacobians`: optional `(x, w) -> (dK/dx (3, 3), dK/dw (3, *w.shape))` in closed
+      form; by default both come from `jax.jacfwd` of `kernel`.
     """
     n = positions.shape[0]
     idx = jnp.arange(n)
@@ -75,8 +77,11 @@ def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None):
     def pair_terms(i, m):
         x = positions[i] - positions[m]
         w = values[m]
-        g = jax.jacfwd(kernel, argnums=0)(x, w)  # (3, 3): d K / d x
-        k_w = jax.jacfwd(kernel, argnums=1)(x, w)  # (3, *w.shape): K is linear in w
+        if pair_jacobians is None:
+            g = jax.jacfwd(kernel, argnums=0)(x, w)  # (3, 3): d K / d x
+            k_w = jax.jacfwd(kernel, argnums=1)(x, w)  # (3, *w.shape): K is linear in w
+        else:
+            g, k_w = pair_jacobians(x, w)
         off = i != m
         return jnp.where(off, g, 0.0), jnp.where(off, k_w, 0.0)
 
@@ -87,27 +92,26 @@ def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None):
         g, (0, 2, 1, 3)
     )
     # source part: sum over sources m and their value components
-    w_axes = values.ndim - 1
     k_flat = k_w.reshape(n, n, 3, -1)  # (N_n, N_m, 3, W)
     d_flat = d_values.reshape(n, -1, n, 3)  # (N_m, W, N_p, 3)
     src = jnp.einsum("nmiw,mwpj->nipj", k_flat, d_flat)
     if self_map is not None:
         src = src + self_map(d_values).reshape(n, 3, n, 3)
-    del w_axes
     return geo + src
 
 
-def pair_potential_force_jacobian(pair_energy, positions, mask):
+def pair_potential_force_jacobian(pair_hessian, positions, mask):
     r"""Exact Jacobian `(N, 3, N, 3)` of the forces $-\nabla U$ of a pair potential
     $U = \sum_{n<m,\ \mathrm{mask}} u(\mathbf{R}_n - \mathbf{R}_m)$.
 
-    **Arguments:** `pair_energy(x) -> u`; `positions` `(N, 3)`; `mask` `(N, N)` boolean,
-    symmetric, false on the diagonal: the pairs that interact.
+    **Arguments:** `pair_hessian(x) -> (3, 3)`, the Hessian of $u$ (e.g.
+    `jax.hessian(u)`); `positions` `(N, 3)`; `mask` `(N, N)` boolean, symmetric, false on the
+    diagonal: the pairs that interact.
     """
     n = positions.shape[0]
     x = positions[:, None, :] - positions[None, :, :]
     safe = jnp.where(mask[..., None], x, 1.0)
-    h = jax.vmap(jax.vmap(jax.hessian(pair_energy)))(safe)  # (N, N, 3, 3)
+    h = jax.vmap(jax.vmap(pair_hessian))(safe)  # (N, N, 3, 3)
     h = jnp.where(mask[..., None, None], h, 0.0)
     eye_n = jnp.eye(n, dtype=positions.dtype)
     # F_n = -sum_m u'(x_nm): dF_n/dR_n = -sum_m H_nm, dF_n/dR_m = +H_nm

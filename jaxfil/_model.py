@@ -29,7 +29,7 @@ from ._potentials import (
     bond_energy,
     clamp_energy,
     self_avoidance_energy,
-    wca_pair_energy,
+    wca_pair_hessian,
 )
 from ._validation import check_positions, check_positive, is_concrete
 
@@ -272,7 +272,7 @@ class ActiveFilament(eqx.Module):
         i = jnp.arange(n)
         pairs = jnp.abs(i[:, None] - i[None, :]) >= 2
         wca = pair_potential_force_jacobian(
-            lambda x: wca_pair_energy(x, self.self_avoidance_strength, self.self_avoidance_range),
+            lambda x: wca_pair_hessian(x, self.self_avoidance_strength, self.self_avoidance_range),
             positions,
             pairs,
         )
@@ -351,16 +351,21 @@ class ActiveFilament(eqx.Module):
         force_kernel = functools.partial(
             hydro._pair_velocity_from_force, a=a, eta=eta, faxen=self.faxen
         )
+        force_jac = functools.partial(hydro._force_pair_jacobians, a=a, eta=eta, faxen=self.faxen)
         f = self.forces(positions)
-        channels.append((force_kernel, f, self._force_jacobian(positions), lambda w: w / drag))
+        channels.append(
+            (force_kernel, f, self._force_jacobian(positions), lambda w: w / drag, force_jac)
+        )
         if self.hydrodynamics == "full":
             s_kernel = functools.partial(hydro._pair_velocity_from_stresslet, a=a, faxen=self.faxen)
+            s_jac = functools.partial(hydro._stresslet_pair_jacobians, a=a, faxen=self.faxen)
             ds = banded_jacobian(self.stresslets, positions, 1)
-            channels.append((s_kernel, self.stresslets(positions), ds, None))
+            channels.append((s_kernel, self.stresslets(positions), ds, None, s_jac))
         if self.motile:
             q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
+            q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
             dq = banded_jacobian(self.swimming_velocities, positions, 1)
-            channels.append((q_kernel, self.swimming_velocities(positions), dq, lambda w: w))
+            channels.append((q_kernel, self.swimming_velocities(positions), dq, lambda w: w, q_jac))
         return channels
 
     def velocity_jacobian(self, positions: Positions) -> jax.Array:
@@ -374,12 +379,12 @@ class ActiveFilament(eqx.Module):
         """
         n = self.n_beads
         jac = jnp.zeros((n, 3, n, 3), positions.dtype)
-        for kernel, w, dw, self_map in self._channels(positions):
+        for kernel, w, dw, self_map, pair_jacobians in self._channels(positions):
             if self.hydrodynamics == "local":
                 lifted = self_map(dw) if self_map is not None else 0.0
                 jac = jac + jnp.reshape(lifted, (n, 3, n, 3))
             else:
-                jac = jac + pair_sum_jacobian(kernel, positions, w, dw, self_map)
+                jac = jac + pair_sum_jacobian(kernel, positions, w, dw, self_map, pair_jacobians)
         if self.boundary == "free":
             return jac
         a, eta = self.bead_radius, self.viscosity
@@ -388,12 +393,11 @@ class ActiveFilament(eqx.Module):
         f_c = -drag * v_u[0]
         d_fc = -drag * jac[0]  # (3, N, 3)
         if self.hydrodynamics == "full":
-            kernel = functools.partial(
-                hydro._pair_velocity_from_force, a=a, eta=eta, faxen=self.faxen
-            )
             x = positions - positions[0:1]
-            g = jax.vmap(lambda xx: jax.jacfwd(kernel, argnums=0)(xx, f_c))(x)  # (N, 3, 3)
-            mu = jax.vmap(lambda xx: jax.jacfwd(kernel, argnums=1)(xx, f_c))(x)  # (N, 3, 3)
+            pair_jac = functools.partial(
+                hydro._force_pair_jacobians, a=a, eta=eta, faxen=self.faxen
+            )
+            g, mu = jax.vmap(lambda xx: pair_jac(xx, f_c))(x)  # (N, 3, 3) each
             column = jnp.einsum("nik,kpj->nipj", mu, d_fc)
             e0 = jnp.zeros((n,), positions.dtype).at[0].set(1.0)
             eye_n = jnp.eye(n, dtype=positions.dtype)

@@ -17,6 +17,7 @@ __all__ = [
     "clamp_energy",
     "self_avoidance_energy",
     "wca_pair_energy",
+    "wca_pair_hessian",
     "potential_forces",
 ]
 
@@ -91,6 +92,22 @@ def wca_pair_energy(x, strength: Scalar, sigma: Scalar) -> jax.Array:
     r2_safe = jnp.where(active, r2, cutoff2)
     inv6 = (sigma**2 / r2_safe) ** 3
     return jnp.where(active, 4.0 * strength * (inv6 * inv6 - inv6) + strength, 0.0)
+
+
+def wca_pair_hessian(x, strength: Scalar, sigma: Scalar) -> jax.Array:
+    r"""Closed-form Hessian `(3, 3)` of `wca_pair_energy` at separation `x`:
+    $u''(r)\hat{x}\hat{x} + (u'(r)/r)(I - \hat{x}\hat{x})$ inside the cut-off, zero beyond."""
+    r2 = jnp.sum(x * x)
+    cutoff2 = 2.0 ** (1.0 / 3.0) * sigma**2
+    active = r2 < cutoff2
+    r2_safe = jnp.where(active, r2, cutoff2)
+    inv6 = (sigma**2 / r2_safe) ** 3
+    # r u'(r) = 4 eps (-12 s^12/r^12 + 6 s^6/r^6); r^2 u''(r) = 4 eps (156 s^12/r^12 - 42 s^6/r^6)
+    du_over_r = 4.0 * strength * (-12.0 * inv6 * inv6 + 6.0 * inv6) / r2_safe
+    d2u = 4.0 * strength * (156.0 * inv6 * inv6 - 42.0 * inv6) / r2_safe
+    xx = jnp.outer(x, x) / r2_safe
+    h = d2u * xx + du_over_r * (jnp.eye(3, dtype=x.dtype) - xx)
+    return jnp.where(active, h, 0.0)
 
 
 def potential_forces(energy, positions: Positions) -> Vectors:

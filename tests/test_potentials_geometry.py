@@ -176,3 +176,13 @@ def test_geometry_is_gradient_safe_on_straight_filament():
 def test_bad_shape_arguments_raise(call, name):
     with pytest.raises(ValueError, match=f"`{name}`"):
         call()
+
+
+def test_closed_form_wca_hessian_equals_autodiff():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        x = jnp.asarray(rng.standard_normal(3))
+        x = x / jnp.linalg.norm(x) * rng.uniform(1.2, 2.4)  # inside and outside the cut-off
+        h = jaxfil._potentials.wca_pair_hessian(x, 1.3, 2.0)
+        want = jax.hessian(lambda y: jaxfil._potentials.wca_pair_energy(y, 1.3, 2.0))(x)
+        np.testing.assert_allclose(h, want, rtol=1e-12, atol=1e-12 * np.abs(want).max() + 1e-300)
