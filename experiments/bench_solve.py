@@ -1,0 +1,351 @@
+"""End-to-end solve time: a PyStokes + SciPy filament integration against `jaxfil.simulate`.
+
+Integrates the paper's active filament (free ends, N = 32 beads, s0 = 0.3, a = 1, b0 = 4, k = 1,
+kbar = 0.4, eta = 1/6, WCA eps = 1, sigma = 2a) from the same slightly perturbed straight shape
+to `t_final` in two ways, at rtol = atol = 1e-8:
+
+(a) the way a PyStokes user integrates it: PyStokes 2.3.2's `unbounded.Rbm` kernels
+    (`mobilityTT`, `propulsionT2s`, flat `[x1..xN, y1..yN, z1..zN]` layouts), forces of the
+    potentials, tangents and stresslets written in plain NumPy, and
+    `scipy.integrate.solve_ivp(method="BDF")` (finite-difference Jacobian);
+(b) `jaxfil.simulate` (one compiled diffrax `Kvaerno5` solve; its Newton matrices use the exact
+    structured Jacobian `ActiveFilament.velocity_jacobian`);
+    compile time (first call minus second) is reported apart from the run time (best of a
+    few repeated calls).
+
+Before timing, the NumPy/PyStokes right-hand side is checked against `fil.velocity` at three
+configurations (to 1e-10 relative; it raises otherwise). PyStokes 2.3.2's `propulsionT2s`
+has the opposite sign to jaxfil's stresslet velocity and takes `V^(2s) = a s`, so the user's
+right-hand side passes `S = -a s`. Also times one right-hand side and one Jacobian of each,
+reports the difference between the two final states, and the spread of repeated timings.
+Without PyStokes only the jaxfil part runs. Single process, CPU, float64.
+
+PyStokes' kernels are OpenMP `prange` loops. In a process that also runs XLA, OpenMP's threads
+and XLA's thread pool compete for the cores (on 2 cores this made one PyStokes right-hand side
+~200x slower, with timings spread over 100x), and at N = 32 one OpenMP thread is also the fastest
+choice in a process of its own; so OMP_NUM_THREADS defaults to 1 here (`--omp-threads`).
+
+    python experiments/bench_solve.py [--n-beads 32] [--t-final 2.5e5] [--repeats 3] [--json]
+"""
+
+import argparse
+import json
+import os
+import time
+
+import jax
+import numpy as np
+from scipy.integrate import solve_ivp
+
+import jaxfil
+
+pystokes = None  # imported in `load_pystokes`, after OMP_NUM_THREADS is set
+
+A, B0, K, KBAR, ETA, EPS = 1.0, 4.0, 1.0, 0.4, 1.0 / 6.0, 1.0
+SIGMA = 2.0 * A
+S0 = 0.3
+RTOL = ATOL = 1e-8
+CHECK_RTOL = 1e-10
+
+
+# ----------------------------------------------------------------------------------------------
+# (a) The PyStokes user's right-hand side: NumPy forces, tangents, stresslets; PyStokes kernels.
+
+
+def numpy_forces(R):
+    """-grad U of bonds, bending and WCA self-avoidance, (N, 3)."""
+    n = R.shape[0]
+    F = np.zeros_like(R)
+    b = R[1:] - R[:-1]
+    lb = np.linalg.norm(b, axis=1)
+    bh = b / lb[:, None]
+    # bonds: U = k/2 (|b| - b0)^2; dU/db = k (|b| - b0) bh
+    gb = K * (lb - B0)[:, None] * bh
+    # bending: U = kbar (1 - bh_i . bh_{i+1}); dcos/db_i = (bh_{i+1} - cos bh_i) / |b_i|
+    c = np.sum(bh[1:] * bh[:-1], axis=1)[:, None]
+    gb[:-1] -= KBAR * (bh[1:] - c * bh[:-1]) / lb[:-1, None]
+    gb[1:] -= KBAR * (bh[:-1] - c * bh[1:]) / lb[1:, None]
+    # b_n = R_{n+1} - R_n
+    F[1:] -= gb
+    F[:-1] += gb
+    # WCA: 4 eps [(sig/r)^12 - (sig/r)^6] + eps for r < 2^(1/6) sig, |i - j| >= 2
+    i, j = np.triu_indices(n, k=2)
+    d = R[i] - R[j]
+    r2 = np.sum(d * d, axis=1)
+    on = r2 < 2.0 ** (1.0 / 3.0) * SIGMA**2
+    if np.any(on):
+        i, j, d, r2 = i[on], j[on], d[on], r2[on]
+        s6 = (SIGMA**2 / r2) ** 3
+        f = (24.0 * EPS * (2.0 * s6 * s6 - s6) / r2)[:, None] * d  # force on i
+        np.add.at(F, i, f)
+        np.add.at(F, j, -f)
+    return F
+
+
+def numpy_tangents(R):
+    d = np.concatenate([R[1:2] - R[0:1], R[2:] - R[:-2], R[-1:] - R[-2:-1]])
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def load_pystokes(omp_threads):
+    """Import PyStokes (None if it is missing), with OpenMP limited to `omp_threads` threads."""
+    global pystokes
+    # read by libgomp when it loads, which is at PyStokes' import (nothing earlier loads it)
+    os.environ["OMP_NUM_THREADS"] = str(omp_threads)
+    try:
+        import pystokes.unbounded
+    except ImportError:
+        return None
+    return pystokes
+
+
+def make_pystokes_rhs(n):
+    rbm = pystokes.unbounded.Rbm(radius=A, particles=n, viscosity=ETA)
+    calls = [0]
+
+    def rhs(t, y):
+        calls[0] += 1
+        R = y.reshape(3, n).T
+        F = numpy_forces(R).T.ravel()
+        tt = numpy_tangents(R)
+        s = S0 * (tt[:, :, None] * tt[:, None, :] - np.eye(3) / 3.0)
+        S = np.concatenate([s[:, 0, 0], s[:, 1, 1], s[:, 0, 1], s[:, 0, 2], s[:, 1, 2]])
+        S *= -A  # PyStokes 2.3.2: V^(2s) = a s, and the opposite sign to Laskar & Adhikari
+        v = np.zeros(3 * n)  # both kernels accumulate into v
+        rbm.mobilityTT(v, y, F)
+        rbm.propulsionT2s(v, y, S)
+        return v
+
+    return rhs, calls
+
+
+def to_flat(R):
+    return np.ascontiguousarray(np.asarray(R, dtype=np.float64).T.ravel())
+
+
+def from_flat(y, n):
+    return y.reshape(3, n).T
+
+
+# ----------------------------------------------------------------------------------------------
+# Timing helpers.
+
+
+def timings(fn, repeats):
+    """Wall times (s) of `repeats` calls of `fn()`."""
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return np.array(out)
+
+
+def per_call(fn, repeats, inner):
+    """Seconds per call, for `repeats` batches of `inner` calls each."""
+
+    def batch():
+        for _ in range(inner):
+            fn()
+
+    return timings(batch, repeats) / inner
+
+
+def spread(t):
+    """(max - min) / min of repeated timings."""
+    return float((t.max() - t.min()) / t.min())
+
+
+def check_configurations(n):
+    rng = np.random.default_rng(1)
+    bent = np.asarray(jaxfil.arc(n, B0, radius=60.0)) + 0.05 * rng.standard_normal((n, 3))
+    # a sharp planar zigzag (30 degree bond angles): beads i, i+2 are 2.07 apart, inside the
+    # WCA range 2^(1/6) sigma = 2.245, so self-avoidance and large bending forces are exercised
+    half = np.deg2rad(15.0)
+    zig = np.zeros((n, 3))
+    zig[:, 0] = B0 * np.sin(half) * np.arange(n)
+    zig[1::2, 1] = B0 * np.cos(half)
+    zig += 0.02 * rng.standard_normal((n, 3))
+    return {"bent arc + noise": bent, "zigzag (WCA on)": zig}
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n-beads", type=int, default=32)
+    parser.add_argument("--t-final", type=float, default=2.5e5)
+    parser.add_argument("--n-saves", type=int, default=101)
+    parser.add_argument("--repeats", type=int, default=3, help="jaxfil solve repeats")
+    parser.add_argument("--scipy-repeats", type=int, default=2, help="PyStokes/SciPy repeats")
+    parser.add_argument(
+        "--omp-threads",
+        type=int,
+        default=int(os.environ.get("OMP_NUM_THREADS", 1)),
+        help="OpenMP threads of the PyStokes kernels (default: $OMP_NUM_THREADS, else 1)",
+    )
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    n, t_final = args.n_beads, args.t_final
+    load_pystokes(args.omp_threads)
+
+    fil = jaxfil.ActiveFilament(n_beads=n, stresslet=S0)
+    r0 = jaxfil.straight(n, B0, perturbation=1e-2, seed=0)
+    r0_np = np.asarray(r0)
+    ts = np.linspace(0.0, t_final, args.n_saves)
+    out = {
+        "N": n,
+        "t_final": t_final,
+        "rtol": RTOL,
+        "atol": ATOL,
+        "jax": jax.__version__,
+        "cpu_count": os.cpu_count(),
+        "pystokes": getattr(pystokes, "__version__", None) if pystokes else None,
+        "omp_threads": args.omp_threads,
+    }
+    print(
+        f"N = {n}, s0 = {S0}, t_final = {t_final:g}, rtol = atol = {RTOL:g}; jax "
+        f"{jax.__version__} on {jax.devices()[0].platform}, {os.cpu_count()} cores, float64; "
+        f"PyStokes {out['pystokes']}, OMP_NUM_THREADS={args.omp_threads}"
+    )
+
+    vel = jax.jit(lambda r: fil.velocity_unchecked(r))
+    jac = jax.jit(jax.jacfwd(lambda r: fil.velocity_unchecked(r)))
+
+    # ---- checks of the PyStokes user's right-hand side
+    if pystokes is None:
+        print("pystokes is not importable: only the jaxfil part runs.")
+        rhs = None
+    else:
+        rhs, calls = make_pystokes_rhs(n)
+        configs = {"r0 (straight + 1e-2)": r0_np, **check_configurations(n)}
+        out["rhs_check_relerr"] = {}
+        for name, R in configs.items():
+            ours = from_flat(rhs(0.0, to_flat(R)), n)
+            ref = np.asarray(fil.velocity(jax.numpy.asarray(R)))
+            err = float(np.abs(ours - ref).max() / np.abs(ref).max())
+            out["rhs_check_relerr"][name] = err
+            print(f"RHS check at {name:22s}: max |v_pystokes - v_jaxfil| / max |v| = {err:.2e}")
+            if not err < CHECK_RTOL:
+                raise AssertionError(
+                    f"PyStokes right-hand side differs from fil.velocity at {name}: "
+                    f"relative error {err:.3e} > {CHECK_RTOL:g}"
+                )
+
+    # ---- one right-hand side and one Jacobian
+    y0 = to_flat(r0_np)
+    jax.block_until_ready(vel(r0))
+    jax.block_until_ready(jac(r0))
+    t_vel = per_call(lambda: jax.block_until_ready(vel(r0)), 7, 200)
+    t_jac = per_call(lambda: jax.block_until_ready(jac(r0)), 7, 20)
+    out["jaxfil_rhs_us"] = float(np.median(t_vel) * 1e6)
+    out["jaxfil_rhs_spread"] = spread(t_vel)
+    out["jaxfil_jac_us"] = float(np.median(t_jac) * 1e6)
+    out["jaxfil_jac_spread"] = spread(t_jac)
+    if rhs is not None:
+        t_rhs = per_call(lambda: rhs(0.0, y0), 7, 200)
+        f0 = rhs(0.0, y0)
+
+        def fd_jacobian():  # what BDF does without a Jacobian: 3N extra right-hand sides
+            h = 1e-7 * np.maximum(1.0, np.abs(y0))
+            J = np.empty((3 * n, 3 * n))
+            for k in range(3 * n):
+                yk = y0.copy()
+                yk[k] += h[k]
+                J[:, k] = (rhs(0.0, yk) - f0) / h[k]
+            return J
+
+        t_fd = per_call(fd_jacobian, 7, 3)
+        out["pystokes_rhs_us"] = float(np.median(t_rhs) * 1e6)
+        out["pystokes_rhs_spread"] = spread(t_rhs)
+        out["pystokes_fd_jac_us"] = float(np.median(t_fd) * 1e6)
+        out["pystokes_fd_jac_spread"] = spread(t_fd)
+
+    # ---- (b) jaxfil solve
+    def jax_solve():
+        traj = jaxfil.simulate(fil, r0, t_final, n_saves=args.n_saves, rtol=RTOL, atol=ATOL)
+        return jax.block_until_ready(traj)
+
+    t_first = timings(jax_solve, 1)[0]
+    t_jax = timings(jax_solve, max(1, args.repeats))
+    traj = jax_solve()
+    out["jaxfil_first_call_s"] = float(t_first)
+    out["jaxfil_compile_s"] = float(t_first - t_jax[0])
+    out["jaxfil_solve_s"] = float(t_jax.min())
+    out["jaxfil_solve_times_s"] = t_jax.tolist()
+    out["jaxfil_stats"] = dict(traj.stats)
+    r_jax = np.asarray(traj.positions[-1])
+
+    # ---- (a) PyStokes + SciPy BDF solve
+    if rhs is not None:
+        t_sp, sol = [], None
+        for _ in range(max(1, args.scipy_repeats)):
+            calls[0] = 0
+            t0 = time.perf_counter()
+            sol = solve_ivp(rhs, (0.0, t_final), y0, method="BDF", t_eval=ts, rtol=RTOL, atol=ATOL)
+            t_sp.append(time.perf_counter() - t0)
+        if not sol.success:
+            raise RuntimeError(f"solve_ivp failed: {sol.message}")
+        t_sp = np.array(t_sp)
+        r_sp = from_flat(sol.y[:, -1], n)
+        out["scipy_solve_s"] = float(t_sp.min())
+        out["scipy_solve_times_s"] = t_sp.tolist()
+        out["scipy_nfev"] = int(sol.nfev)
+        out["scipy_njev"] = int(sol.njev)
+        out["scipy_nlu"] = int(sol.nlu)
+        out["scipy_rhs_calls_total"] = int(calls[0])
+        out["ratio_scipy_over_jaxfil"] = out["scipy_solve_s"] / out["jaxfil_solve_s"]
+        disp = np.abs(r_jax - r0_np).max()
+        out["final_state_maxdiff"] = float(np.abs(r_sp - r_jax).max())
+        out["final_state_maxdiff_over_displacement"] = out["final_state_maxdiff"] / float(disp)
+
+    # ---- report
+    st = out["jaxfil_stats"]
+    print()
+    print(f"{'pipeline':34s} {'solve (s)':>10s} {'runs (s)':>22s}  RHS / Jacobian evaluations")
+    if rhs is not None:
+        runs = ", ".join(f"{x:.2f}" for x in t_sp)
+        print(
+            f"{'(a) PyStokes kernels + SciPy BDF':34s} {out['scipy_solve_s']:>10.2f} "
+            f"{runs:>22s}  nfev {out['scipy_nfev']}, njev {out['scipy_njev']}, "
+            f"nlu {out['scipy_nlu']}; {out['scipy_rhs_calls_total']} RHS calls incl. FD Jacobians"
+        )
+    runs = ", ".join(f"{x:.2f}" for x in t_jax)
+    print(
+        f"{'(b) jaxfil.simulate (Kvaerno5)':34s} {out['jaxfil_solve_s']:>10.2f} {runs:>22s}  "
+        f"num_steps {st['num_steps']} (accepted {st['num_accepted_steps']}, "
+        f"rejected {st['num_rejected_steps']})"
+    )
+    print(
+        f"    jaxfil compile: {out['jaxfil_compile_s']:.2f} s "
+        f"(first call {out['jaxfil_first_call_s']:.2f} s)"
+    )
+    if rhs is not None:
+        print(f"    ratio scipy / jaxfil (run time): {out['ratio_scipy_over_jaxfil']:.1f}x")
+        print(
+            f"    final states: max |R_scipy - R_jaxfil| = {out['final_state_maxdiff']:.2e}, "
+            f"{out['final_state_maxdiff_over_displacement']:.2e} of the max displacement"
+        )
+    print()
+    print("one evaluation at r0 (median of 7 batches; spread = (max - min) / min):")
+    if rhs is not None:
+        print(
+            f"    PyStokes + NumPy RHS            {out['pystokes_rhs_us']:>10.1f} us  "
+            f"(spread {100 * out['pystokes_rhs_spread']:.0f}%)"
+        )
+        print(
+            f"    its FD Jacobian ({3 * n} RHS calls)  {out['pystokes_fd_jac_us']:>10.1f} us  "
+            f"(spread {100 * out['pystokes_fd_jac_spread']:.0f}%)"
+        )
+    print(
+        f"    jaxfil velocity_unchecked (jit) {out['jaxfil_rhs_us']:>10.1f} us  "
+        f"(spread {100 * out['jaxfil_rhs_spread']:.0f}%)"
+    )
+    print(
+        f"    jaxfil jacfwd (jit)             {out['jaxfil_jac_us']:>10.1f} us  "
+        f"(spread {100 * out['jaxfil_jac_spread']:.0f}%)"
+    )
+    if args.json:
+        print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
