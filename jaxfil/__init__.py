@@ -48,6 +48,14 @@ from ._potentials import (  # noqa: E402
     potential_forces as potential_forces,
     self_avoidance_energy as self_avoidance_energy,
 )
+from ._stability import (  # noqa: E402
+    Spectrum as Spectrum,
+    StationaryState as StationaryState,
+    count_zero_modes as count_zero_modes,
+    jacobian as jacobian,
+    spectrum as spectrum,
+    stationary_state as stationary_state,
+)
 
 try:
     __version__ = importlib.metadata.version("jaxfil")

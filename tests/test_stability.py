@@ -1,0 +1,121 @@
+"""Linear stability: Jacobian vs finite differences, zero modes, passive relaxation rates against
+Euler-Bernoulli theory, stationary states."""
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxfil
+from jaxfil._stability import _zero_mode_generators
+
+
+def central_fd_jacobian(fn, r, h=1e-6):
+    r = np.asarray(r)
+    cols = []
+    for idx in np.ndindex(r.shape):
+        e = np.zeros_like(r)
+        e[idx] = h
+        cols.append(
+            (np.asarray(fn(jnp.asarray(r + e))) - np.asarray(fn(jnp.asarray(r - e)))) / (2 * h)
+        )
+    return np.stack(cols, axis=-1).reshape(r.size, r.size)
+
+
+@pytest.mark.parametrize("boundary", ["free", "tethered"])
+def test_jacobian_equals_central_finite_differences(boundary):
+    fil = jaxfil.ActiveFilament(n_beads=7, stresslet=0.3, boundary=boundary)
+    r = jaxfil.straight(7, perturbation=0.7, seed=3)
+    fd = central_fd_jacobian(eqx.filter_jit(fil.velocity), r)
+    np.testing.assert_allclose(jaxfil.jacobian(fil, r), fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
+
+
+@pytest.fixture(scope="module")
+def states():
+    out = {}
+    for boundary in ("free", "tethered", "clamped"):
+        fil = jaxfil.ActiveFilament(n_beads=12, stresslet=0.3, boundary=boundary)
+        out[boundary] = (fil, jaxfil.stationary_state(fil))
+    return out
+
+
+@pytest.mark.parametrize("boundary", ["free", "tethered", "clamped"])
+def test_stationary_state_solves_the_dynamics_and_is_stretched(states, boundary):
+    fil, st = states[boundary]
+    assert float(st.residual) < 1e-13
+    np.testing.assert_allclose(st.positions[:, 1:], 0.0, atol=1e-12)  # still straight
+    bonds = np.diff(np.asarray(st.positions[:, 0]))
+    assert np.all(bonds > float(fil.bond_length))  # extensile: every bond stretched
+    assert np.ptp(bonds) > 1e-4  # ... and non-uniformly
+    if boundary != "free":
+        np.testing.assert_array_equal(st.positions[0], 0.0)
+
+
+@pytest.mark.parametrize("boundary, expected", [("free", 5), ("tethered", 2), ("clamped", 0)])
+def test_exactly_the_expected_rigid_zero_modes_are_removed(states, boundary, expected):
+    fil, st = states[boundary]
+    sp = jaxfil.spectrum(fil, st.positions)
+    assert sp.n_zero_modes == expected
+    n = fil.n_beads
+    dof = 3 * (n - 1) if boundary != "free" else 3 * n
+    assert sp.eigenvalues.shape == (dof - expected,)
+    jac = np.asarray(jaxfil.jacobian(fil, st.positions))
+    if boundary != "free":
+        jac = jac[3:, 3:]
+    gens = np.asarray(_zero_mode_generators(fil, st.positions))
+    if expected:
+        # the rigid motions are exact zero modes: J Z = 0
+        assert np.abs(jac @ gens).max() < 1e-12 * np.abs(jac).max()
+    # a bent (non-collinear) free or tethered filament has one more rigid rotation
+    bent = jaxfil.ActiveFilament(n_beads=12, stresslet=0.0, boundary=boundary)
+    assert jaxfil.count_zero_modes(bent, jaxfil.arc(12, 4.0, radius=30.0)) == expected + (
+        expected > 0
+    )
+
+
+def test_passive_filament_is_stable_and_relaxes_at_euler_bernoulli_rates():
+    n, b0, kbar = 32, 4.0, 0.4
+    fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.0, hydrodynamics="local")
+    st = jaxfil.stationary_state(fil)
+    sp = jaxfil.spectrum(fil, st.positions)
+    rates = np.sort(-np.asarray(sp.eigenvalues.real))
+    assert rates.min() > 0
+    np.testing.assert_allclose(np.asarray(sp.eigenvalues.imag), 0.0, atol=1e-15)
+    # free-free beam: rate = EI q^4 / zeta, EI = kbar b0, zeta = 6 pi eta a / b0 per length,
+    # cos(qL) cosh(qL) = 1; each transverse mode twice (two planes); L = N b0 for the chain
+    ei, zeta, length = kbar * b0, np.pi / b0, n * b0
+    q_l = np.array([4.730040745, 7.853204624, 10.99560784])
+    theory = ei * (q_l / length) ** 4 / zeta
+    slowest = rates[[0, 2, 4]]
+    np.testing.assert_allclose(rates[[1, 3, 5]], slowest, rtol=1e-8)  # planar degeneracy
+    # discretisation error grows with the mode number
+    assert abs(slowest[0] / theory[0] - 1) < 0.003
+    assert abs(slowest[1] / theory[1] - 1) < 0.006
+    assert abs(slowest[2] / theory[2] - 1) < 0.02
+
+
+def test_passive_filament_with_hydrodynamics_is_stable():
+    fil = jaxfil.ActiveFilament(n_beads=16, stresslet=0.0)
+    st = jaxfil.stationary_state(fil)
+    assert float(jnp.max(jaxfil.spectrum(fil, st.positions).eigenvalues.real)) < 0
+
+
+@pytest.mark.parametrize("boundary", ["free", "tethered"])
+def test_no_instability_without_hydrodynamic_interactions(boundary):
+    for activity in (0.0, 50.0, 200.0, 1000.0):
+        fil = jaxfil.ActiveFilament.from_activity_number(
+            activity, n_beads=16, boundary=boundary, hydrodynamics="local"
+        )
+        st = jaxfil.stationary_state(fil)
+        assert float(jnp.max(jaxfil.spectrum(fil, st.positions).eigenvalues.real)) < 0
+
+
+def test_hydrodynamics_destabilises_extensile_filaments_and_clamped_ones_oscillate():
+    big = jaxfil.ActiveFilament(n_beads=32, stresslet=0.3)
+    s_free = jaxfil.spectrum(big, jaxfil.stationary_state(big).positions)
+    assert float(s_free.eigenvalues[0].real) > 0
+    assert abs(float(s_free.eigenvalues[0].imag)) == 0.0  # simple instability, not Hopf
+    clamped = jaxfil.ActiveFilament(n_beads=32, stresslet=0.3, boundary="clamped")
+    s_cl = jaxfil.spectrum(clamped, jaxfil.stationary_state(clamped).positions)
+    assert float(s_cl.eigenvalues[0].real) > 0
+    assert abs(float(s_cl.eigenvalues[0].imag)) > 1e-2 * float(s_cl.eigenvalues[0].real)  # Hopf
