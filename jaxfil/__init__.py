@@ -49,11 +49,15 @@ from ._potentials import (  # noqa: E402
     self_avoidance_energy as self_avoidance_energy,
 )
 from ._stability import (  # noqa: E402
+    ScanResult as ScanResult,
     Spectrum as Spectrum,
     StationaryState as StationaryState,
     count_zero_modes as count_zero_modes,
+    growth_rate as growth_rate,
     jacobian as jacobian,
+    scan as scan,
     spectrum as spectrum,
+    stability_threshold as stability_threshold,
     stationary_state as stationary_state,
 )
 

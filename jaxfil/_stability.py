@@ -29,6 +29,12 @@ __all__ = [
     "count_zero_modes",
     "Spectrum",
     "StationaryState",
+    "transverse_spectrum",
+    "growth_rate",
+    "scan",
+    "ScanResult",
+    "stability_threshold",
+    "Threshold",
 ]
 
 
@@ -147,6 +153,30 @@ def count_zero_modes(filament: ActiveFilament, positions, rtol: float = 1e-8) ->
     return int(np.sum(s > rtol * s[0]))
 
 
+def _quotient(jac, gens, k):
+    """The map induced by `jac` on the quotient by its invariant subspace `span(gens)`.
+
+    With $Q$ a fixed basis of a complement of $Z$ (the orthonormal complement at these
+    positions, held constant under differentiation) and coordinates in the basis $[Z, Q]$, the
+    map is the $Q$-block of $[Z, Q]^{-1} J Q$: its eigenvalues are exactly those of $J$ without
+    the zero modes, and they are differentiable also when $Z$ moves with the state.
+    """
+    d = jac.shape[0]
+    if k == 0:
+        return jac, jnp.eye(d)
+    u, _, _ = jnp.linalg.svd(jax.lax.stop_gradient(gens), full_matrices=True)
+    q = u[:, k:]
+    z = gens[:, :k] if gens.shape[1] == k else _independent(gens, k)
+    coords = jnp.linalg.solve(jnp.concatenate([z, q], axis=1), jac @ q)
+    return coords[k:], q
+
+
+def _independent(gens, k):
+    """`k` independent columns spanning `span(gens)` (drops the degenerate rigid rotation)."""
+    _, _, vt = jnp.linalg.svd(jax.lax.stop_gradient(gens), full_matrices=False)
+    return gens @ vt[:k].T
+
+
 class Spectrum(eqx.Module):
     """Eigenvalues of the stability matrix with the rigid zero modes projected out.
 
@@ -188,14 +218,8 @@ def spectrum(filament: ActiveFilament, positions, *, n_zero_modes: int | None = 
     jac = jacobian(filament, positions)
     if _pinned(filament):
         jac = jac[3:, 3:]
-    d = jac.shape[0]
     gens = _zero_mode_generators(filament, positions)
-    if gens.shape[1] == 0:
-        basis = jnp.eye(d)
-    else:
-        u, _, _ = jnp.linalg.svd(gens, full_matrices=True)
-        basis = u[:, n_zero_modes:]  # orthonormal complement of the rigid modes
-    reduced = basis.T @ jac @ basis
+    reduced, basis = _quotient(jac, gens, n_zero_modes)
     w, v = jnp.linalg.eig(reduced)
     order = jnp.argsort(-w.real)
     w, v = w[order], v[:, order]
@@ -205,3 +229,268 @@ def spectrum(filament: ActiveFilament, positions, *, n_zero_modes: int | None = 
     if _pinned(filament):
         disp = jnp.concatenate([jnp.zeros_like(disp[:, :1]), disp], axis=1)
     return Spectrum(eigenvalues=w, modes=disp, n_zero_modes=n_zero_modes)
+
+
+# ----------------------------------------------------------------------------------------------
+# Thresholds: the transverse (bending) block of a straight filament along x.
+
+
+def _transverse_zero_modes(filament, positions):
+    """Rigid zero modes of the in-plane (y) transverse block: `(d, k)`."""
+    x = positions[:, 0]
+    if filament.boundary == "clamped":
+        return jnp.zeros((filament.n_beads - 1, 0))
+    if _pinned(filament):
+        return (x[1:] - x[0])[:, None]  # rotation about the pivot
+    return jnp.stack([jnp.ones_like(x), x - jnp.mean(x)], axis=1)  # y-translation, z-rotation
+
+
+def _transverse_reduced(filament, positions):
+    jac = filament.velocity_jacobian(positions)[:, 1, :, 1]  # (N, N): y-y block
+    if _pinned(filament):
+        jac = jac[1:, 1:]
+    gens = _transverse_zero_modes(filament, positions)
+    return _quotient(jac, gens, gens.shape[1])
+
+
+def transverse_spectrum(filament: ActiveFilament, positions):
+    r"""Eigenvalues and modes of the in-plane bending block of a straight filament along $x$.
+
+    About a straight state the linearised dynamics decouples into longitudinal ($x$) and two
+    identical transverse ($y$, $z$) blocks; the bending instability lives in the transverse
+    block, whose eigenvalues are those of the full `spectrum` without the planar degeneracy
+    (so that they are differentiable). Rigid zero modes are projected out.
+
+    **Returns:** `(eigenvalues (M,), modes (M, N))`, sorted by decreasing real part; `modes`
+    are transverse displacements per bead (zero at a pinned bead 1).
+    """
+    reduced, basis = _transverse_reduced(filament, positions)
+    w, v = jnp.linalg.eig(reduced)
+    order = jnp.argsort(-w.real)
+    w, v = w[order], v[:, order]
+    modes = (basis @ v).T
+    if _pinned(filament):
+        modes = jnp.concatenate([jnp.zeros_like(modes[:, :1]), modes], axis=1)
+    return w, modes
+
+
+def _with_stresslet(filament, s0):
+    return eqx.tree_at(lambda f: f.stresslet, filament, jnp.asarray(s0, jnp.float64))
+
+
+def growth_rate(filament: ActiveFilament) -> jax.Array:
+    """Largest real part of the transverse spectrum at the straight stationary state (1/time).
+
+    Differentiable with respect to every parameter of `filament` (through the Newton solve
+    by implicit differentiation, and through the eigenvalue).
+    """
+    st = stationary_state(filament)
+    reduced, _ = _transverse_reduced(filament, st.positions)
+    return jnp.max(jnp.linalg.eigvals(reduced).real)
+
+
+class ScanResult(eqx.Module):
+    """Spectra over activity numbers.
+
+    **Fields:** `activity_numbers` `(K,)`; `stresslets` `(K,)` ($s_0$); `eigenvalues` `(K, M)`
+    complex (transverse block, sorted by decreasing real part); `longitudinal_max` `(K,)` the
+    largest real part of the longitudinal block; `residuals` `(K,)` of the stationary states.
+    """
+
+    activity_numbers: jax.Array
+    stresslets: jax.Array
+    eigenvalues: jax.Array
+    longitudinal_max: jax.Array
+    residuals: jax.Array
+
+
+def _check_along_x(filament):
+    if filament.boundary == "clamped" and is_concrete(filament.clamp_direction):
+        d = np.asarray(filament.clamp_direction)
+        if not np.allclose(d, [1.0, 0.0, 0.0]):
+            raise ValueError("threshold analysis needs `clamp_direction` = (1, 0, 0).")
+
+
+@eqx.filter_jit
+def _scan(filament, stresslets):
+    def one(s0):
+        fil = _with_stresslet(filament, s0)
+        st = stationary_state(fil)
+        w, _ = transverse_spectrum(fil, st.positions)
+        jac = fil.velocity_jacobian(st.positions)[:, 0, :, 0]
+        if _pinned(fil):
+            jac = jac[1:, 1:]
+        lon = jnp.linalg.eigvals(jac)
+        # the longitudinal block of a free filament has the x-translation zero mode
+        lon_max = jnp.sort(lon.real)[-2] if not _pinned(fil) else jnp.max(lon.real)
+        return w, lon_max, st.residual
+
+    return jax.vmap(one)(stresslets)
+
+
+def scan(filament: ActiveFilament, activity_numbers) -> ScanResult:
+    r"""Spectra of the straight stationary state over an array of activity numbers
+    $\mathcal{A}_s = L s_0/\kappa$, in one compiled, vmapped call.
+
+    **Arguments:** `filament` (its `stresslet` is replaced); `activity_numbers` `(K,)`.
+
+    **Returns:** a `ScanResult`.
+    """
+    _check_along_x(filament)
+    a_s = jnp.atleast_1d(jnp.asarray(activity_numbers, jnp.float64))
+    if a_s.ndim != 1:
+        raise ValueError("`activity_numbers` must be a 1-d array.")
+    stresslets = a_s * filament.kappa / filament.contour_length
+    w, lon_max, res = _scan(filament, stresslets)
+    return ScanResult(a_s, stresslets, w, lon_max, res)
+
+
+class Threshold(eqx.Module):
+    r"""The instability threshold of the straight filament.
+
+    **Fields:**
+
+    - `stresslet`, `activity_number`: $s_{0,c}$ and $\mathcal{A}_c$ (`nan` if none was found).
+    - `eigenvalue`: the crossing eigenvalue at threshold (complex).
+    - `kind`: `"simple"` (a real eigenvalue crosses zero) or `"hopf"` (a complex pair).
+    - `mode`: `(N,)` transverse shape of the unstable mode, normalised, first extremum positive.
+    - `symmetry`: `"symmetric"` or `"antisymmetric"` about the filament's centre (free), or
+      `"none"` (pinned filaments have no such symmetry).
+    - `growth_rate`: the largest real part at the returned threshold (should be ~0).
+    - `derivatives`: $d\mathcal{A}_c/d\bar\kappa$ and $d\mathcal{A}_c/db_0$ by implicit
+      differentiation of `growth_rate(s_{0,c}(\theta), \theta) = 0`.
+    - `scanned`: the activity range searched.
+    """
+
+    stresslet: float
+    activity_number: float
+    eigenvalue: complex
+    kind: str
+    mode: np.ndarray
+    symmetry: str
+    growth_rate: float
+    derivatives: dict
+    scanned: tuple
+
+
+def stability_threshold(
+    filament: ActiveFilament,
+    activity_range=(0.0, 1000.0),
+    *,
+    n_scan: int = 41,
+    rtol: float = 1e-6,
+    max_iterations: int = 60,
+) -> Threshold:
+    r"""Find the activity where the straight filament loses stability.
+
+    Scans `n_scan` activity numbers over `activity_range` (one vmapped call), brackets the first
+    crossing of the largest transverse growth rate through zero, and refines it by bisection
+    with secant steps (Illinois) to relative accuracy `rtol` in $s_0$. The crossing eigenvalue
+    says whether the bifurcation is simple or Hopf; its eigenvector gives the mode shape.
+
+    **Raises:** `ValueError` for a bad range; returns `nan` thresholds if none is found.
+    """
+    _check_along_x(filament)
+    lo_a, hi_a = (float(v) for v in activity_range)
+    if not (np.isfinite(lo_a) and np.isfinite(hi_a) and 0 <= lo_a < hi_a):
+        raise ValueError(f"`activity_range` must satisfy 0 <= low < high; got {activity_range!r}.")
+    res = scan(filament, np.linspace(lo_a, hi_a, int(n_scan)))
+    g = np.asarray(jnp.max(res.eigenvalues.real, axis=1))
+    crossing = np.nonzero((g[:-1] < 0) & (g[1:] >= 0))[0]
+    to_a = float(filament.contour_length / filament.kappa)
+    if not crossing.size:
+        return Threshold(
+            stresslet=float("nan"),
+            activity_number=float("nan"),
+            eigenvalue=complex("nan"),
+            kind="none",
+            mode=np.full(filament.n_beads, np.nan),
+            symmetry="none",
+            growth_rate=float(g.max()),
+            derivatives={},
+            scanned=(lo_a, hi_a),
+        )
+    i = int(crossing[0])
+    s = np.asarray(res.stresslets)
+    rate = _rate_at
+    a, b, ga, gb = float(s[i]), float(s[i + 1]), float(g[i]), float(g[i + 1])
+    side = 0
+    for _ in range(max_iterations):
+        c = (a * gb - b * ga) / (gb - ga)  # regula falsi, Illinois-modified
+        gc = float(rate(filament, c))
+        if gc == 0:
+            a = b = c
+            break
+        if (gc < 0) == (ga < 0):
+            a, ga = c, gc
+            if side == -1:
+                gb /= 2
+            side = -1
+        else:
+            b, gb = c, gc
+            if side == 1:
+                ga /= 2
+            side = 1
+        if abs(b - a) <= rtol * abs(c):
+            break
+    s_c = 0.5 * (a + b)
+    fil_c = _with_stresslet(filament, s_c)
+    st = stationary_state(fil_c)
+    w, modes = transverse_spectrum(fil_c, st.positions)
+    lam = complex(w[0])
+    mode = np.real(np.asarray(modes[0]))
+    mode = mode / np.linalg.norm(mode)
+    if mode[np.argmax(np.abs(mode))] < 0:
+        mode = -mode
+    if _pinned(filament):
+        symmetry = "none"
+    else:
+        symmetry = "symmetric" if float(np.dot(mode, mode[::-1])) > 0 else "antisymmetric"
+    kind = "hopf" if abs(lam.imag) > 1e-8 * max(abs(lam), 1e-300) else "simple"
+    derivatives = _threshold_derivatives(filament, s_c)
+    return Threshold(
+        stresslet=s_c,
+        activity_number=s_c * to_a,
+        eigenvalue=lam,
+        kind=kind,
+        mode=mode,
+        symmetry=symmetry,
+        growth_rate=float(jnp.max(w.real)),
+        derivatives=derivatives,
+        scanned=(lo_a, hi_a),
+    )
+
+
+@eqx.filter_jit
+def _rate_at(filament, s0):
+    return growth_rate(_with_stresslet(filament, s0))
+
+
+def _growth_rate_of(params, filament):
+    s0, kbar, b0 = params
+    fil = eqx.tree_at(
+        lambda f: (f.stresslet, f.bending_rigidity, f.bond_length), filament, (s0, kbar, b0)
+    )
+    return growth_rate(fil)
+
+
+_growth_rate_grad = eqx.filter_jit(jax.grad(_growth_rate_of))
+
+
+def _threshold_derivatives(filament, s_c):
+    r"""$dA_c/d\bar\kappa$ and $dA_c/db_0$ by the implicit function theorem on
+    $g(s_0, \theta) = 0$: $ds_{0,c}/d\theta = -g_\theta/g_{s_0}$, and $A_c = (N-1)b_0^2 s_{0,c}/
+    \bar\kappa$."""
+
+    kbar, b0 = float(filament.bending_rigidity), float(filament.bond_length)
+    grad = np.asarray(_growth_rate_grad(jnp.array([s_c, kbar, b0]), filament))
+    ds_dkbar = -grad[1] / grad[0]
+    ds_db0 = -grad[2] / grad[0]
+    n1 = filament.n_beads - 1
+    a_c = n1 * b0**2 * s_c / kbar
+    return {
+        "dA_c/dkbar": n1 * b0**2 * ds_dkbar / kbar - a_c / kbar,
+        "dA_c/db0": n1 * b0**2 * ds_db0 / kbar + 2.0 * a_c / b0,
+        "ds0_c/dkbar": ds_dkbar,
+        "ds0_c/db0": ds_db0,
+    }

@@ -119,3 +119,69 @@ def test_hydrodynamics_destabilises_extensile_filaments_and_clamped_ones_oscilla
     s_cl = jaxfil.spectrum(clamped, jaxfil.stationary_state(clamped).positions)
     assert float(s_cl.eigenvalues[0].real) > 0
     assert abs(float(s_cl.eigenvalues[0].imag)) > 1e-2 * float(s_cl.eigenvalues[0].real)  # Hopf
+
+
+@pytest.fixture(scope="module")
+def tethered_threshold():
+    fil = jaxfil.ActiveFilament(n_beads=12, boundary="tethered")
+    return fil, jaxfil.stability_threshold(fil, (0.0, 400.0), n_scan=9, rtol=1e-9)
+
+
+rate = eqx.filter_jit(lambda f, s0: jaxfil.growth_rate(eqx.tree_at(lambda g: g.stresslet, f, s0)))
+
+
+def _root(fil, s0, tol=1e-12):
+    """Secant refinement of growth_rate(s0) = 0 from a nearby s0 (independent of the API)."""
+    a, b = s0 * (1 - 1e-3), s0 * (1 + 1e-3)
+    ga, gb = float(rate(fil, jnp.asarray(a))), float(rate(fil, jnp.asarray(b)))
+    for _ in range(30):
+        c = b - gb * (b - a) / (gb - ga)
+        a, ga = b, gb
+        b = c
+        gb = float(rate(fil, jnp.asarray(b)))
+        if abs(b - a) < tol * abs(b):
+            break
+    return b
+
+
+def test_threshold_is_a_root_and_its_implicit_derivatives_match_finite_differences(
+    tethered_threshold,
+):
+    fil, th = tethered_threshold
+    assert 0 < th.activity_number < 400
+    assert th.kind == "simple"
+    # a root: the growth rate vanishes there and changes sign across it
+    assert abs(th.growth_rate) < 1e-12
+    fil_c = eqx.tree_at(lambda f: f.stresslet, fil, jnp.asarray(th.stresslet))
+    assert th.activity_number == pytest.approx(float(fil_c.activity_number), rel=1e-12)
+    above, below = jnp.asarray(th.stresslet * 1.01), jnp.asarray(th.stresslet * 0.99)
+    assert float(rate(fil, above)) > 0 > float(rate(fil, below))
+    # implicit derivatives against central finite differences of the threshold
+    n1 = fil.n_beads - 1
+    for name, field, h in (
+        ("dA_c/dkbar", "bending_rigidity", 4e-4),
+        ("dA_c/db0", "bond_length", 4e-3),
+    ):
+        values = []
+        for sign in (+1, -1):
+            p = float(getattr(fil, field)) + sign * h
+            f = eqx.tree_at(lambda f, field=field: getattr(f, field), fil, jnp.asarray(p))
+            s_c = _root(f, th.stresslet)
+            values.append(n1 * float(f.bond_length) ** 2 * s_c / float(f.bending_rigidity))
+        fd = (values[0] - values[1]) / (2 * h)
+        np.testing.assert_allclose(th.derivatives[name], fd, rtol=1e-5)
+
+
+def test_scan_is_vmapped_and_agrees_with_spectrum():
+    fil = jaxfil.ActiveFilament(n_beads=10)
+    res = jaxfil.scan(fil, jnp.array([0.0, 100.0, 600.0]))
+    assert res.eigenvalues.shape[0] == 3
+    assert np.all(np.asarray(res.residuals) < 1e-12)
+    assert np.all(np.asarray(res.longitudinal_max) < 0)  # stretching modes are stable
+    fil600 = jaxfil.ActiveFilament.from_activity_number(600.0, n_beads=10)
+    st = jaxfil.stationary_state(fil600)
+    full = np.asarray(jaxfil.spectrum(fil600, st.positions).eigenvalues)
+    transverse = np.asarray(res.eigenvalues[2])
+    # each transverse eigenvalue appears twice (y and z) in the full spectrum
+    for lam in transverse[:4]:
+        assert np.sum(np.abs(full - lam) < 1e-10 * np.abs(full).max()) == 2
