@@ -183,8 +183,9 @@ class Spectrum(eqx.Module):
     **Fields:**
 
     - `eigenvalues`: `(M,)` complex, sorted by decreasing real part.
-    - `modes`: `(M, N, 3)` complex eigenvectors as bead displacements (zero for bead 1 when
-      pinned), normalised.
+    - `modes`: `(M, N, 3)` complex eigenvectors as bead displacements: the unit eigenvectors of
+      the reduced matrix, expressed in the complement of the rigid modes (zero for bead 1 when
+      pinned); their shape, not their rigid-motion component, is what they describe.
     - `n_zero_modes`: how many rigid modes were removed (static).
     """
 
