@@ -1,4 +1,5 @@
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -28,3 +29,16 @@ def random_traceless_symmetric(rng, n):
     m = rng.standard_normal((n, 3, 3))
     s = 0.5 * (m + m.transpose(0, 2, 1))
     return s - np.trace(s, axis1=1, axis2=2)[:, None, None] * np.eye(3)[None] / 3.0
+
+
+def fd_jacobian(f, x, h=1e-6):
+    """Central finite-difference Jacobian of `f` at `x`, shape `f(x).shape + x.shape`."""
+    x = np.asarray(x)
+    cols = []
+    for idx in np.ndindex(x.shape):
+        e = np.zeros_like(x)
+        e[idx] = h
+        cols.append(
+            (np.asarray(f(jnp.asarray(x + e))) - np.asarray(f(jnp.asarray(x - e)))) / (2 * h)
+        )
+    return np.stack(cols, axis=-1).reshape(np.shape(f(jnp.asarray(x))) + x.shape)

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import fd_jacobian
 
 import jaxfil
 
@@ -15,18 +16,6 @@ N = 10
 def wavy(n=N, amplitude=0.8, seed=0):
     """A filament near the rest shape with a random 3D shape perturbation."""
     return jaxfil.straight(n, 4.0, perturbation=amplitude, seed=seed)
-
-
-def fd_jacobian(f, x, h=1e-6):
-    x = np.asarray(x)
-    cols = []
-    for idx in np.ndindex(x.shape):
-        e = np.zeros_like(x)
-        e[idx] = h
-        cols.append(
-            (np.asarray(f(jnp.asarray(x + e))) - np.asarray(f(jnp.asarray(x - e)))) / (2 * h)
-        )
-    return np.stack(cols, axis=-1).reshape(np.shape(f(jnp.asarray(x))) + x.shape)
 
 
 # ----------------------------------------------------------------------------------------------

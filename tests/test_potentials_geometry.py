@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import fd_jacobian
 
 import jaxfil
 
@@ -33,23 +34,13 @@ ENERGIES = {
 }
 
 
-def central_difference_gradient(f, x, h=1e-6):
-    x = np.asarray(x, dtype=np.float64)
-    g = np.zeros_like(x)
-    for idx in np.ndindex(x.shape):
-        e = np.zeros_like(x)
-        e[idx] = h
-        g[idx] = (f(jnp.asarray(x + e)) - f(jnp.asarray(x - e))) / (2 * h)
-    return g
-
-
 @pytest.mark.parametrize("name", sorted(ENERGIES))
 @pytest.mark.parametrize("shape", ["crumpled", "folded"])
 def test_forces_equal_finite_differences_of_energy(name, shape):
     r = crumpled() if shape == "crumpled" else folded()
     energy = ENERGIES[name]
     forces = jaxfil.potential_forces(energy, r)
-    fd = -central_difference_gradient(energy, r)
+    fd = -fd_jacobian(energy, r)  # the gradient of a scalar
     np.testing.assert_allclose(forces, fd, rtol=1e-6, atol=1e-8 * np.abs(fd).max() + 1e-12)
 
 

@@ -5,28 +5,17 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import fd_jacobian
 
 import jaxfil
 from jaxfil._stability import _zero_mode_generators
-
-
-def central_fd_jacobian(fn, r, h=1e-6):
-    r = np.asarray(r)
-    cols = []
-    for idx in np.ndindex(r.shape):
-        e = np.zeros_like(r)
-        e[idx] = h
-        cols.append(
-            (np.asarray(fn(jnp.asarray(r + e))) - np.asarray(fn(jnp.asarray(r - e)))) / (2 * h)
-        )
-    return np.stack(cols, axis=-1).reshape(r.size, r.size)
 
 
 @pytest.mark.parametrize("boundary", ["free", "tethered"])
 def test_jacobian_equals_central_finite_differences(boundary):
     fil = jaxfil.ActiveFilament(n_beads=7, stresslet=0.3, boundary=boundary)
     r = jaxfil.straight(7, perturbation=0.7, seed=3)
-    fd = central_fd_jacobian(eqx.filter_jit(fil.velocity), r)
+    fd = fd_jacobian(eqx.filter_jit(fil.velocity), r).reshape(r.size, r.size)
     np.testing.assert_allclose(jaxfil.jacobian(fil, r), fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
 
 
