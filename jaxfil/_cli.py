@@ -37,6 +37,27 @@ jaxfil_version, status, num_steps, wall_time_s. An interrupted run keeps every c
 """
 
 
+STABILITY_DESCRIPTION = """\
+Find the activity at which the straight stationary filament loses stability (paper Sec. V).
+
+Scans the activity number A_s = L s0 / kappa (kappa = kbar / b0, L = (N - 1) b0) over
+--activity-range in one vmapped call, brackets the first zero crossing of the largest
+transverse growth rate, and refines it to relative accuracy 1e-6 (Illinois regula falsi). The
+crossing eigenvalue says whether the bifurcation is simple (real) or Hopf (complex pair); its
+eigenvector is the unstable mode, symmetric or antisymmetric about the centre for a free
+filament. dA_c/dkbar and dA_c/db0 come by implicit differentiation.
+
+CONFIG is a `jaxfil run` TOML file; its [filament] and [fluid] sections are used ([activity] is
+replaced by the scan). Flags override it. The defaults are the paper's parameters (N = 32,
+b0 = 4, k = 1, kbar = 0.4, eta = 1/6, a = 1, free ends).
+
+With --json the last line of stdout is one JSON object with keys stresslet_threshold,
+activity_threshold, unstable_mode ({kind, symmetry, shape}), eigenvalue ({real, imag}), all null
+when no instability is found in the scanned range, plus activity_range, growth_rate (at the
+threshold, or the largest one scanned), derivatives, and the filament's parameters.
+"""
+
+
 def _version() -> str:
     from . import __version__
 
@@ -63,6 +84,46 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--output", "-o", metavar="PATH", help="HDF5 file (overrides output.path)")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or messages")
     run.add_argument("--resume", metavar="PATH", help="continue the interrupted run stored in PATH")
+
+    st = sub.add_parser(
+        "stability",
+        help="activity threshold of the straight filament's bending instability",
+        description=STABILITY_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    st.add_argument("config", nargs="?", metavar="CONFIG.toml", help="filament and fluid")
+    st.add_argument("--n-beads", type=int, metavar="N", help="filament.n_beads (>= 3)")
+    st.add_argument("--boundary", choices=("free", "tethered", "clamped"), help="filament.boundary")
+    st.add_argument("--bond-length", type=float, metavar="B", help="filament.bond_length (> 0)")
+    st.add_argument(
+        "--spring-constant", type=float, metavar="K", help="filament.spring_constant (> 0)"
+    )
+    st.add_argument(
+        "--bending-rigidity", type=float, metavar="KBAR", help="filament.bending_rigidity (> 0)"
+    )
+    st.add_argument("--viscosity", type=float, metavar="ETA", help="fluid.viscosity (> 0)")
+    st.add_argument(
+        "--no-hydrodynamics",
+        action="store_true",
+        help='local (Stokes) drag only: fluid.hydrodynamics = "local"',
+    )
+    st.add_argument(
+        "--activity-range",
+        type=float,
+        nargs=2,
+        metavar=("LOW", "HIGH"),
+        default=(0.0, 1000.0),
+        help="activity numbers A_s searched (default 0 1000)",
+    )
+    st.add_argument(
+        "--n-scan", type=int, default=41, metavar="K", help="scan points bracketing it (>= 2)"
+    )
+    st.add_argument("--json", action="store_true", help="last line of stdout: one JSON object")
+    st.add_argument(
+        "--plot",
+        metavar="FILE",
+        help="draw the largest growth rates against A_s, with and without hydrodynamics",
+    )
     return parser
 
 
@@ -130,6 +191,137 @@ def _run(args) -> int:
     return 0
 
 
+def _stability_config(args):
+    from ._io import load_config, resolve_config
+
+    config = load_config(args.config) if args.config else resolve_config()
+    overrides = {
+        ("filament", "n_beads"): args.n_beads,
+        ("filament", "boundary"): args.boundary,
+        ("filament", "bond_length"): args.bond_length,
+        ("filament", "spring_constant"): args.spring_constant,
+        ("filament", "bending_rigidity"): args.bending_rigidity,
+        ("fluid", "viscosity"): args.viscosity,
+        ("fluid", "hydrodynamics"): "local" if args.no_hydrodynamics else None,
+    }
+    for (section, key), value in overrides.items():
+        if value is not None:
+            config[section][key] = value
+    if isinstance(config["activity"].get("stresslet"), list):
+        config["activity"]["stresslet"] = 0.0  # replaced by the scan; keep the length check quiet
+    return resolve_config(config)
+
+
+def _stability_plot(config, activity_range, n_scan, threshold, path):
+    import copy
+
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._io import build
+    from ._stability import scan
+
+    a_s = np.linspace(*activity_range, max(int(n_scan), 61))
+    fig, ax = plt.subplots(figsize=(6.5, 4.2), dpi=120)
+    scale = 0.0
+    for hydro, style in (("full", "-"), ("local", "--")):
+        cfg = copy.deepcopy(config)
+        cfg["fluid"]["hydrodynamics"] = hydro
+        f, _ = build(cfg)
+        w = np.asarray(scan(f, a_s).eigenvalues.real)
+        scale = max(scale, float(np.max(np.abs(w[:, 0]))))
+        label = "hydrodynamic interactions" if hydro == "full" else "local drag only"
+        for k in range(3):
+            ax.plot(a_s, w[:, k], style, color=f"C{k}", lw=1.2, label=label if k == 0 else None)
+    if np.isfinite(threshold.activity_number):
+        ax.axvline(threshold.activity_number, color="k", lw=0.6, ls=":")
+        ax.annotate(
+            f"$A_c$ = {threshold.activity_number:.4g}",
+            (threshold.activity_number, 0),
+            xytext=(6, 6),
+            textcoords="offset points",
+        )
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_yscale("symlog", linthresh=1e-3 * scale)  # linear near zero, logarithmic beyond
+    ax.set_xlabel(r"activity number $\mathcal{A}_s = L s_0/\kappa$")
+    ax.set_ylabel(r"largest Re $\lambda$ (transverse)")
+    ax.set_title(f"{f.boundary} filament, N = {f.n_beads}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def _stability(args) -> int:
+    import json
+
+    import numpy as np
+
+    from ._io import build
+    from ._stability import stability_threshold
+
+    try:
+        if args.n_scan < 2:
+            raise ValueError(f"--n-scan must be >= 2; got {args.n_scan}.")
+        config = _stability_config(args)
+        fil, _ = build(config)
+        lo, hi = args.activity_range
+        th = stability_threshold(fil, (lo, hi), n_scan=args.n_scan)
+        if args.plot:
+            _stability_plot(config, (lo, hi), args.n_scan, th, args.plot)
+    except ValueError as e:
+        print(f"jaxfil stability: error: {e}", file=sys.stderr)
+        return 2
+    found = bool(np.isfinite(th.activity_number))
+    f = config["filament"]
+    what = (
+        f"{f['boundary']} filament, N = {f['n_beads']}, b0 = {f['bond_length']:g}, "
+        f"k = {f['spring_constant']:g}, kbar = {f['bending_rigidity']:g}, "
+        f"eta = {config['fluid']['viscosity']:g}, "
+        f"hydrodynamics = {config['fluid']['hydrodynamics']}"
+    )
+    print(what)
+    if found:
+        lam = th.eigenvalue
+        print(
+            f"unstable beyond A_c = {th.activity_number:.8g} (s0_c = {th.stresslet:.8g}): "
+            f"{th.kind} instability, "
+            f"{'' if th.symmetry == 'none' else th.symmetry + ' '}mode, eigenvalue {lam.real:.3e} "
+            f"{lam.imag:+.3e}i"
+        )
+        for name, value in th.derivatives.items():
+            print(f"  {name} = {value:.6g}")
+    else:
+        print(
+            f"no instability for A_s in [{lo:g}, {hi:g}]: largest growth rate {th.growth_rate:.3e}"
+        )
+    if args.plot:
+        print(f"wrote {args.plot}")
+    if args.json:
+        report = {
+            "stresslet_threshold": th.stresslet if found else None,
+            "activity_threshold": th.activity_number if found else None,
+            "unstable_mode": (
+                {"kind": th.kind, "symmetry": th.symmetry, "shape": np.asarray(th.mode).tolist()}
+                if found
+                else None
+            ),
+            "eigenvalue": (
+                {"real": th.eigenvalue.real, "imag": th.eigenvalue.imag} if found else None
+            ),
+            "activity_range": [lo, hi],
+            "growth_rate": th.growth_rate,
+            "derivatives": {k: float(v) for k, v in th.derivatives.items()},
+            "filament": dict(config["filament"]),
+            "fluid": dict(config["fluid"]),
+        }
+        print(json.dumps(report))
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of the `jaxfil` console script."""
     parser = _parser()
@@ -139,6 +331,8 @@ def main(argv=None) -> int:
         return 0
     if args.command == "run":
         return _run(args)
+    if args.command == "stability":
+        return _stability(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return 2
 

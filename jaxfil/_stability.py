@@ -91,6 +91,11 @@ def stationary_state(
     """
     r0 = _rest_shape(filament) if positions is None else jnp.asarray(positions, jnp.float64)
     check_filament_positions(r0, filament.n_beads)
+    return _stationary_state(filament, r0, rtol, atol, max_steps)
+
+
+@eqx.filter_jit
+def _stationary_state(filament, r0, rtol, atol, max_steps):
     pinned = _pinned(filament)
     anchor = r0[0]
 
@@ -215,8 +220,13 @@ def spectrum(filament: ActiveFilament, positions, *, n_zero_modes: int | None = 
                 "`n_zero_modes` must be given when `positions` are traced (under jit/vmap)."
             )
         n_zero_modes = count_zero_modes(filament, positions)
+    return _spectrum(filament, positions, n_zero_modes)
+
+
+@eqx.filter_jit
+def _spectrum(filament, positions, n_zero_modes):
     n = filament.n_beads
-    jac = jacobian(filament, positions)
+    jac = filament.velocity_jacobian(positions).reshape(3 * n, 3 * n)
     if _pinned(filament):
         jac = jac[3:, 3:]
     gens = _zero_mode_generators(filament, positions)
@@ -413,12 +423,15 @@ def stability_threshold(
         )
     i = int(crossing[0])
     s = np.asarray(res.stresslets)
-    rate = _rate_at
+
+    def rate(fil, s0):
+        return float(jnp.max(_modes_at(fil, s0)[0].real))
+
     a, b, ga, gb = float(s[i]), float(s[i + 1]), float(g[i]), float(g[i + 1])
     side = 0
     for _ in range(max_iterations):
         c = (a * gb - b * ga) / (gb - ga)  # regula falsi, Illinois-modified
-        gc = float(rate(filament, c))
+        gc = rate(filament, jnp.asarray(c, jnp.float64))  # traced: no recompiles
         if gc == 0:
             a = b = c
             break
@@ -435,9 +448,7 @@ def stability_threshold(
         if abs(b - a) <= rtol * abs(c):
             break
     s_c = 0.5 * (a + b)
-    fil_c = _with_stresslet(filament, s_c)
-    st = stationary_state(fil_c)
-    w, modes = transverse_spectrum(fil_c, st.positions)
+    w, modes = _modes_at(filament, jnp.asarray(s_c, jnp.float64))
     lam = complex(w[0])
     mode = np.real(np.asarray(modes[0]))
     mode = mode / np.linalg.norm(mode)
@@ -463,8 +474,9 @@ def stability_threshold(
 
 
 @eqx.filter_jit
-def _rate_at(filament, s0):
-    return growth_rate(_with_stresslet(filament, s0))
+def _modes_at(filament, s0):
+    fil = _with_stresslet(filament, s0)
+    return transverse_spectrum(fil, stationary_state(fil).positions)
 
 
 def _growth_rate_of(params, filament):

@@ -1,6 +1,8 @@
 """Linear stability: Jacobian vs finite differences, zero modes, passive relaxation rates against
 Euler-Bernoulli theory, stationary states."""
 
+import json
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -174,3 +176,56 @@ def test_scan_is_vmapped_and_agrees_with_spectrum():
     # each transverse eigenvalue appears twice (y and z) in the full spectrum
     for lam in transverse[:4]:
         assert np.sum(np.abs(full - lam) < 1e-10 * np.abs(full).max()) == 2
+
+
+def _cli_json(capsys, *argv):
+    from jaxfil._cli import main
+
+    assert main(["stability", *argv]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    return out, json.loads(out[-1])
+
+
+def test_stability_cli_reports_the_threshold_as_json_and_plots(
+    tethered_threshold, capsys, tmp_path
+):
+    _, th = tethered_threshold
+    png = tmp_path / "eig.png"
+    args = ("--n-beads", "12", "--boundary", "tethered", "--activity-range", "0", "400")
+    out, report = _cli_json(capsys, *args, "--n-scan", "9", "--json", "--plot", str(png))
+    assert report["activity_threshold"] == pytest.approx(th.activity_number, rel=1e-6)
+    assert report["stresslet_threshold"] == pytest.approx(th.stresslet, rel=1e-6)
+    assert report["unstable_mode"]["kind"] == "simple"
+    assert len(report["unstable_mode"]["shape"]) == 12
+    assert abs(report["eigenvalue"]["real"]) < 1e-12 and report["eigenvalue"]["imag"] == 0.0
+    assert report["filament"]["boundary"] == "tethered" and report["activity_range"] == [0, 400]
+    assert "unstable beyond A_c" in out[1]
+    assert png.stat().st_size > 10_000
+
+
+def test_stability_cli_without_hydrodynamics_finds_nothing_and_says_where_it_looked(capsys):
+    args = (
+        "--n-beads",
+        "10",
+        "--no-hydrodynamics",
+        "--activity-range",
+        "0",
+        "600",
+        "--n-scan",
+        "7",
+    )
+    out, report = _cli_json(capsys, *args, "--json")
+    for key in ("stresslet_threshold", "activity_threshold", "unstable_mode", "eigenvalue"):
+        assert report[key] is None
+    assert report["activity_range"] == [0, 600] and report["growth_rate"] < 0
+    assert report["fluid"]["hydrodynamics"] == "local"
+    assert "no instability for A_s in [0, 600]" in out[-2]
+
+
+def test_stability_cli_rejects_bad_parameters_by_name(capsys):
+    from jaxfil._cli import main
+
+    assert main(["stability", "--n-beads", "2"]) == 2
+    assert "filament.n_beads" in capsys.readouterr().err
+    assert main(["stability", "--bending-rigidity", "-1"]) == 2
+    assert "filament.bending_rigidity" in capsys.readouterr().err
