@@ -99,7 +99,7 @@ def load_pystokes(omp_threads):
     return pystokes
 
 
-def make_pystokes_rhs(n):
+def make_pystokes_rhs(n, s0=S0):
     rbm = pystokes.unbounded.Rbm(radius=A, particles=n, viscosity=ETA)
     calls = [0]
 
@@ -108,7 +108,7 @@ def make_pystokes_rhs(n):
         R = y.reshape(3, n).T
         F = numpy_forces(R).T.ravel()
         tt = numpy_tangents(R)
-        s = S0 * (tt[:, :, None] * tt[:, None, :] - np.eye(3) / 3.0)
+        s = s0 * (tt[:, :, None] * tt[:, None, :] - np.eye(3) / 3.0)
         S = np.concatenate([s[:, 0, 0], s[:, 1, 1], s[:, 0, 1], s[:, 0, 2], s[:, 1, 2]])
         S *= -A  # PyStokes 2.3.2: V^(2s) = a s, and the opposite sign to Laskar & Adhikari
         v = np.zeros(3 * n)  # both kernels accumulate into v
@@ -158,7 +158,9 @@ def spread(t):
 
 def check_configurations(n):
     rng = np.random.default_rng(1)
-    bent = np.asarray(jaxfil.arc(n, B0, radius=60.0)) + 0.05 * rng.standard_normal((n, 3))
+    # a gentle arc (less than a full turn at any N: no overlaps, which plain RPY does not treat)
+    bent = np.asarray(jaxfil.arc(n, B0, radius=60.0 * max(1.0, n / 32)))
+    bent = bent + 0.05 * rng.standard_normal((n, 3))
     # a sharp planar zigzag (30 degree bond angles): beads i, i+2 are 2.07 apart, inside the
     # WCA range 2^(1/6) sigma = 2.245, so self-avoidance and large bending forces are exercised
     half = np.deg2rad(15.0)

@@ -59,6 +59,7 @@ from ._stability import (  # noqa: E402
     spectrum as spectrum,
     stability_threshold as stability_threshold,
     stationary_state as stationary_state,
+    straight_stationary_state as straight_stationary_state,
 )
 
 try:

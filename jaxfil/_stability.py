@@ -24,6 +24,7 @@ from ._validation import is_concrete
 
 __all__ = [
     "stationary_state",
+    "straight_stationary_state",
     "jacobian",
     "spectrum",
     "count_zero_modes",
@@ -69,7 +70,7 @@ def stationary_state(
     positions=None,
     *,
     rtol: float = 1e-12,
-    atol: float = 1e-14,
+    atol: float = 1e-10,
     max_steps: int = 50,
 ) -> StationaryState:
     r"""The stationary conformation nearest `positions` (default: the straight rest shape).
@@ -109,6 +110,63 @@ def _stationary_state(filament, r0, rtol, atol, max_steps):
     y0 = r0[1:] if pinned else r0
     solver = optx.Newton(rtol=rtol, atol=atol, linear_solver=lx.SVD())
     sol = optx.root_find(residual, solver, y0, max_steps=max_steps, throw=False)
+    r = unpack(sol.value)
+    res = jnp.max(jnp.abs(filament.velocity_unchecked(r)))
+    return StationaryState(
+        positions=r, residual=res, result=sol.result, num_steps=sol.stats["num_steps"]
+    )
+
+
+@eqx.filter_jit
+def straight_stationary_state(
+    filament: ActiveFilament,
+    *,
+    rtol: float = 1e-12,
+    atol: float = 1e-10,
+    max_steps: int = 100,
+    method: str = "newton",
+) -> StationaryState:
+    r"""The straight stationary state along $x$, solved in the $x$ coordinates alone.
+
+    A straight filament along $x$ stays straight by symmetry (every force, tangent and
+    stresslet lies along $x$, so the transverse velocities vanish identically), so the
+    stationary state solves the $N$ longitudinal equations $\dot x_n = 0$ only. Newton's method
+    (`optimistix.Newton`) from the rest shape; for a free filament the translation gauge is
+    fixed by the equation $\sum_n (x_n - x_n^{\rm rest}) = 0$ in place of $\dot x_1 = 0$
+    (which then holds at the root: the returned `residual` is over all beads); bead 1 stays at
+    the origin when pinned. LU steps. Same result as
+    `stationary_state` (tested), at the cost of $N \times N$ instead of $3N \times 3N$ solves.
+
+    **Arguments:** `filament` (clamped filaments must have `clamp_direction = (1, 0, 0)`);
+    `rtol`, `atol` (length) the Newton tolerances; `max_steps`; `method`: `"newton"` (a
+    Jacobian per step, quadratic convergence) or `"chord"` (`optimistix.Chord`: the Jacobian of
+    the rest shape throughout, one velocity per step, linear convergence; cheaper unless the
+    filament stretches strongly, as at very large activity).
+
+    **Returns:** a `StationaryState` (`positions` `(N, 3)`).
+    """
+    x_rest = jnp.arange(filament.n_beads, dtype=jnp.float64) * filament.bond_length
+    pinned = _pinned(filament)
+
+    def unpack(x):
+        if pinned:
+            x = jnp.concatenate([jnp.zeros(1), x])
+        return jnp.stack([x, jnp.zeros_like(x), jnp.zeros_like(x)], axis=1)
+
+    def residual(x, args):
+        v = filament.velocity_unchecked(unpack(x))[:, 0]
+        if pinned:
+            return v[1:]
+        # v_1 = 0 is replaced by the gauge; it holds at the root found (`residual` checks it)
+        return jnp.concatenate([jnp.sum(x - x_rest)[None], v[1:]])
+
+    x0 = x_rest[1:] if pinned else x_rest
+    if method not in ("newton", "chord"):
+        raise ValueError(f'`method` must be "newton" or "chord"; got {method!r}.')
+    solver = (optx.Newton if method == "newton" else optx.Chord)(
+        rtol=rtol, atol=atol, linear_solver=lx.LU()
+    )
+    sol = optx.root_find(residual, solver, x0, max_steps=max_steps, throw=False)
     r = unpack(sol.value)
     res = jnp.max(jnp.abs(filament.velocity_unchecked(r)))
     return StationaryState(
@@ -256,8 +314,9 @@ def _transverse_zero_modes(filament, positions):
     return jnp.stack([jnp.ones_like(x), x - jnp.mean(x)], axis=1)  # y-translation, z-rotation
 
 
-def _transverse_reduced(filament, positions):
-    jac = filament.velocity_jacobian(positions)[:, 1, :, 1]  # (N, N): y-y block
+def _transverse_reduced(filament, positions, jac=None):
+    if jac is None:
+        jac = filament.velocity_jacobian(positions)[:, 1, :, 1]  # (N, N): y-y block
     if _pinned(filament):
         jac = jac[1:, 1:]
     gens = _transverse_zero_modes(filament, positions)
@@ -295,7 +354,7 @@ def growth_rate(filament: ActiveFilament) -> jax.Array:
     Differentiable with respect to every parameter of `filament` (through the Newton solve
     by implicit differentiation, and through the eigenvalue).
     """
-    st = stationary_state(filament)
+    st = straight_stationary_state(filament)
     reduced, _ = _transverse_reduced(filament, st.positions)
     return jnp.max(jnp.linalg.eigvals(reduced).real)
 
@@ -326,15 +385,18 @@ def _check_along_x(filament):
 def _scan(filament, stresslets):
     def one(s0):
         fil = _with_stresslet(filament, s0)
-        st = stationary_state(fil)
-        w, _ = transverse_spectrum(fil, st.positions)
-        jac = fil.velocity_jacobian(st.positions)[:, 0, :, 0]
+        st = straight_stationary_state(fil, method="chord")
+        full = fil.velocity_jacobian(st.positions)
+        reduced, _ = _transverse_reduced(fil, st.positions, full[:, 1, :, 1])
+        w = jnp.linalg.eigvals(reduced)
+        w = w[jnp.argsort(-w.real)]
+        jac = full[:, 0, :, 0]
         if _pinned(fil):
             jac = jac[1:, 1:]
         lon = jnp.linalg.eigvals(jac)
         # the longitudinal block of a free filament has the x-translation zero mode
         lon_max = jnp.sort(lon.real)[-2] if not _pinned(fil) else jnp.max(lon.real)
-        return w, lon_max, st.residual
+        return w, lon_max, st.residual, st.result == optx.RESULTS.successful
 
     return jax.vmap(one)(stresslets)
 
@@ -352,7 +414,13 @@ def scan(filament: ActiveFilament, activity_numbers) -> ScanResult:
     if a_s.ndim != 1:
         raise ValueError("`activity_numbers` must be a 1-d array.")
     stresslets = a_s * filament.kappa / filament.contour_length
-    w, lon_max, res = _scan(filament, stresslets)
+    w, lon_max, res, ok = _scan(filament, stresslets)
+    if not bool(jnp.all(ok)):
+        bad = np.asarray(a_s)[~np.asarray(ok)]
+        raise RuntimeError(
+            f"the straight stationary state did not converge at A_s = {bad.tolist()}; "
+            "narrow `activity_numbers`."
+        )
     return ScanResult(a_s, stresslets, w, lon_max, res)
 
 
@@ -476,7 +544,7 @@ def stability_threshold(
 @eqx.filter_jit
 def _modes_at(filament, s0):
     fil = _with_stresslet(filament, s0)
-    return transverse_spectrum(fil, stationary_state(fil).positions)
+    return transverse_spectrum(fil, straight_stationary_state(fil).positions)
 
 
 def _growth_rate_of(params, filament):

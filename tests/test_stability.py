@@ -229,3 +229,12 @@ def test_stability_cli_rejects_bad_parameters_by_name(capsys):
     assert "filament.n_beads" in capsys.readouterr().err
     assert main(["stability", "--bending-rigidity", "-1"]) == 2
     assert "filament.bending_rigidity" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("boundary", ["free", "tethered", "clamped"])
+@pytest.mark.parametrize("method", ["newton", "chord"])
+def test_straight_stationary_state_equals_the_general_solve(states, boundary, method):
+    fil, st = states[boundary]
+    straight = jaxfil.straight_stationary_state(fil, method=method)
+    assert float(straight.residual) < 1e-13
+    np.testing.assert_allclose(straight.positions, st.positions, rtol=0, atol=1e-11)
