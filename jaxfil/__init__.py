@@ -10,6 +10,12 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from ._classify import (  # noqa: E402
+    STATES as STATES,
+    Classification as Classification,
+    classify as classify,
+    classify_run as classify_run,
+)
 from ._geometry import (  # noqa: E402
     arc as arc,
     bond_lengths as bond_lengths,
@@ -41,6 +47,21 @@ from ._integrate import (  # noqa: E402
     simulate as simulate,
 )
 from ._model import ActiveFilament as ActiveFilament  # noqa: E402
+from ._observables import (  # noqa: E402
+    angular_velocity as angular_velocity,
+    bead_velocities as bead_velocities,
+    beat_amplitude as beat_amplitude,
+    best_fit_plane as best_fit_plane,
+    centre_of_mass as centre_of_mass,
+    centre_of_mass_velocity as centre_of_mass_velocity,
+    curvature_chi as curvature_chi,
+    curvature_omega as curvature_omega,
+    dominant_frequency as dominant_frequency,
+    planarity as planarity,
+    signed_curvature as signed_curvature,
+    tangent_angles as tangent_angles,
+    tip_trajectory as tip_trajectory,
+)
 from ._potentials import (  # noqa: E402
     bending_energy as bending_energy,
     bond_energy as bond_energy,

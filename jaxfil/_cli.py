@@ -32,7 +32,10 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
 
 Unknown keys and out-of-range values are errors naming the key. The HDF5 file holds /t (T,),
 /positions (T, N, 3) and attributes config (the resolved configuration as TOML text),
-jaxfil_version, status, num_steps, wall_time_s. An interrupted run keeps every completed chunk;
+jaxfil_version, status, num_steps, wall_time_s, and when complete state (the classified
+long-time state: stationary, translating, rotating, translating and rotating, oscillating,
+aperiodic), state_summary and classification (JSON: the observables behind the call; criteria
+in `help(jaxfil.classify)`). An interrupted run keeps every completed chunk;
 `jaxfil run --resume OUT.h5` continues it.
 """
 
@@ -185,6 +188,12 @@ def _run(args) -> int:
     except (ValueError, SolveError) as e:
         print(f"jaxfil run: error: {e}", file=sys.stderr)
         return 2
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        summary = f.attrs.get("state_summary")
+    if summary is not None and not args.quiet:
+        print(f"jaxfil run: long-time state: {summary}")
     if not args.quiet:
         names = ", ".join(str(p) for p in [path, *written])
         print(f"jaxfil run: done in {time.perf_counter() - start:.1f} s; wrote {names}")

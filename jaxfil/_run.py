@@ -114,6 +114,29 @@ def _integrate(path, config, fil, start_chunk, r_start, *, progress, log):
             bar.close()
     with h5py.File(path, "a") as f:
         f.attrs["status"] = "complete"
+    _record_state(path, fil, log)
+
+
+def _record_state(path, fil, log):
+    """Classify the finished run and store the result and key observables as attributes."""
+    import json
+
+    from ._classify import classify_run
+
+    with h5py.File(path, "r") as f:
+        t, positions = f["t"][...], f["positions"][...]
+    if t.size < 16:
+        state = {"state": "unclassified", "reason": "fewer than 16 saved frames"}
+        summary = "unclassified (fewer than 16 saved frames)"
+    else:
+        c = classify_run(fil, t, positions)
+        state, summary = c.as_dict(), c.summary()
+    with h5py.File(path, "a") as f:
+        f.attrs["state"] = state["state"]
+        f.attrs["state_summary"] = summary
+        f.attrs["classification"] = json.dumps(state)
+    if log is not None:
+        log(f"long-time state: {summary}")
 
 
 def run(config=None, path=None, *, progress=False, log=None):
@@ -123,7 +146,10 @@ def run(config=None, path=None, *, progress=False, log=None):
     `path` (default `output.path`), so an interrupted run keeps every completed chunk and can be
     continued with `resume`. Datasets: `/t` `(T,)`, `/positions` `(T, N, 3)`; attributes:
     `config` (the fully resolved configuration as TOML), `jaxfil_version`, `status`
-    (`"running"` or `"complete"`), `num_steps`, `wall_time_s`.
+    (`"running"` or `"complete"`), `num_steps`, `wall_time_s`, and once complete `state` (the
+    `jaxfil.classify` label of the long-time state), `state_summary` (one line) and
+    `classification` (JSON: the label and the observables behind it: mean $|V_{CM}|$ and
+    $|\Omega|$, period, deformation ratio, beat amplitude, planarity, window).
 
     **Returns:** `(path, config)`.
 

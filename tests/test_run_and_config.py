@@ -135,6 +135,7 @@ def test_run_writes_trajectory_picture_movie_and_resolved_config(tmp_path, capsy
     assert np.all(np.isfinite(pos))
     assert np.abs(pos[:, 0]).max() < 1e-12  # tethered (implicit-solver round-off only)
     assert attrs["jaxfil_version"] == jaxfil.__version__ and attrs["status"] == "complete"
+    assert attrs["state"] == "unclassified"  # 13 frames are too few to call a state
     assert resolve_config(tomllib.loads(attrs["config"])) == load_config(cfg)
     assert out.with_suffix(".png").stat().st_size > 5000
     assert out.with_suffix(".gif").read_bytes()[:6] in (b"GIF89a", b"GIF87a")

@@ -1,0 +1,227 @@
+r"""Observables of filament trajectories (paper Sec. IV, Figs. 3-4).
+
+Pure functions of arrays: positions `(T, N, 3)` (or `(N, 3)` for one frame) and, where the
+model is needed (velocities, Eqs. 23-24), an `ActiveFilament`. Velocities come from the model
+at the saved frames (`filament.velocity`), not from finite differences in time.
+
+- rigid motion: `centre_of_mass`, `centre_of_mass_velocity`, `angular_velocity` (about the
+  centre of mass, or the pivot when tethered/clamped), `tip_trajectory`;
+- the local relations of the paper: `curvature_chi` (Eq. 23) and `curvature_omega` (Eq. 24);
+- shape: `best_fit_plane`, `planarity`, `tangent_angles` and `signed_curvature` (kymographs);
+- oscillations: `dominant_frequency`, `beat_amplitude`.
+"""
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._geometry import bonds, curvature_vectors
+from ._model import ActiveFilament
+
+__all__ = [
+    "centre_of_mass",
+    "centre_of_mass_velocity",
+    "angular_velocity",
+    "tip_trajectory",
+    "curvature_chi",
+    "curvature_omega",
+    "best_fit_plane",
+    "planarity",
+    "tangent_angles",
+    "signed_curvature",
+    "dominant_frequency",
+    "beat_amplitude",
+    "bead_velocities",
+]
+
+
+def _frames(positions):
+    positions = jnp.asarray(positions, jnp.float64)
+    if positions.ndim not in (2, 3) or positions.shape[-1] != 3:
+        raise ValueError(f"`positions` must have shape (N, 3) or (T, N, 3); got {positions.shape}.")
+    return positions
+
+
+def centre_of_mass(positions) -> jax.Array:
+    """Mean bead position, `(..., 3)` for positions `(..., N, 3)` (length)."""
+    return jnp.mean(_frames(positions), axis=-2)
+
+
+def tip_trajectory(positions) -> jax.Array:
+    """Position of the last bead (the free end), `(..., 3)` (length)."""
+    return _frames(positions)[..., -1, :]
+
+
+@eqx.filter_jit
+def _velocities(filament, positions):
+    return jax.vmap(filament.velocity_unchecked)(positions)
+
+
+def bead_velocities(filament: ActiveFilament, positions) -> jax.Array:
+    """Bead velocities from the model at every frame, `(T, N, 3)` (length / time)."""
+    positions = _frames(positions)
+    single = positions.ndim == 2
+    v = _velocities(filament, positions[None] if single else positions)
+    return v[0] if single else v
+
+
+def centre_of_mass_velocity(filament: ActiveFilament, positions, velocities=None) -> jax.Array:
+    r"""$\mathbf{V}_{CM} = \frac1N\sum_n\dot{\mathbf{R}}_n$, `(..., 3)` (length / time).
+
+    **Arguments:** `filament`; `positions` `(T, N, 3)` or `(N, 3)`; `velocities` of the same
+    shape (default: from the model, `bead_velocities`).
+    """
+    v = bead_velocities(filament, positions) if velocities is None else jnp.asarray(velocities)
+    return jnp.mean(v, axis=-2)
+
+
+def _reference_point(filament, positions):
+    if filament.boundary == "free":
+        return jnp.mean(positions, axis=-2, keepdims=True)
+    return positions[..., 0:1, :]
+
+
+def _rigid_fit(rel, vel):
+    """The angular velocity of the least-squares rigid rotation: solve I w = L."""
+    r2 = jnp.sum(rel**2, axis=(-2, -1))
+    eye = jnp.eye(3).reshape((1,) * r2.ndim + (3, 3))
+    inertia = r2[..., None, None] * eye - jnp.einsum("...ni,...nj->...ij", rel, rel)
+    ang_mom = jnp.sum(jnp.cross(rel, vel), axis=-2)  # (..., 3)
+    # minimum-norm solution: a straight filament has no defined spin about its own axis
+    return jnp.einsum("...ij,...j->...i", jnp.linalg.pinv(inertia, rtol=1e-10), ang_mom)
+
+
+def angular_velocity(filament: ActiveFilament, positions, velocities=None) -> jax.Array:
+    r"""Angular velocity $\boldsymbol{\Omega}$ of the best rigid rotation of the filament,
+    `(..., 3)` (1 / time): about the centre of mass for a free filament (with $\mathbf{V}_{CM}$
+    removed), about the pivot (bead 1) when tethered or clamped.
+
+    $\boldsymbol{\Omega} = \mathbf{I}^{-1}\sum_n \mathbf{r}_n\times\mathbf{u}_n$ with
+    $\mathbf{r}_n$ the positions and $\mathbf{u}_n$ the velocities relative to the reference
+    point and $\mathbf{I} = \sum_n (r_n^2\mathbf{1} - \mathbf{r}_n\mathbf{r}_n)$: exact for a
+    rigidly rotating filament; the spin about the axis of a straight filament is set to zero.
+    """
+    positions = _frames(positions)
+    v = bead_velocities(filament, positions) if velocities is None else jnp.asarray(velocities)
+    ref = _reference_point(filament, positions)
+    rel = positions - ref
+    if filament.boundary == "free":
+        v = v - jnp.mean(v, axis=-2, keepdims=True)
+    return _rigid_fit(rel, v)
+
+
+def _active_prefactor(filament):
+    s0 = jnp.mean(jnp.broadcast_to(filament.stresslet, (filament.n_beads,)))
+    return s0 / (jnp.pi * filament.viscosity * filament.bond_length)
+
+
+def curvature_chi(filament: ActiveFilament, positions) -> jax.Array:
+    r"""The curvature vector of paper Eq. (23),
+    $\boldsymbol{\chi} = -\frac{s_0}{4\pi\eta b_0}\langle\varkappa\hat{\mathbf{n}}\rangle$,
+    `(..., 3)` (length / time): the nearest-neighbour estimate of $\mathbf{V}_{CM}$.
+
+    $\langle\cdot\rangle$ is the mean over the $N$ beads of the discrete curvature vectors
+    (`curvature_vectors`, zero at the ends); $s_0$ is the mean stresslet.
+    """
+    positions = _frames(positions)
+    kn = jnp.vectorize(curvature_vectors, signature="(n,d)->(n,d)")(positions)
+    return -0.25 * _active_prefactor(filament) * jnp.mean(kn, axis=-2)
+
+
+def curvature_omega(filament: ActiveFilament, positions) -> jax.Array:
+    r"""The curvature moment of paper Eq. (24),
+    $\boldsymbol{\omega} = -\frac{s_0}{8\pi\eta b_0}\langle\varkappa\hat{\mathbf{n}}\times
+    (\mathbf{R} - \mathbf{R}_{CM})\rangle$, `(..., 3)` (1 / time): the local estimate of
+    $\boldsymbol{\Omega}_{CM}$. When tethered or clamped, the cross product is taken about the
+    pivot and the prefactor is halved, as in the paper.
+    """
+    positions = _frames(positions)
+    kn = jnp.vectorize(curvature_vectors, signature="(n,d)->(n,d)")(positions)
+    rel = positions - _reference_point(filament, positions)
+    factor = -0.125 if filament.boundary == "free" else -0.0625
+    return factor * _active_prefactor(filament) * jnp.mean(jnp.cross(kn, rel), axis=-2)
+
+
+def best_fit_plane(positions):
+    """The plane through all the beads of all the frames that fits them best (least squares).
+
+    **Returns:** `(origin (3,), normal (3,), e1 (3,), e2 (3,))`: the centroid, the unit
+    normal, and two in-plane unit vectors (`e1` along the largest spread), right-handed.
+    """
+    pts = np.asarray(_frames(positions)).reshape(-1, 3)
+    origin = pts.mean(axis=0)
+    _, _, vt = np.linalg.svd(pts - origin, full_matrices=False)
+    e1, e2, normal = vt[0], vt[1], np.cross(vt[0], vt[1])
+    return origin, normal, e1, e2
+
+
+def planarity(positions) -> np.ndarray:
+    """Largest distance of a bead from the best-fit plane of the whole trajectory, per frame,
+    `(T,)` (length): zero for motion confined to one plane."""
+    positions = np.asarray(_frames(positions))
+    origin, normal, _, _ = best_fit_plane(positions)
+    return np.abs((positions - origin) @ normal).max(axis=-1)
+
+
+def tangent_angles(positions, plane=None) -> np.ndarray:
+    r"""Angles of the bond tangents in a plane, unwrapped along the chain, `(T, N - 1)` (rad):
+    the tangent-angle kymograph $\theta(s, t)$.
+
+    **Arguments:** `positions` `(T, N, 3)`; `plane` `(e1, e2)` in-plane unit vectors (default:
+    those of `best_fit_plane`).
+    """
+    positions = np.asarray(_frames(positions))
+    if plane is None:
+        _, _, e1, e2 = best_fit_plane(positions)
+    else:
+        e1, e2 = (np.asarray(e, dtype=np.float64) for e in plane)
+    b = np.asarray(jnp.vectorize(bonds, signature="(n,d)->(m,d)")(positions))
+    return np.unwrap(np.arctan2(b @ e2, b @ e1), axis=-1)
+
+
+def signed_curvature(positions, normal=None) -> np.ndarray:
+    r"""Curvature signed by the sense of bending about a plane normal, `(T, N)` (1 / length):
+    $\varkappa_n\,\mathrm{sign}(\hat{\mathbf{t}}\times\hat{\mathbf{n}}\cdot\hat{\mathbf{z}})$
+    with $\hat{\mathbf{z}}$ the normal (default: that of `best_fit_plane`). The curvature
+    kymograph.
+    """
+    positions = np.asarray(_frames(positions))
+    if normal is None:
+        _, normal, _, _ = best_fit_plane(positions)
+    kn = np.asarray(jnp.vectorize(curvature_vectors, signature="(n,d)->(n,d)")(positions))
+    b = np.asarray(jnp.vectorize(bonds, signature="(n,d)->(m,d)")(positions))
+    t = np.concatenate([b[..., :1, :], b[..., :-1, :] + b[..., 1:, :], b[..., -1:, :]], axis=-2)
+    sense = np.sign(np.einsum("...i,i->...", np.cross(t, kn), np.asarray(normal)))
+    return np.linalg.norm(kn, axis=-1) * sense
+
+
+def dominant_frequency(t, signal) -> float:
+    """The frequency (cycles / time) of the largest peak of the periodogram of a uniformly
+    sampled signal `(T,)` or `(T, K)` (components summed), mean removed; refined by a
+    parabola through the peak. `nan` for fewer than 4 samples."""
+    t = np.asarray(t, dtype=np.float64)
+    x = np.asarray(signal, dtype=np.float64)
+    if x.shape[0] != t.shape[0]:
+        raise ValueError(f"`signal` must have {t.shape[0]} samples; got {x.shape[0]}.")
+    if t.size < 4:
+        return float("nan")
+    dt = np.diff(t)
+    if not np.allclose(dt, dt[0], rtol=1e-6):
+        raise ValueError("`t` must be uniformly spaced.")
+    x = x.reshape(t.size, -1)
+    x = x - x.mean(axis=0)
+    power = (np.abs(np.fft.rfft(x * np.hanning(t.size)[:, None], axis=0)) ** 2).sum(axis=1)
+    freqs = np.fft.rfftfreq(t.size, dt[0])
+    k = int(np.argmax(power[1:]) + 1)
+    if 1 <= k < power.size - 1:
+        a, b, c = np.log(power[k - 1 : k + 2] + 1e-300)
+        shift = 0.5 * (a - c) / (a - 2 * b + c) if (a - 2 * b + c) != 0 else 0.0
+        return float((k + shift) * (freqs[1] - freqs[0]))
+    return float(freqs[k])
+
+
+def beat_amplitude(signal) -> float:
+    """Half the peak-to-peak excursion of a signal `(T,)` (its units)."""
+    x = np.asarray(signal, dtype=np.float64)
+    return 0.5 * float(x.max() - x.min())
