@@ -26,7 +26,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 import jaxfil
-from jaxfil._flowfield import plot_filament_flow, plot_single_sphere_modes
+from jaxfil import plot_filament_flow, plot_single_sphere_modes
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
 PAPER = {"a": 1.0, "b0": 4.0, "k": 1.0, "kbar": 0.4, "eta": 1.0 / 6.0}

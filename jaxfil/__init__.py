@@ -16,6 +16,14 @@ from ._classify import (  # noqa: E402
     classify as classify,
     classify_run as classify_run,
 )
+from ._flowfield import (  # noqa: E402
+    best_plane as best_plane,
+    flow_on_plane as flow_on_plane,
+    plane_grid as plane_grid,
+    plot_filament_flow as plot_filament_flow,
+    plot_flow as plot_flow,
+    plot_single_sphere_modes as plot_single_sphere_modes,
+)
 from ._geometry import (  # noqa: E402
     arc as arc,
     bond_lengths as bond_lengths,

@@ -127,7 +127,78 @@ def _parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="draw the largest growth rates against A_s, with and without hydrodynamics",
     )
+
+    fl = sub.add_parser(
+        "flow",
+        help="picture of the flow around a saved filament state",
+        description=(
+            "Draw the fluid flow (jaxfil's ActiveFilament.flow: Stokeslets of the bead forces "
+            "and the constraint, active stresslets, Faxen-corrected) around one frame of a "
+            "`jaxfil run` output file, on a plane through the filament: streamlines over "
+            "log10 |v|, beads drawn to scale. The model is rebuilt from the configuration "
+            "stored in the file."
+        ),
+    )
+    fl.add_argument("path", metavar="OUT.h5", help="a jaxfil run output file")
+    fl.add_argument(
+        "--frame", type=int, default=-1, metavar="K", help="frame index (default -1, the last)"
+    )
+    fl.add_argument(
+        "--plane",
+        choices=("xy", "xz", "yz", "auto"),
+        default="auto",
+        help="the Cartesian plane drawn (auto: the one holding the conformation)",
+    )
+    fl.add_argument("--grid", type=int, default=150, metavar="N", help="grid points a side")
+    fl.add_argument(
+        "--output", "-o", metavar="PNG", help="picture path (default OUT_flow_K.png beside it)"
+    )
     return parser
+
+
+def _flow(args) -> int:
+    import pathlib
+    import tomllib
+
+    import h5py
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._flowfield import plot_filament_flow
+    from ._io import build, resolve_config
+
+    path = pathlib.Path(args.path)
+    try:
+        try:
+            with h5py.File(path, "r") as f:
+                config = resolve_config(tomllib.loads(f.attrs["config"]))
+                t, positions = f["t"][...], f["positions"]
+                n_frames = positions.shape[0]
+                if not -n_frames <= args.frame < n_frames:
+                    raise ValueError(
+                        f"--frame must be in [{-n_frames}, {n_frames - 1}]; got {args.frame}."
+                    )
+                frame = args.frame % n_frames
+                r = positions[frame]
+        except (OSError, KeyError) as e:
+            raise ValueError(f"{str(path)!r} is not a jaxfil run output file ({e}).") from None
+        fil, _ = build(config)
+        title = f"{fil.boundary} filament, N = {fil.n_beads}, t = {t[frame]:.4g} (frame {frame})"
+        fig = plot_filament_flow(fil, r, plane=args.plane, n=args.grid, title=title)
+    except ValueError as e:
+        print(f"jaxfil flow: error: {e}", file=sys.stderr)
+        return 2
+    out = (
+        pathlib.Path(args.output)
+        if args.output
+        else path.with_name(f"{path.stem}_flow_{frame}.png")
+    )
+    fig.savefig(out)
+    plt.close(fig)
+    print(f"jaxfil flow: wrote {out}")
+    return 0
 
 
 def _outputs(path, config, quiet):
@@ -342,6 +413,8 @@ def main(argv=None) -> int:
         return _run(args)
     if args.command == "stability":
         return _stability(args)
+    if args.command == "flow":
+        return _flow(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return 2
 

@@ -148,8 +148,8 @@ def run(config=None, path=None, *, progress=False, log=None):
     `config` (the fully resolved configuration as TOML), `jaxfil_version`, `status`
     (`"running"` or `"complete"`), `num_steps`, `wall_time_s`, and once complete `state` (the
     `jaxfil.classify` label of the long-time state), `state_summary` (one line) and
-    `classification` (JSON: the label and the observables behind it: mean $|V_{CM}|$ and
-    $|\Omega|$, period, deformation ratio, beat amplitude, planarity, window).
+    `classification` (JSON: the label and the observables behind it: mean |V_CM| and
+    |Omega|, period, deformation ratio, beat amplitude, planarity, window).
 
     **Returns:** `(path, config)`.
 

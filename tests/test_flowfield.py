@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jaxfil
-from jaxfil._flowfield import (
+from jaxfil import (
     best_plane,
     flow_on_plane,
     plane_grid,
@@ -241,3 +241,25 @@ def test_plot_flow_draws_on_a_given_axis_and_returns_its_artists(extensile):
     np.testing.assert_array_equal(np.isnan(log_speed), np.isnan(field[4]))
     assert plot_filament_flow(extensile, positions, n=GRID, ax=ax) is fig
     plt.close(fig)
+
+
+def test_flow_cli_draws_a_saved_frame_and_rejects_bad_input(tmp_path, capsys):
+    import h5py
+
+    from jaxfil._cli import main
+    from jaxfil._io import config_to_toml, resolve_config
+
+    config = resolve_config({"filament": {"n_beads": 10}, "activity": {"stresslet": 0.3}})
+    path = tmp_path / "run.h5"
+    frames = np.stack([np.asarray(jaxfil.arc(10, 4.0, radius=r)) for r in (60.0, 30.0)])
+    with h5py.File(path, "w") as f:
+        f["t"], f["positions"] = np.array([0.0, 1.0]), frames
+        f.attrs["config"] = config_to_toml(config)
+    assert main(["flow", str(path), "--frame", "1", "--plane", "xy", "--grid", "30"]) == 0
+    out = tmp_path / "run_flow_1.png"
+    assert out.stat().st_size > 10_000 and str(out) in capsys.readouterr().out
+    assert main(["flow", str(path), "--frame", "5"]) == 2
+    assert "--frame must be in [-2, 1]" in capsys.readouterr().err
+    (tmp_path / "junk.h5").write_bytes(b"not hdf5")
+    assert main(["flow", str(tmp_path / "junk.h5")]) == 2
+    assert "not a jaxfil run output file" in capsys.readouterr().err
