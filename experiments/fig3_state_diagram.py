@@ -11,7 +11,10 @@ Writes `experiments/output/fig3_runs.h5` (every trajectory, with its classificat
 attributes), `fig3_states.json` (the state diagram data), `fig3_state_diagram.png` (the
 diagram) and `fig3_conformations.png` (final conformations, one panel a run).
 
-    python experiments/fig3_state_diagram.py [--quick] [--t-final 6e5] [--cases free:48 ...]
+The duration of each (boundary, N) is set by its slowest-growing member (see `duration`).
+Cost on 2 cores: a few minutes per case at N = 48-64, more at N = 80 and 128.
+
+    python experiments/fig3_state_diagram.py [--quick] [--cases free:48 tethered:64 ...]
 """
 
 import argparse
@@ -32,13 +35,16 @@ import numpy as np
 import jaxfil
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
+# A_s well above the thresholds (free 39.9 at N = 48, 22.5 at N = 80, 12.2 at N = 128; tethered
+# 12.2 at N = 64): near threshold the growth rates are ~1e-7 and the instability needs ~1e8
+# time units to saturate.
 ACTIVITY = {
-    ("free", 48): [30.0, 60.0, 120.0, 250.0],
-    ("free", 80): [20.0, 40.0, 80.0, 160.0],
-    ("free", 128): [15.0, 30.0, 60.0, 120.0],
-    ("tethered", 64): [15.0, 30.0, 60.0, 120.0],
+    ("free", 48): [240.0, 480.0, 960.0],
+    ("tethered", 64): [144.0, 288.0, 576.0],
+    ("free", 80): [280.0, 560.0, 1120.0],
+    ("free", 128): [120.0, 240.0, 480.0],
 }
-QUICK = {("free", 24): [150.0, 600.0], ("tethered", 16): [100.0, 400.0]}
+QUICK = {("free", 24): [600.0, 1200.0], ("tethered", 16): [200.0, 800.0]}
 MARKERS = {
     "stationary": ("s", "0.6"),
     "translating": (">", "C0"),
@@ -49,8 +55,19 @@ MARKERS = {
 }
 
 
-def sweep(boundary, n, activities, t_final, n_saves):
+def duration(base, activities, t_min, t_max):
+    """Long enough for the slowest-growing member: 12 e-foldings of its linear instability
+    (from the 0.05 perturbation to a saturated state), plus `t_min`, capped at `t_max`."""
+    rate = float(np.min(np.asarray(jaxfil.scan(base, activities).eigenvalues[:, 0].real)))
+    if rate <= 0:
+        return t_max
+    return float(min(t_min + 12.0 / rate, t_max))
+
+
+def sweep(boundary, n, activities, t_min, t_max, n_saves):
     base = jaxfil.ActiveFilament(n_beads=n, boundary=boundary, stresslet=0.0)
+    t_final = duration(base, np.asarray(activities), t_min, t_max)
+    print(f"{boundary} N = {n}: t_final = {t_final:.3g}", flush=True)
     s0 = jnp.asarray(activities) * base.kappa / base.contour_length
     r0 = jaxfil.straight(n, 4.0, perturbation=0.05, seed=1)
 
@@ -73,7 +90,8 @@ def sweep(boundary, n, activities, t_final, n_saves):
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--quick", action="store_true", help="two small cases (a smoke test)")
-    p.add_argument("--t-final", type=float, default=6e5)
+    p.add_argument("--t-min", type=float, default=6e5, help="time after the instability grows")
+    p.add_argument("--t-max", type=float, default=4e6, help="cap on the duration")
     p.add_argument("--n-saves", type=int, default=241)
     p.add_argument("--cases", nargs="*", help="boundary:N to run, e.g. free:48 tethered:64")
     args = p.parse_args()
@@ -87,7 +105,9 @@ def main():
     with h5py.File(runs_path, "w") as f:
         for (boundary, n), activities in table.items():
             t0 = time.perf_counter()
-            for a_s, t, pos, c in sweep(boundary, n, activities, args.t_final, args.n_saves):
+            for a_s, t, pos, c in sweep(
+                boundary, n, activities, args.t_min, args.t_max, args.n_saves
+            ):
                 g = f.create_group(f"{boundary}_N{n}_A{a_s:g}")
                 g["t"], g["positions"] = t, pos
                 g.attrs.update(boundary=boundary, n_beads=n, activity_number=a_s)

@@ -7,8 +7,9 @@ __all__ = ["plot_conformations", "animate"]
 
 def _plane_axes(positions):
     """The two Cartesian axes with the largest spread (a fixed, readable projection)."""
-    spread = positions.reshape(-1, 3).std(axis=0)
-    return tuple(sorted(np.argsort(spread)[-2:]))
+    from ._flowfield import PLANES, best_plane
+
+    return PLANES[best_plane(positions.reshape(-1, 3))]
 
 
 def plot_conformations(t, positions, *, ax=None, n_shown=12, title=None):
