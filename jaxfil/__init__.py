@@ -65,6 +65,8 @@ from ._observables import (  # noqa: E402
     curvature_chi as curvature_chi,
     curvature_omega as curvature_omega,
     dominant_frequency as dominant_frequency,
+    local_active_velocities as local_active_velocities,
+    local_angular_velocity as local_angular_velocity,
     planarity as planarity,
     signed_curvature as signed_curvature,
     tangent_angles as tangent_angles,

@@ -33,6 +33,8 @@ __all__ = [
     "dominant_frequency",
     "beat_amplitude",
     "bead_velocities",
+    "local_active_velocities",
+    "local_angular_velocity",
 ]
 
 
@@ -141,6 +143,33 @@ def curvature_omega(filament: ActiveFilament, positions) -> jax.Array:
     rel = positions - _reference_point(filament, positions)
     factor = -0.125 if filament.boundary == "free" else -0.0625
     return factor * _active_prefactor(filament) * jnp.mean(jnp.cross(kn, rel), axis=-2)
+
+
+def local_active_velocities(filament: ActiveFilament, positions) -> jax.Array:
+    r"""The nearest-neighbour active velocity of each bead,
+    $\mathbf{v}^{\rm loc}_n = -\frac{s_0}{4\pi\eta b_0}\varkappa_n\hat{\mathbf{n}}_n$,
+    `(..., N, 3)` (length / time): the field whose mean is $\boldsymbol\chi$ (Eq. 23)."""
+    positions = _frames(positions)
+    kn = jnp.vectorize(curvature_vectors, signature="(n,d)->(n,d)")(positions)
+    return -0.25 * _active_prefactor(filament) * kn
+
+
+def local_angular_velocity(filament: ActiveFilament, positions) -> jax.Array:
+    r"""The rotation of the local active velocity field, `(..., 3)` (1 / time): the best rigid
+    rotation (as in `angular_velocity`, about the centre of mass or the pivot) of
+    `local_active_velocities`.
+
+    A dimensionally consistent local estimate of $\boldsymbol\Omega$: paper Eq. (24) as
+    printed, `curvature_omega`, has the units of a velocity times a length, not of a rate (it
+    lacks the inverse moment of inertia), so it can only agree with $\boldsymbol\Omega$ up to a
+    conformation-dependent factor.
+    """
+    positions = _frames(positions)
+    v = local_active_velocities(filament, positions)
+    rel = positions - _reference_point(filament, positions)
+    if filament.boundary == "free":
+        v = v - jnp.mean(v, axis=-2, keepdims=True)
+    return _rigid_fit(rel, v)
 
 
 def best_fit_plane(positions):

@@ -89,6 +89,9 @@ def test_curvature_observables_of_an_arc():
     np.testing.assert_allclose(jaxfil.curvature_chi(FREE, r), expected, rtol=1e-10, atol=1e-16)
     # Eq. (24): the curvature of a symmetric arc has no moment about the centre of mass
     np.testing.assert_allclose(jaxfil.curvature_omega(FREE, r), 0.0, atol=1e-16)
+    np.testing.assert_allclose(jaxfil.local_angular_velocity(FREE, r), 0.0, atol=1e-16)
+    local = np.asarray(jaxfil.local_active_velocities(FREE, r))
+    np.testing.assert_allclose(local.mean(axis=0), jaxfil.curvature_chi(FREE, r), atol=1e-16)
     # V_CM of the model points the way chi does (the local relation of Fig. 4a)
     v = np.asarray(jaxfil.centre_of_mass_velocity(FREE, r))
     chi = np.asarray(jaxfil.curvature_chi(FREE, r))
@@ -204,6 +207,13 @@ def test_simulated_runs_are_classified_and_recorded(tmp_path):
     half = t.size // 2
     rate = abs(np.polyfit(t[half:], phi[half:], 1)[0])
     assert rate == pytest.approx(record["angular_speed"], rel=1e-3)
+    # the local relation (Fig. 4c): the rotation of the nearest-neighbour active velocity field
+    # points along Omega, and is about half of it (the paper's "two times smaller" prefactor)
+    fil = jaxfil.ActiveFilament.from_activity_number(200.0, n_beads=16, boundary="tethered")
+    omega = np.asarray(jaxfil.angular_velocity(fil, pos[-1]))
+    local = np.asarray(jaxfil.local_angular_velocity(fil, pos[-1]))
+    assert np.dot(omega, local) / (np.linalg.norm(omega) * np.linalg.norm(local)) > 0.999
+    assert 1.5 < np.linalg.norm(omega) / np.linalg.norm(local) < 2.5
 
     passive = jaxfil.ActiveFilament(n_beads=16, boundary="tethered", stresslet=0.0)
     traj = jaxfil.simulate(passive, jaxfil.arc(16, 4.0, radius=40.0), 4e5, n_saves=101)
