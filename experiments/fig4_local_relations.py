@@ -12,8 +12,10 @@ filament, (b) Omega with omega for the same free filament and (c) Omega with ome
 tethered filament, as `jaxfil.centre_of_mass_velocity`, `jaxfil.angular_velocity`,
 `jaxfil.curvature_chi` and `jaxfil.curvature_omega` define them (the paper's formulas taken
 literally; velocities from the model at the saved frames). Only frames after the instability
-has grown are used: from the first frame whose rms bead curvature reaches `--onset` (default
-one half) of its largest value over the run.
+has grown are used: the buckling amplitude (rms distance of the beads from their best-fit
+straight line) first falls as the random initial kinks relax, then grows; the window starts at
+the first frame after its minimum where it reaches `--onset` (default one half) of its later
+maximum.
 
 The runs are those of `experiments/output/fig3_runs.h5` when it holds suitable ones (a free
 run that translates and rotates, or a translating and a rotating one; a tethered run that
@@ -28,20 +30,24 @@ least-squares slope through the origin (sum a.b / sum b.b over all frames and co
 Pearson correlation coefficient of all the components, the median over frames of the relative
 deviation |a - b| / |b|, and the median cosine of the angle between a and b (-1 is a sign
 flip). The numbers are reported as they come out; nothing is rescaled to make them match.
+As a supplement (table and JSON only, not drawn), Omega is also compared with
+`jaxfil.local_angular_velocity` where the installed jaxfil has it: the best rigid rotation of
+the local velocities whose mean is chi, a dimensionally consistent local estimate (not Eq. 24).
 
 Writes `experiments/output/fig4_local_relations.png` (top: scatter of the components of a
 against those of b with the line y = x and the fitted slope; bottom: the dominant component of
 both against time) and `experiments/output/fig4_local_relations.json`.
 
-    python experiments/fig4_local_relations.py            # full: about 4 min on 2 CPU cores
+    python experiments/fig4_local_relations.py            # full: about 2 min on 2 CPU cores
     python experiments/fig4_local_relations.py --quick    # N = 16 smoke test, about 1 min
-    python experiments/fig4_local_relations.py --source simulate --free 32:200:3e6 \
-        --tethered 32:100:1.5e6 --n-saves 601
+    python experiments/fig4_local_relations.py --source simulate --free 32:200:5e6 \
+        --tethered 32:100:3e6 --n-saves 601
 """
 
 import argparse
 import json
 import pathlib
+import textwrap
 import time
 
 import matplotlib
@@ -55,8 +61,8 @@ import jaxfil
 OUT = pathlib.Path(__file__).resolve().parent / "output"
 RUNS = OUT / "fig3_runs.h5"
 # (N, A_s, t_final) simulated when fig3_runs.h5 has nothing suitable
-FULL = {"free": (32, 200.0, 3e6), "tethered": (32, 100.0, 1.5e6)}
-QUICK = {"free": (16, 1600.0, 1e6), "tethered": (16, 200.0, 4e5)}
+FULL = {"free": (32, 200.0, 5e6), "tethered": (32, 100.0, 3e6)}
+QUICK = {"free": (16, 800.0, 1e6), "tethered": (16, 200.0, 4e5)}
 # preferred states, best first, for each panel
 WANTED = {
     "a": ("free", ("translating and rotating", "translating")),
@@ -64,6 +70,17 @@ WANTED = {
     "c": ("tethered", ("rotating", "oscillating", "translating and rotating")),
 }
 GOOD = {"slope": (0.8, 1.25), "correlation": 0.9, "median_relative_deviation": 0.25}
+
+
+def json_safe(obj):
+    """`obj` with every non-finite float replaced by None (strict JSON has no NaN)."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj
 
 
 class Run:
@@ -137,10 +154,15 @@ def simulate(boundary, n, activity, t_final, n_saves):
 
 
 def onset_frame(run, fraction):
-    """First frame whose rms bead curvature reaches `fraction` of its maximum over the run."""
-    kn = np.asarray(jaxfil.curvature_vectors(run.positions.reshape(-1, run.n, 3)))
-    rms = np.sqrt(np.mean(np.sum(kn**2, axis=-1), axis=-1))
-    return int(np.argmax(rms >= fraction * rms.max()))
+    """The end of the initial transient: the buckling amplitude (the rms distance of the beads
+    from their best-fit straight line) first relaxes (the random initial kinks decay) and then
+    grows; the first frame after its minimum where it reaches `fraction` of its later maximum."""
+    rel = run.positions - run.positions.mean(axis=1, keepdims=True)
+    sv = np.linalg.svd(rel, compute_uv=False)  # (T, 3)
+    amplitude = np.sqrt(np.sum(sv[:, 1:] ** 2, axis=1) / run.n)
+    k_min = int(np.argmin(amplitude))
+    later = amplitude[k_min:]
+    return k_min + int(np.argmax(later >= fraction * later.max()))
 
 
 def agreement(a, b):
@@ -177,7 +199,7 @@ def verdict(stats):
     elif not lo <= stats["slope"] <= hi:
         problems.append(f"scale off by a factor {stats['slope']:.3g}")
     if not stats["correlation"] >= GOOD["correlation"]:
-        problems.append(f"correlation only {stats['correlation']:.2f}")
+        problems.append(f"correlation {stats['correlation']:.2f} (< {GOOD['correlation']})")
     if not stats["median_relative_deviation"] <= GOOD["median_relative_deviation"]:
         problems.append(f"median relative deviation {stats['median_relative_deviation']:.2g}")
     return "good" if not problems else "poor: " + "; ".join(problems)
@@ -211,20 +233,25 @@ def compare(run, panel, onset):
     if panel != "a":
         # Eq. 24 has the units of Eq. 23 times a length, Omega those of V_CM over a length
         record["inverse_mean_square_radius"] = 1.0 / mean_sq
+        if hasattr(jaxfil, "local_angular_velocity"):
+            # not Eq. 24: the rigid rotation of the local field whose mean is chi (supplement)
+            local = agreement(a, np.asarray(jaxfil.local_angular_velocity(fil, pos)))
+            local["verdict"] = verdict(local)
+            record["supplement_Omega_vs_local_angular_velocity"] = local
     return record, t, a, b
 
 
 TITLES = {
-    "a": (r"(a) free: $\mathbf{V}_{CM}$ vs $\boldsymbol{\chi}$", r"$\chi_i$", r"$V_{CM,i}$"),
+    "a": (r"(a) free: $\mathbf{V}_{CM}$ vs $\boldsymbol{\chi}$", r"$\chi_{}$", r"$V_{{CM,{}}}$"),
     "b": (
         r"(b) free: $\boldsymbol{\Omega}$ vs $\boldsymbol{\omega}$",
-        r"$\omega_i$",
-        r"$\Omega_i$",
+        r"$\omega_{}$",
+        r"$\Omega_{}$",
     ),
     "c": (
-        r"(c) tethered: $\boldsymbol{\Omega}$ vs $\boldsymbol{\omega}$ (pivot)",
-        r"$\omega_i$",
-        r"$\Omega_i$",
+        r"(c) tethered: $\boldsymbol{\Omega}$ vs $\boldsymbol{\omega}$ (about the pivot)",
+        r"$\omega_{}$",
+        r"$\Omega_{}$",
     ),
 }
 
@@ -245,8 +272,8 @@ def figure(results, path):
         )
         ax.set_xlim(*xlim)
         ax.set_ylim(*ylim)
-        ax.set_xlabel(xlabel + " (estimate)")
-        ax.set_ylabel(ylabel + " (measured)")
+        ax.set_xlabel(xlabel.format("i") + " (estimate)")
+        ax.set_ylabel(ylabel.format("i") + " (measured)")
         ax.ticklabel_format(style="sci", scilimits=(-2, 3))
         ax.set_title(
             f"{title}\n{record['run']} ({record['state']})\n"
@@ -259,15 +286,16 @@ def figure(results, path):
         ax = axes[1, col]
         i = int(np.argmax(a.std(axis=0) + np.abs(a.mean(axis=0))))
         axis = "xyz"[i]
-        ax.plot(t, a[:, i], "C0-", lw=1.2, label=f"{ylabel[:-3]}_{axis}$ measured")
+        ax.plot(t, a[:, i], "C0-", lw=1.2)
         ax.set_xlabel("t")
-        ax.set_ylabel(f"{ylabel[:-3]}_{axis}$ (measured)", color="C0")
+        ax.set_ylabel(ylabel.format(axis) + " (measured)", color="C0")
         ax.ticklabel_format(style="sci", scilimits=(-2, 3))
         twin = ax.twinx()
         twin.plot(t, b[:, i], "C3--", lw=1.2)
-        twin.set_ylabel(f"{xlabel[:-3]}_{axis}$ (estimate, own scale)", color="C3")
+        twin.set_ylabel(xlabel.format(axis) + " (estimate, own scale)", color="C3")
         twin.ticklabel_format(style="sci", scilimits=(-2, 3))
-        ax.set_title(f"{axis} component against time ({record['verdict'][:60]})", fontsize=8)
+        verdict_text = textwrap.fill(f"agreement: {record['verdict']}", 70)
+        ax.set_title(f"{axis} component against time\n{verdict_text}", fontsize=8)
     fig.suptitle(
         "Paper Fig. 4: rigid motion against the local curvature relations, Eqs. (23)-(24), "
         "as defined (no rescaling)",
@@ -312,7 +340,12 @@ def main(argv=None):
     stored = []
     if args.source != "simulate" and not args.quick and RUNS.exists():
         print(f"reading {RUNS}")
-        stored = read_h5_runs(RUNS)
+        try:
+            stored = read_h5_runs(RUNS)
+        except OSError as err:  # e.g. locked while fig3_state_diagram.py is writing it
+            if args.source == "h5":
+                p.error(f"cannot read {RUNS}: {err}")
+            print(f"  cannot read it ({err}); simulating instead")
     elif args.source == "h5":
         p.error(f"--source h5, but {RUNS} does not exist (or --quick was given)")
     chosen, simulated = {}, {}
@@ -346,6 +379,10 @@ def main(argv=None):
         "jaxfil's s0 is a rate (the stresslet flow 7 a^3/6 F1 grad G : s carries no eta), so "
         "the prefactor s0 / (4 pi eta b0) of Eqs. 23-24 is the paper's literal number at "
         "eta = 1/6, a = 1, not a dimensionally consistent velocity scale.",
+        "supplement_Omega_vs_local_angular_velocity (where jaxfil has it): Omega against "
+        "jaxfil.local_angular_velocity, the best rigid rotation of the local velocities "
+        "-s0/(4 pi eta b0) kappa_n n_n whose mean is chi; not the paper's Eq. 24 and not "
+        "drawn in the figure.",
     ]
     report = {
         "figure": "paper Fig. 4 (Eqs. 23-24)",
@@ -355,7 +392,9 @@ def main(argv=None):
         "comparisons": {names[k]: v[0] for k, v in results.items()},
         "notes": notes,
     }
-    (args.out / "fig4_local_relations.json").write_text(json.dumps(report, indent=1) + "\n")
+    (args.out / "fig4_local_relations.json").write_text(
+        json.dumps(json_safe(report), indent=1) + "\n"
+    )
 
     print()
     header = f"{'comparison':28s} {'run':30s} {'slope':>10s} {'r':>7s} {'med rel':>8s}"
@@ -368,6 +407,14 @@ def main(argv=None):
         )
         if "inverse_mean_square_radius" in record:
             print(f"{'':28s} (1/<|R - R_ref|^2> = {record['inverse_mean_square_radius']:.3g})")
+        local = record.get("supplement_Omega_vs_local_angular_velocity")
+        if local:
+            print(
+                f"{'  supplement: vs':28s} {'jaxfil.local_angular_velocity':30s} "
+                f"{local['slope']:10.4g} {local['correlation']:7.3f} "
+                f"{local['median_relative_deviation']:8.3g} {local['median_cosine']:8.3f}  "
+                f"{local['verdict']}"
+            )
     print(
         f"\nwrote {args.out / 'fig4_local_relations.png'} and fig4_local_relations.json "
         f"({time.perf_counter() - start:.0f} s)"
