@@ -134,9 +134,14 @@ def curvature_chi(filament: ActiveFilament, positions) -> jax.Array:
 def curvature_omega(filament: ActiveFilament, positions) -> jax.Array:
     r"""The curvature moment of paper Eq. (24),
     $\boldsymbol{\omega} = -\frac{s_0}{8\pi\eta b_0}\langle\varkappa\hat{\mathbf{n}}\times
-    (\mathbf{R} - \mathbf{R}_{CM})\rangle$, `(..., 3)` (1 / time): the local estimate of
+    (\mathbf{R} - \mathbf{R}_{CM})\rangle$, `(..., 3)`: the paper's local estimate of
     $\boldsymbol{\Omega}_{CM}$. When tethered or clamped, the cross product is taken about the
     pivot and the prefactor is halved, as in the paper.
+
+    Implemented as printed. It has the units of a velocity times a length, not of a rate, and
+    on simulated runs it comes out opposite to $\boldsymbol\Omega$ and hundreds of times
+    larger (`experiments/fig4_local_relations.py`); `local_angular_velocity` is the
+    dimensionally consistent local estimate.
     """
     positions = _frames(positions)
     kn = jnp.vectorize(curvature_vectors, signature="(n,d)->(n,d)")(positions)
