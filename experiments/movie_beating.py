@@ -37,6 +37,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from fig4_local_relations import json_safe  # the same strict-JSON cleaning
 from matplotlib.animation import FuncAnimation, PillowWriter
 
 import jaxfil
@@ -66,17 +67,6 @@ QUICK = {
     "frames": 8,
     "grid": 24,
 }
-
-
-def json_safe(obj):
-    """`obj` with every non-finite float replaced by None (strict JSON has no NaN)."""
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, float) and not np.isfinite(obj):
-        return None
-    return obj
 
 
 def _flow(filament, positions, points):
