@@ -30,6 +30,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._custom_types import Matrix, Points, Positions, Scalar, Tensors, Vectors
 from ._validation import check_positions, check_positive, check_same_rows
@@ -304,19 +305,15 @@ def _pair_flow_from_quadrupole(x, q, a):
 # Lifting one-pair kernels to sums over sources.
 
 
-def pair_sum(kernel, targets, sources, values, *, exclude_self: bool):
-    r"""$\sum_m K(\mathbf{y}_p - \mathbf{R}_m, v_m)$ for every target $\mathbf{y}_p$.
+#: Default number of target rows per block of a blocked pair sum.
+DEFAULT_BLOCK_SIZE = 256
+#: With `block_size=None`, pair sums with more targets than this are blocked automatically.
+AUTO_BLOCK_THRESHOLD = 256
 
-    **Arguments:**
 
-    - `kernel`: `kernel(x, v) -> (3,)`, a one-pair kernel, finite at `x = 0`.
-    - `targets`: `(P, 3)` receiving points.
-    - `sources`: `(M, 3)` source positions.
-    - `values`: source values, leading axis `M` (e.g. `(M, 3)` forces, `(M, 3, 3)` stresslets).
-    - `exclude_self`: drop the pairs with equal indices (`targets` are then the `sources`).
-
-    **Returns:** `(P, 3)`.
-    """
+def _direct_pair_sum(kernel, target_index, targets, sources, values, exclude_self):
+    """The all-pairs form: one vmap over targets, one over sources, one sum per target."""
+    source_index = jnp.arange(sources.shape[0])
 
     def one_target(p, y):
         def one_pair(m, x_m, v_m):
@@ -325,10 +322,203 @@ def pair_sum(kernel, targets, sources, values, *, exclude_self: bool):
                 k = jnp.where(p == m, jnp.zeros_like(k), k)
             return k
 
-        contributions = jax.vmap(one_pair)(jnp.arange(sources.shape[0]), sources, values)
+        contributions = jax.vmap(one_pair)(source_index, sources, values)
         return jnp.sum(contributions, axis=0)
 
-    return jax.vmap(one_target)(jnp.arange(targets.shape[0]), targets)
+    return jax.vmap(one_target)(target_index, targets)
+
+
+# Block kernels in "moment" form, for the blocked path of the two hot sums.
+#
+# XLA:CPU does not fuse a reduction with the elementwise work that produces its operand, so the
+# direct form materialises several (P, M) or (P, M, 3) arrays per sum and is bound by memory
+# traffic (and page faults on fresh buffers). The moment form writes two (B, M) scalar arrays
+# per block and does every reduction over sources as a matrix product, using
+# $\sum_m w_{nm}\,\mathbf{x}_{nm} = \mathbf{y}_n\sum_m w_{nm} - \sum_m w_{nm}\mathbf{R}_m$
+# with coordinates taken relative to the block's centroid. The cancellation in that difference
+# costs a factor of at most $1 + 2\rho_B/r$ in round-off ($\rho_B$ the block's radius, $r$ the
+# pair distance), i.e. a few ulps for blocks of consecutive beads; tests check 1e-12.
+
+
+def _block_geometry(index, y, r, exclude_self):
+    """Separations and masks of a block: `(yc, rc, dx, dy, dz, r2, self_pair)`, centred."""
+    centre = jax.lax.stop_gradient(jnp.mean(y, axis=0, keepdims=True))  # result independent of it
+    yc = y - centre
+    rc = r - centre
+    dx = yc[:, 0:1] - rc[None, :, 0]
+    dy = yc[:, 1:2] - rc[None, :, 1]
+    dz = yc[:, 2:3] - rc[None, :, 2]
+    r2 = dx * dx + dy * dy + dz * dz
+    if exclude_self:
+        self_pair = index[:, None] == jnp.arange(r.shape[0])[None, :]
+    else:
+        self_pair = jnp.zeros(r2.shape, bool)
+    return yc, rc, dx, dy, dz, r2, self_pair
+
+
+def _weighted_separations(w, yc, rc):
+    r"""$\sum_m w_{nm}(\mathbf{y}_n - \mathbf{R}_m)$ for a `(B, M)` weight, one matrix product."""
+    moments = w @ jnp.concatenate([jnp.ones_like(rc[:, :1]), rc], axis=1)  # (B, 4)
+    return yc * moments[:, :1] - moments[:, 1:]
+
+
+def _force_block(index, y, r, F, *, a, eta, faxen):
+    r"""One block of $\sum_{m\ne n}\mu^{TT}_{nm}\cdot\mathbf{F}_m$ in moment form:
+    $A\,\mathbf{F} + (B/r^2)\,\mathbf{x}(\mathbf{x}\cdot\mathbf{F})$."""
+    yc, rc, dx, dy, dz, r2, self_pair = _block_geometry(index, y, r, True)
+    nonzero = r2 > 0.0
+    r2s = jnp.where(nonzero, r2, 1.0)
+    # sqrt(1/r2), not 1/sqrt(r2): XLA:CPU rewrites the latter to an f64 rsqrt that is 4x
+    # slower than a divide and a sqrt. One materialised (B, M) array; the rest is fused.
+    inv_r = jnp.sqrt(1.0 / r2s)
+    inv_r2 = inv_r * inv_r
+    c = 1.0 / (8.0 * jnp.pi * eta)
+    if faxen:
+        far = r2 >= 4.0 * a * a
+        c0 = 1.0 / (6.0 * jnp.pi * eta * a)
+        dist = jnp.where(nonzero, r2s * inv_r, 0.0)
+        A = jnp.where(
+            far,
+            c * inv_r * (1.0 + (2.0 * a * a / 3.0) * inv_r2),
+            c0 * (1.0 - 9.0 * dist / (32.0 * a)),
+        )
+        B = jnp.where(
+            far, c * inv_r * inv_r2 * (1.0 - 2.0 * a * a * inv_r2), c0 * 3.0 * inv_r / (32.0 * a)
+        )
+    else:
+        A = jnp.where(nonzero, c * inv_r, 0.0)
+        B = c * inv_r * inv_r2
+    A = jnp.where(self_pair, 0.0, A)
+    B = jnp.where(self_pair | ~nonzero, 0.0, B)
+    w = B * (dx * F[None, :, 0] + dy * F[None, :, 1] + dz * F[None, :, 2])
+    return A @ F + _weighted_separations(w, yc, rc)
+
+
+def _stresslet_block(index, y, r, s, *, a, faxen):
+    r"""One block of the stresslet sum in moment form:
+    $(\rho/r^3)(\mathbf{x}\cdot\mathbf{s}\cdot\mathbf{x})\mathbf{x} + (\tau/r)\,\mathbf{s}\cdot
+    \mathbf{x}$, with the same $\rho$, $\tau$ (and contact ramp) as the pair kernel."""
+    yc, rc, dx, dy, dz, r2, self_pair = _block_geometry(index, y, r, True)
+    nonzero = r2 > 0.0
+    r2s = jnp.where(nonzero, r2, 1.0)
+    # sqrt(1/r2), not 1/sqrt(r2): XLA:CPU rewrites the latter to an f64 rsqrt that is 4x
+    # slower than a divide and a sqrt. One materialised (B, M) array; the rest is fused.
+    inv_r = jnp.sqrt(1.0 / r2s)
+    inv_r2 = inv_r * inv_r
+    far = r2 >= 4.0 * a * a
+    rho_c, tau_c = _stresslet_coefficients(2.0 * a, a, faxen)  # at contact, for the ramp
+    ramp = 1.0 / (2.0 * a)
+    cs = STRESSLET_PREFACTOR * a**3
+    inv_r5 = inv_r * inv_r2 * inv_r2
+    if faxen:
+        P = jnp.where(
+            far, 3.0 * cs * (1.0 - (8.0 * a * a / 3.0) * inv_r2) * inv_r5, rho_c * ramp * inv_r2
+        )
+        Q = jnp.where(far, cs * (16.0 * a * a / 5.0) * inv_r5, tau_c * ramp)
+        Q = jnp.where(self_pair, 0.0, Q)
+    else:
+        P = jnp.where(far, 3.0 * cs * inv_r5, rho_c * ramp * inv_r2)
+        Q = None
+    P = jnp.where(self_pair | ~nonzero, 0.0, P)
+    sym = s + jnp.swapaxes(s, 1, 2)
+    xsx = (
+        s[None, :, 0, 0] * dx * dx
+        + s[None, :, 1, 1] * dy * dy
+        + s[None, :, 2, 2] * dz * dz
+        + sym[None, :, 0, 1] * dx * dy
+        + sym[None, :, 0, 2] * dx * dz
+        + sym[None, :, 1, 2] * dy * dz
+    )
+    out = _weighted_separations(P * xsx, yc, rc)
+    if Q is not None:
+        # sum_m Q s_m (y - R_m) = (sum_m Q s_m) y - sum_m Q s_m R_m, one product for both
+        m = s.shape[0]
+        sr = jnp.einsum("mij,mj->mi", s, rc)
+        moments = Q @ jnp.concatenate([s.reshape(m, 9), sr], axis=1)  # (B, 12)
+        out = out + jnp.einsum("bij,bj->bi", moments[:, :9].reshape(-1, 3, 3), yc)
+        out = out - moments[:, 9:]
+    return out
+
+
+def resolve_block_size(block_size, n_targets: int) -> int | None:
+    """The block size a pair sum over `n_targets` targets uses: `None` means the direct form.
+
+    **Arguments:**
+
+    - `block_size`: `None` (automatic: direct up to `AUTO_BLOCK_THRESHOLD` targets, blocks of
+      `DEFAULT_BLOCK_SIZE` rows above), `0` (always direct), or a positive int (always blocked;
+      a block larger than the number of targets is cut down to one block of all of them).
+    - `n_targets`: number of targets (rows) of the sum.
+
+    **Raises:** `ValueError` naming `block_size` if it is not `None` or an int >= 0.
+    """
+    if block_size is None:
+        return DEFAULT_BLOCK_SIZE if n_targets > AUTO_BLOCK_THRESHOLD else None
+    if isinstance(block_size, bool) or not isinstance(block_size, (int, np.integer)):
+        raise ValueError(f"`block_size` must be None or an int >= 0; got {block_size!r}.")
+    if block_size < 0:
+        raise ValueError(f"`block_size` must be None or an int >= 0; got {block_size!r}.")
+    if block_size == 0:
+        return None
+    return min(int(block_size), max(n_targets, 1))
+
+
+def pair_sum(
+    kernel, targets, sources, values, *, exclude_self: bool, block_size=None, block_kernel=None
+):
+    r"""$\sum_m K(\mathbf{y}_p - \mathbf{R}_m, v_m)$ for every target $\mathbf{y}_p$.
+
+    Two evaluation orders, equal to round-off:
+
+    - direct: all `P x M` pairs in one vectorised expression (XLA may materialise
+      `(P, M, 3)`-sized intermediates, and reverse-mode AD stores them);
+    - blocked: `jax.lax.map` over blocks of `block_size` target rows (the last block padded),
+      each block a direct sum over all sources, wrapped in `jax.checkpoint` so that reverse-mode
+      AD stores only the block inputs and recomputes the pairs. Memory is
+      $O(\text{block\_size}\times M)$ instead of $O(PM)$, forward and backward.
+
+    **Arguments:**
+
+    - `kernel`: `kernel(x, v) -> (3,)`, a one-pair kernel, finite at `x = 0`.
+    - `targets`: `(P, 3)` receiving points.
+    - `sources`: `(M, 3)` source positions.
+    - `values`: source values, leading axis `M` (e.g. `(M, 3)` forces, `(M, 3, 3)` stresslets).
+    - `exclude_self`: drop the pairs with equal indices (`targets` are then the `sources`).
+    - `block_size`: target rows per block; see `resolve_block_size` (`None`: automatic).
+    - `block_kernel`: optional `block_kernel(index (B,), y (B, 3), sources, values) -> (B, 3)`,
+      a faster formulation of one block of the same sum (`index` are the target indices, for
+      `exclude_self`); by default each block is the direct form of `kernel`.
+
+    **Returns:** `(P, 3)`.
+    """
+    n_targets = targets.shape[0]
+    block = resolve_block_size(block_size, n_targets)
+    target_index = jnp.arange(n_targets)
+    if block is None:
+        return _direct_pair_sum(kernel, target_index, targets, sources, values, exclude_self)
+    if block == n_targets:  # one block: no loop, no padding
+        if block_kernel is not None:
+            return block_kernel(target_index, targets, sources, values)
+        return _direct_pair_sum(kernel, target_index, targets, sources, values, exclude_self)
+    n_blocks = -(-n_targets // block)
+    pad = n_blocks * block - n_targets
+    # Padded rows repeat target 0 (finite kernels) with an index that matches no source; they
+    # are dropped from the result.
+    padded_targets = jnp.concatenate([targets, jnp.broadcast_to(targets[:1], (pad, 3))])
+    padded_index = jnp.arange(n_blocks * block)
+
+    @jax.checkpoint
+    def one_block(args):
+        index, y = args
+        if block_kernel is not None:
+            return block_kernel(index, y, sources, values)
+        return _direct_pair_sum(kernel, index, y, sources, values, exclude_self)
+
+    out = jax.lax.map(
+        one_block,
+        (padded_index.reshape(n_blocks, block), padded_targets.reshape(n_blocks, block, 3)),
+    )
+    return out.reshape(n_blocks * block, 3)[:n_targets]
 
 
 def _check_common(r, a, eta=None):
@@ -343,7 +533,13 @@ def _check_common(r, a, eta=None):
 
 
 def velocity_from_forces(
-    r: Positions, F: Vectors, a: Scalar, eta: Scalar, *, faxen: bool = True
+    r: Positions,
+    F: Vectors,
+    a: Scalar,
+    eta: Scalar,
+    *,
+    faxen: bool = True,
+    block_size: int | None = None,
 ) -> Vectors:
     r"""Bead velocities from bead forces, $\mathbf{V}_n = \sum_m \mu^{TT}_{nm}\cdot\mathbf{F}_m$.
 
@@ -361,13 +557,22 @@ def velocity_from_forces(
     - `eta`: fluid viscosity (force time / length^2), > 0.
     - `faxen`: keep the Faxen corrections. `False` gives the Oseen tensor for $m\ne n$ (the
       model of Jayaraman et al. 2012; not positive definite for close beads).
+    - `block_size`: `None` (default) evaluates all pairs at once up to `AUTO_BLOCK_THRESHOLD`
+      beads and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of
+      that many rows; `0` forces the direct form. Blocks use a faster "moment" formulation
+      (every reduction over sources is a matrix product) with memory $O(\text{block}\times N)$,
+      also under `jax.grad`; results agree with the direct form to round-off.
 
     **Returns:** velocities `(N, 3)` (length / time).
     """
     _check_common(r, a, eta)
     check_same_rows("F", F, "r", r, (3,))
     kernel = functools.partial(_pair_velocity_from_force, a=a, eta=eta, faxen=faxen)
-    return F / (6.0 * jnp.pi * eta * a) + pair_sum(kernel, r, r, F, exclude_self=True)
+    block_kernel = functools.partial(_force_block, a=a, eta=eta, faxen=faxen)
+    pairs = pair_sum(
+        kernel, r, r, F, exclude_self=True, block_size=block_size, block_kernel=block_kernel
+    )
+    return F / (6.0 * jnp.pi * eta * a) + pairs
 
 
 def velocity_from_torques(r: Positions, T: Vectors, a: Scalar, eta: Scalar) -> Vectors:
@@ -427,7 +632,9 @@ def _check_stresslets(s, r):
     check_same_rows("s", s, "r", r, (3, 3))
 
 
-def velocity_from_stresslets(r: Positions, s: Tensors, a: Scalar, *, faxen: bool = True) -> Vectors:
+def velocity_from_stresslets(
+    r: Positions, s: Tensors, a: Scalar, *, faxen: bool = True, block_size: int | None = None
+) -> Vectors:
     r"""Bead velocities from the active stresslets of the other beads (paper Eqs. 14, 21).
 
     $\mathbf{V}_n = -\frac{7a^3}{6}\sum_{m\ne n}\mathcal{F}^0\mathcal{F}^1\nabla_{\mathbf{x}}
@@ -448,6 +655,11 @@ def velocity_from_stresslets(r: Positions, s: Tensors, a: Scalar, *, faxen: bool
     - `s`: symmetric traceless velocity-gradient coefficients `(N, 3, 3)` (1 / time).
     - `a`: bead radius (length).
     - `faxen`: keep the Faxen corrections (`False`: Jayaraman et al. 2012).
+    - `block_size`: `None` (default) evaluates all pairs at once up to `AUTO_BLOCK_THRESHOLD`
+      beads and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of
+      that many rows; `0` forces the direct form. Blocks use a faster "moment" formulation
+      (every reduction over sources is a matrix product) with memory $O(\text{block}\times N)$,
+      also under `jax.grad`; results agree with the direct form to round-off.
 
     **Returns:** velocities `(N, 3)` (length / time).
     """
@@ -455,7 +667,10 @@ def velocity_from_stresslets(r: Positions, s: Tensors, a: Scalar, *, faxen: bool
     check_positive("a", a)
     _check_stresslets(s, r)
     kernel = functools.partial(_pair_velocity_from_stresslet, a=a, faxen=faxen)
-    return pair_sum(kernel, r, r, s, exclude_self=True)
+    block_kernel = functools.partial(_stresslet_block, a=a, faxen=faxen)
+    return pair_sum(
+        kernel, r, r, s, exclude_self=True, block_size=block_size, block_kernel=block_kernel
+    )
 
 
 def angular_velocity_from_stresslets(r: Positions, s: Tensors, a: Scalar) -> Vectors:
@@ -507,13 +722,23 @@ def _check_flow(points, r, a):
     check_positive("a", a)
 
 
-def flow_from_forces(points: Points, r: Positions, F: Vectors, a: Scalar, eta: Scalar) -> Points:
+def flow_from_forces(
+    points: Points,
+    r: Positions,
+    F: Vectors,
+    a: Scalar,
+    eta: Scalar,
+    *,
+    block_size: int | None = None,
+) -> Points:
     r"""Fluid velocity at field points from forces on spheres, $\frac{1}{8\pi\eta}\sum_m
     \mathcal{F}^0\mathbf{G}(\mathbf{y}-\mathbf{R}_m)\cdot\mathbf{F}_m$ (paper Eq. 22, Fig. 1a).
 
     **Arguments:** `points` `(P, 3)` field points; `r` `(N, 3)` sphere centres; `F` `(N, 3)`
     forces; `a` radius; `eta` viscosity. Points inside a sphere get that sphere's rigid-body
     velocity $\mathbf{F}/(6\pi\eta a)$ as its contribution.
+    `block_size`: field points per block (`None`: direct up to `AUTO_BLOCK_THRESHOLD` points,
+    blocks of `DEFAULT_BLOCK_SIZE` above; `0`: direct), memory $O(\text{block}\times N)$.
 
     **Returns:** fluid velocities `(P, 3)` (length / time).
     """
@@ -521,10 +746,12 @@ def flow_from_forces(points: Points, r: Positions, F: Vectors, a: Scalar, eta: S
     check_positive("eta", eta)
     check_same_rows("F", F, "r", r, (3,))
     kernel = functools.partial(_pair_flow_from_force, a=a, eta=eta)
-    return pair_sum(kernel, points, r, F, exclude_self=False)
+    return pair_sum(kernel, points, r, F, exclude_self=False, block_size=block_size)
 
 
-def flow_from_stresslets(points: Points, r: Positions, s: Tensors, a: Scalar) -> Points:
+def flow_from_stresslets(
+    points: Points, r: Positions, s: Tensors, a: Scalar, *, block_size: int | None = None
+) -> Points:
     r"""Fluid velocity at field points from active stresslets (paper Eq. 22, Fig. 1b).
 
     $\mathbf{v}(\mathbf{y}) = -\frac{7a^3}{6}\sum_m\mathcal{F}^1\nabla_{\mathbf{x}}\mathbf{G}(
@@ -533,31 +760,37 @@ def flow_from_stresslets(points: Points, r: Positions, s: Tensors, a: Scalar) ->
     + \frac{6a^2}{5}\frac{\mathbf{s}_m\cdot\hat{\mathbf{x}}}{r^4}\right]$,
     $\mathbf{x} = \mathbf{y} - \mathbf{R}_m$. Points inside a sphere get no contribution from it.
 
-    **Arguments:** `points` `(P, 3)`; `r` `(N, 3)`; `s` `(N, 3, 3)` (1 / time); `a` radius.
+    **Arguments:** `points` `(P, 3)`; `r` `(N, 3)`; `s` `(N, 3, 3)` (1 / time); `a` radius;
+    `block_size`: field points per block (`None`: direct up to `AUTO_BLOCK_THRESHOLD` points,
+    blocks of `DEFAULT_BLOCK_SIZE` above; `0`: direct), memory $O(\text{block}\times N)$.
 
     **Returns:** fluid velocities `(P, 3)` (length / time).
     """
     _check_flow(points, r, a)
     _check_stresslets(s, r)
     kernel = functools.partial(_pair_flow_from_stresslet, a=a)
-    return pair_sum(kernel, points, r, s, exclude_self=False)
+    return pair_sum(kernel, points, r, s, exclude_self=False, block_size=block_size)
 
 
-def flow_from_quadrupoles(points: Points, r: Positions, q: Vectors, a: Scalar) -> Points:
+def flow_from_quadrupoles(
+    points: Points, r: Positions, q: Vectors, a: Scalar, *, block_size: int | None = None
+) -> Points:
     r"""Fluid velocity at field points from motile spheres' degenerate quadrupoles (Fig. 1c).
 
     $\mathbf{v}(\mathbf{y}) = \sum_m \frac{a^3}{2r^3}(3\hat{\mathbf{x}}\hat{\mathbf{x}}
     - \mathbf{I})\cdot\mathbf{q}_m$, `q` the swimming velocity of each sphere. Points inside a
     sphere get its swimming velocity $\mathbf{q}_m$.
 
-    **Arguments:** `points` `(P, 3)`; `r` `(N, 3)`; `q` `(N, 3)` (length / time); `a` radius.
+    **Arguments:** `points` `(P, 3)`; `r` `(N, 3)`; `q` `(N, 3)` (length / time); `a` radius;
+    `block_size`: field points per block (`None`: direct up to `AUTO_BLOCK_THRESHOLD` points,
+    blocks of `DEFAULT_BLOCK_SIZE` above; `0`: direct), memory $O(\text{block}\times N)$.
 
     **Returns:** fluid velocities `(P, 3)` (length / time).
     """
     _check_flow(points, r, a)
     check_same_rows("q", q, "r", r, (3,))
     kernel = functools.partial(_pair_flow_from_quadrupole, a=a)
-    return pair_sum(kernel, points, r, q, exclude_self=False)
+    return pair_sum(kernel, points, r, q, exclude_self=False, block_size=block_size)
 
 
 # ----------------------------------------------------------------------------------------------
