@@ -16,6 +16,21 @@ from ._classify import (  # noqa: E402
     classify as classify,
     classify_run as classify_run,
 )
+from ._ensemble import (  # noqa: E402
+    simulate_ensemble as simulate_ensemble,
+    stack_filaments as stack_filaments,
+)
+from ._fitting import (  # noqa: E402
+    PARAMETERS as PARAMETERS,
+    FitResult as FitResult,
+    aligned_distance as aligned_distance,
+    fit as fit,
+    fourier_magnitudes as fourier_magnitudes,
+    pair_distance_distance as pair_distance_distance,
+    phase_shift_distance as phase_shift_distance,
+    turning_angles as turning_angles,
+    with_parameters as with_parameters,
+)
 from ._flowfield import (  # noqa: E402
     best_plane as best_plane,
     flow_on_plane as flow_on_plane,

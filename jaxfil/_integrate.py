@@ -65,7 +65,7 @@ def _progress(progress):
 
 
 @eqx.filter_jit
-def _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, throw):
+def _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, throw, adjoint):
     term = diffrax.ODETerm(filament.vector_field)
     controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
     return diffrax.diffeqsolve(
@@ -80,6 +80,7 @@ def _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, throw)
         max_steps=max_steps,
         progress_meter=_progress(progress),
         throw=throw,
+        adjoint=adjoint,
     )
 
 
@@ -94,7 +95,9 @@ class _FilamentDrift(eqx.Module):
 
 
 @eqx.filter_jit
-def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progress, throw):
+def _solve_sde(
+    drift, factor, y0, ts, n_steps, temperature, key, solver, progress, throw, adjoint
+):
     shape = y0.shape
     n3 = y0.size
     amplitude = jnp.sqrt(2.0 * temperature)
@@ -127,6 +130,7 @@ def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progres
         max_steps=n_steps + 1,
         progress_meter=_progress(progress),
         throw=throw,
+        adjoint=adjoint,
     )
 
 
@@ -143,6 +147,17 @@ def _finish(sol, ts, t_final, traced):
         )
     stats = {k: int(v) for k, v in sol.stats.items() if k.startswith("num_")}
     return Trajectory(t=sol.ts, positions=sol.ys, stats=stats, result=sol.result)
+
+
+def _check_adjoint(adjoint):
+    if adjoint is None:
+        return diffrax.RecursiveCheckpointAdjoint()
+    if not isinstance(adjoint, diffrax.AbstractAdjoint):
+        raise ValueError(
+            "`adjoint` must be a diffrax adjoint (e.g. `diffrax.RecursiveCheckpointAdjoint("
+            f"checkpoints=...)` or `diffrax.ForwardMode()`); got {adjoint!r}."
+        )
+    return adjoint
 
 
 def _save_times(t_final, n_saves, t0):
@@ -164,6 +179,7 @@ def brownian_dynamics(
     t0: float = 0.0,
     solver: diffrax.AbstractSolver | None = None,
     progress: bool = False,
+    adjoint: diffrax.AbstractAdjoint | None = None,
 ) -> Trajectory:
     r"""Brownian dynamics of any set of spheres: $d\mathbf{R} = \mathbf{u}(\mathbf{R})\,dt
     + \sqrt{2k_BT}\,\mathbf{B}(\mathbf{R})\,d\mathbf{W}$ (Ito, Euler-Maruyama).
@@ -182,11 +198,13 @@ def brownian_dynamics(
     - `n_saves`: equally spaced save times including both ends, >= 2.
     - `solver`: default `diffrax.Euler()` (Euler-Maruyama, converges to the Ito solution).
     - `progress`: show a tqdm progress bar.
+    - `adjoint`: how gradients are taken through the solve (see `simulate`).
 
     **Returns:** a `Trajectory`.
     """
     check_positive("t_final", t_final)
     check_positive("temperature", temperature)
+    adjoint = _check_adjoint(adjoint)
     check_positive("dt", dt)
     if not is_concrete((t_final, dt)):
         raise ValueError("`t_final` and `dt` of a Brownian run must be concrete (not traced).")
@@ -197,7 +215,7 @@ def brownian_dynamics(
     key = _as_key(key)
     traced = not is_concrete((drift, noise_factor, y0, temperature, key))
     sol = _solve_sde(
-        drift, noise_factor, y0, ts, n_steps, temperature, key, solver, progress, traced
+        drift, noise_factor, y0, ts, n_steps, temperature, key, solver, progress, traced, adjoint
     )
     return _finish(sol, ts, t_final, traced)
 
@@ -217,6 +235,7 @@ def simulate(
     progress: bool = False,
     max_steps: int = 100_000,
     t0: float = 0.0,
+    adjoint: diffrax.AbstractAdjoint | None = None,
 ) -> Trajectory:
     r"""Integrate the filament from `positions0` for a time `t_final`.
 
@@ -242,8 +261,15 @@ def simulate(
     - `progress`: show a tqdm progress bar.
     - `max_steps`: step limit of deterministic solves.
     - `t0`: start time (save times run from `t0` to `t0 + t_final`).
-
-    **Returns:** a `Trajectory`.
+    - `adjoint`: how derivatives are taken through the solve. Default
+      `diffrax.RecursiveCheckpointAdjoint()`: reverse mode (`jax.grad`), exact gradients of the
+      discretised solve, with memory $O(\sqrt{\text{steps}})$ checkpoints chosen from
+      `max_steps`; `RecursiveCheckpointAdjoint(checkpoints=C)` bounds memory at `C` saved states
+      (more recomputation). `diffrax.ForwardMode()` for forward mode (`jax.jvp`, `jax.jacfwd`:
+      cheaper when there are fewer parameters than outputs, as in Gauss-Newton fits and
+      monodromy matrices). `diffrax.BacksolveAdjoint()` (continuous adjoint) is accepted for
+      deterministic runs, but its gradients are those of the continuous problem, accurate only
+      to the solver tolerance.
 
     **Raises:** `ValueError` for bad arguments; `SolveError`, naming the last time with a finite
     state, if the solve stops early or the state becomes non-finite. No NaN is returned.
@@ -255,13 +281,16 @@ def simulate(
     check_positive("temperature", temperature, allow_zero=True)
     if int(max_steps) != max_steps or max_steps < 1:
         raise ValueError(f"`max_steps` must be an integer >= 1; got {max_steps!r}.")
+    adjoint = _check_adjoint(adjoint)
     ts = _save_times(t_final, n_saves, t0)
     y0 = jnp.asarray(positions0, jnp.float64)
     brownian = not (is_concrete(temperature) and float(temperature) == 0.0)
     if not brownian:
         traced = not is_concrete((filament, y0, t_final))
         solver = diffrax.Kvaerno5() if solver is None else solver
-        sol = _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, traced)
+        sol = _solve_ode(
+            filament, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint
+        )
         return _finish(sol, ts, t_final, traced)
 
     if filament.hydrodynamics == "full" and not filament.faxen:
@@ -285,4 +314,5 @@ def simulate(
         t0=t0,
         solver=solver,
         progress=progress,
+        adjoint=adjoint,
     )
