@@ -93,6 +93,7 @@ from ._potentials import (  # noqa: E402
     clamp_energy as clamp_energy,
     potential_forces as potential_forces,
     self_avoidance_energy as self_avoidance_energy,
+    self_avoidance_forces as self_avoidance_forces,
 )
 from ._stability import (  # noqa: E402
     ScanResult as ScanResult,

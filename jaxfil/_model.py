@@ -29,6 +29,7 @@ from ._potentials import (
     bond_energy,
     clamp_energy,
     self_avoidance_energy,
+    self_avoidance_forces,
     wca_pair_hessian,
 )
 from ._validation import check_positions, check_positive, is_concrete
@@ -263,7 +264,11 @@ class ActiveFilament(eqx.Module):
 
         The tether's constraint force is not included (see `constraint_force`).
         """
-        return self._local_forces(positions) - jax.grad(self._self_avoidance_energy)(positions)
+        # closed form, blocked over rows for large N: no dense (N, N, 3) pair arrays, no tape
+        wca = self_avoidance_forces(
+            positions, self.self_avoidance_strength, self.self_avoidance_range
+        )
+        return self._local_forces(positions) + wca
 
     def _force_jacobian(self, positions):
         """Exact `(N, 3, N, 3)` Jacobian of `forces`: banded local part plus WCA pairs."""

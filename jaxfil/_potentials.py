@@ -16,6 +16,7 @@ __all__ = [
     "bending_energy",
     "clamp_energy",
     "self_avoidance_energy",
+    "self_avoidance_forces",
     "wca_pair_energy",
     "wca_pair_hessian",
     "potential_forces",
@@ -64,23 +65,129 @@ def clamp_energy(
     return bending_rigidity * (1.0 - jnp.dot(clamp_direction, b1))
 
 
-def self_avoidance_energy(positions: Positions, strength: Scalar, sigma: Scalar) -> jax.Array:
+def _interacting(index, n_beads, chain_length):
+    """`(B, N)` mask of the pairs that carry self-avoidance: all but self and bonded pairs.
+
+    `index` `(B,)` are the row beads. With `chain_length = N_c`, the beads form consecutive
+    chains of `N_c` beads and only neighbours within one chain are bonded.
+    """
+    j = jnp.arange(n_beads)[None, :]
+    i = index[:, None]
+    gap = jnp.abs(i - j)
+    real = i < n_beads  # padding rows of the last block interact with nothing
+    if chain_length is None:
+        return real & (gap >= 2)
+    same_chain = (i // chain_length) == (j // chain_length)
+    return real & ((gap >= 2) | ((gap == 1) & ~same_chain))
+
+
+def _wca_block(index, y, positions, strength, sigma, chain_length):
+    r"""Energy `(B,)` per row bead (every pair counted in both rows) and the force `(B, 3)`.
+
+    Closed form, one `(B, N)` array per quantity: $U_{nm} = 4\epsilon(s^2 - s) + \epsilon$,
+    $s = (\sigma^2/r^2)^3$, and $\mathbf{F}_n = \sum_m c_{nm}(\mathbf{R}_n - \mathbf{R}_m)$
+    with $c = -u'(r)/r = 24\epsilon(2s^2 - s)/r^2$, inside the cut-off only.
+    """
+    dx = y[:, 0:1] - positions[None, :, 0]
+    dy = y[:, 1:2] - positions[None, :, 1]
+    dz = y[:, 2:3] - positions[None, :, 2]
+    r2 = dx * dx + dy * dy + dz * dz
+    cutoff2 = 2.0 ** (1.0 / 3.0) * sigma**2
+    # double where: excluded and distant pairs never reach the singular formula
+    active = _interacting(index, positions.shape[0], chain_length) & (r2 < cutoff2)
+    r2s = jnp.where(active, r2, cutoff2)
+    inv6 = (sigma**2 / r2s) ** 3
+    u = jnp.where(active, 4.0 * strength * (inv6 * inv6 - inv6) + strength, 0.0)
+    c = jnp.where(active, 24.0 * strength * (2.0 * inv6 * inv6 - inv6) / r2s, 0.0)
+    f = jnp.stack(
+        [jnp.sum(c * dx, axis=1), jnp.sum(c * dy, axis=1), jnp.sum(c * dz, axis=1)], axis=1
+    )
+    return jnp.sum(u, axis=1), f
+
+
+def _wca_rows(positions, strength, sigma, chain_length, block_size):
+    """Per-bead energies `(N,)` and forces `(N, 3)`, directly or in blocks of rows."""
+    from ._hydro import resolve_block_size
+
+    n = positions.shape[0]
+    block = resolve_block_size(block_size, n)
+    if block is None or block == n:
+        return _wca_block(jnp.arange(n), positions, positions, strength, sigma, chain_length)
+    n_blocks = -(-n // block)
+    pad = n_blocks * block - n
+    # padded rows have indices beyond every bead and are masked out of every pair (no inf,
+    # hence no NaN in reverse mode); they are dropped from the result
+    padded = jnp.concatenate([positions, jnp.broadcast_to(positions[:1], (pad, 3))])
+    index = jnp.arange(n_blocks * block).reshape(n_blocks, block)
+
+    @jax.checkpoint
+    def one_block(args):
+        idx, y = args
+        return _wca_block(idx, y, positions, strength, sigma, chain_length)
+
+    u, f = jax.lax.map(one_block, (index, padded.reshape(n_blocks, block, 3)))
+    return u.reshape(-1)[:n], f.reshape(-1, 3)[:n]
+
+
+def _check_chain_length(chain_length, n):
+    if chain_length is None:
+        return None
+    if isinstance(chain_length, bool) or int(chain_length) != chain_length or chain_length < 2:
+        raise ValueError(f"`chain_length` must be None or an int >= 2; got {chain_length!r}.")
+    if n % int(chain_length):
+        raise ValueError(f"`chain_length` ({chain_length}) must divide the number of beads ({n}).")
+    return int(chain_length)
+
+
+def self_avoidance_energy(
+    positions: Positions,
+    strength: Scalar,
+    sigma: Scalar,
+    *,
+    chain_length: int | None = None,
+    block_size: int | None = None,
+) -> jax.Array:
     r"""Purely repulsive Lennard-Jones (WCA) energy between non-neighbouring beads (energy).
 
     $U^S = \sum_{|m-n|\ge 2} 4\epsilon[(\sigma/r)^{12} - (\sigma/r)^6] + \epsilon$ for
     $r < 2^{1/6}\sigma$, zero beyond: continuous, with continuous force, at the cut-off.
 
-    **Arguments:** `positions` `(N, 3)`; `strength` $\epsilon$ (energy, >= 0); `sigma`
-    $\sigma$ (length; the project's default is $2a$).
+    Evaluated in closed form on `(B, N)` arrays of pair distances, in blocks of `B` rows for
+    large `N` (memory $O(BN)$, also under `jax.grad`); `self_avoidance_forces` gives $-\nabla U$
+    in closed form.
+
+    **Arguments:**
+
+    - `positions` `(N, 3)`.
+    - `strength` $\epsilon$ (energy, >= 0).
+    - `sigma` $\sigma$ (length; the project's default is $2a$).
+    - `chain_length`: `None` (one chain of `N` beads) or $N_c$: the beads are `N / N_c`
+      consecutive chains (a suspension); only neighbours within a chain are excluded.
+    - `block_size`: rows per block, as in `jaxfil._hydro.resolve_block_size` (`None`: direct up
+      to 256 beads, blocks of 256 rows above; `0`: always direct).
     """
-    n = positions.shape[0]
-    i = jnp.arange(n)
-    pairs = (i[None, :] - i[:, None]) >= 2  # each non-neighbouring pair once
-    d = positions[:, None, :] - positions[None, :, :]
-    u = jax.vmap(jax.vmap(lambda x: wca_pair_energy(x, strength, sigma)))(
-        jnp.where(pairs[..., None], d, 2.0 * sigma)
-    )
-    return jnp.sum(jnp.where(pairs, u, 0.0))
+    chain_length = _check_chain_length(chain_length, positions.shape[0])
+    u, _ = _wca_rows(positions, strength, sigma, chain_length, block_size)
+    return 0.5 * jnp.sum(u)  # every pair appears in two rows
+
+
+def self_avoidance_forces(
+    positions: Positions,
+    strength: Scalar,
+    sigma: Scalar,
+    *,
+    chain_length: int | None = None,
+    block_size: int | None = None,
+) -> Vectors:
+    r"""Forces $-\nabla_n U^S$ of `self_avoidance_energy`, `(N, 3)`, in closed form.
+
+    Same arguments as `self_avoidance_energy`. Equal to `-jax.grad` of the energy to round-off
+    (tested), without storing the pairs for the reverse pass; differentiable (forward and
+    reverse mode) like any JAX function.
+    """
+    chain_length = _check_chain_length(chain_length, positions.shape[0])
+    _, f = _wca_rows(positions, strength, sigma, chain_length, block_size)
+    return f
 
 
 def wca_pair_energy(x, strength: Scalar, sigma: Scalar) -> jax.Array:
