@@ -108,6 +108,12 @@ from ._stability import (  # noqa: E402
     stationary_state as stationary_state,
     straight_stationary_state as straight_stationary_state,
 )
+from ._suspension import (  # noqa: E402
+    Suspension as Suspension,
+    lattice_suspension as lattice_suspension,
+    plot_suspension as plot_suspension,
+    simulate_suspension as simulate_suspension,
+)
 
 try:
     __version__ = importlib.metadata.version("jaxfil")

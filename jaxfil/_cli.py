@@ -29,6 +29,12 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               chunks (>= 1: the run is written to disk chunk by chunk), seed (noise), dt (Brownian)
   [output]    path (.h5, relative to the working directory), picture (true | false),
               movie (true | false)
+  [suspension] (optional) n_filaments (>= 1) free copies of [filament] in one fluid, all
+              beads coupled hydrodynamically, WCA between all non-bonded beads; straight
+              filaments on a cubic lattice of the given spacing (default: contour length +
+              WCA range), random orientations from seed, non-overlapping; block_size (rows
+              per block of the pair sums; 0 = direct). The solver defaults to "tsit5", no
+              movie, positions (T, M, N, 3); positions_file then holds (M, N, 3)
 
 Unknown keys and out-of-range values are errors naming the key. The HDF5 file holds /t (T,),
 /positions (T, N, 3) and attributes config (the resolved configuration as TOML text),
@@ -184,6 +190,8 @@ def _flow(args) -> int:
                 r = positions[frame]
         except (OSError, KeyError) as e:
             raise ValueError(f"{str(path)!r} is not a jaxfil run output file ({e}).") from None
+        if "suspension" in config:
+            raise ValueError("`jaxfil flow` draws single filaments; this run is a suspension.")
         fil, _ = build(config)
         title = f"{fil.boundary} filament, N = {fil.n_beads}, t = {t[frame]:.4g} (frame {frame})"
         fig = plot_filament_flow(fil, r, plane=args.plane, n=args.grid, title=title)
@@ -212,6 +220,8 @@ def _outputs(path, config, quiet):
 
     with h5py.File(path, "r") as f:
         t, positions = f["t"][...], f["positions"][...]
+    if "suspension" in config:
+        return _suspension_outputs(path, config, t, positions)
     fil = config["filament"]
     act = config["activity"]
     activity = (
@@ -232,6 +242,22 @@ def _outputs(path, config, quiet):
         animate(t, positions, gif, title=title)
         written.append(gif)
     return written
+
+
+def _suspension_outputs(path, config, t, positions):
+    import matplotlib.pyplot as plt
+
+    from ._suspension import plot_suspension
+
+    if not config["output"]["picture"]:
+        return []
+    m, n = positions.shape[1], positions.shape[2]
+    title = f"{m} filaments of {n} beads, t = {t[-1]:.4g}"
+    fig = plot_suspension(positions[-1], title=title)
+    png = path.with_suffix(".png")
+    fig.savefig(png)
+    plt.close(fig)
+    return [png]
 
 
 def _run(args) -> int:

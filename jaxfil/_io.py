@@ -90,6 +90,13 @@ _SCHEMA = {
         "picture": (bool, None),
         "movie": (bool, None),
     },
+    # optional: present only when the run is a suspension of many copies of [filament]
+    "suspension": {
+        "n_filaments": (int, ("min", 1)),
+        "spacing": (float, _POSITIVE),
+        "seed": (int, ("min", 0)),
+        "block_size": (int, ("min", 0)),
+    },
 }
 
 
@@ -144,6 +151,7 @@ def resolve_config(user: dict | None = None) -> dict:
             raise ValueError(f"unknown config section `[{section}]`; allowed: {list(_SCHEMA)}.")
         if not isinstance(entries, dict):
             raise ValueError(f"`[{section}]` must be a table of keys.")
+        config.setdefault(section, {})
         for key, value in entries.items():
             if key not in _SCHEMA[section]:
                 raise ValueError(
@@ -175,12 +183,36 @@ def resolve_config(user: dict | None = None) -> dict:
         for key in ("radius", "pitch"):
             if key in config["initial"]:
                 raise ValueError(f"`initial.{key}` applies to arc and helix shapes only.")
+    if "suspension" in config:
+        _resolve_suspension(config, user)
     if config["run"]["chunks"] > config["run"]["n_saves"] - 1:
         raise ValueError(
             f"`run.chunks` must be <= run.n_saves - 1 = {config['run']['n_saves'] - 1}; "
             f"got {config['run']['chunks']}."
         )
     return config
+
+
+def _resolve_suspension(config, user):
+    """Checks and defaults of a `[suspension]` run (free filaments on a lattice)."""
+    sus = config["suspension"]
+    if "n_filaments" not in sus:
+        raise ValueError("`suspension.n_filaments` is required in a `[suspension]` section.")
+    if config["filament"]["boundary"] != "free":
+        raise ValueError('`filament.boundary` must be "free" in a suspension.')
+    if config["initial"]["shape"] != "straight":
+        raise ValueError(
+            '`initial.shape` must be "straight" in a suspension (straight filaments on a lattice).'
+        )
+    sus.setdefault("seed", 0)
+    user_run, user_out = user.get("run", {}), user.get("output", {})
+    if config["fluid"]["temperature"] == 0 and "solver" not in user_run:
+        # an implicit solver's Newton matrix would be the dense 3MN x 3MN Jacobian
+        config["run"]["solver"] = "tsit5"
+    if "movie" not in user_out:
+        config["output"]["movie"] = False
+    elif config["output"]["movie"]:
+        raise ValueError("`output.movie` is not available for suspensions (the picture is).")
 
 
 def load_config(path) -> dict:
@@ -225,7 +257,8 @@ def config_to_toml(config: dict) -> str:
 
 
 def build(config: dict):
-    """The `ActiveFilament` and initial positions `(N, 3)` of a resolved configuration."""
+    """The model and initial positions of a resolved configuration: an `ActiveFilament` and
+    `(N, 3)`, or with a `[suspension]` section a `Suspension` and `(M, N, 3)`."""
     import jax.numpy as jnp
 
     from ._geometry import arc, helix, straight
@@ -256,6 +289,8 @@ def build(config: dict):
 
     init = config["initial"]
     n, b0 = fil_cfg["n_beads"], fil_cfg["bond_length"]
+    if "suspension" in config:
+        return _build_suspension(config, fil)
     if init.get("positions_file"):
         try:
             r0 = np.load(init["positions_file"])
@@ -277,6 +312,38 @@ def build(config: dict):
         rng = np.random.default_rng(init["seed"])
         r0 = r0 + init["perturbation"] * jnp.asarray(rng.standard_normal((n, 3)))
     return fil, r0
+
+
+def _build_suspension(config, fil):
+    import jax.numpy as jnp
+
+    from ._suspension import Suspension, lattice_suspension
+
+    sus_cfg, init = config["suspension"], config["initial"]
+    m, n = sus_cfg["n_filaments"], fil.n_beads
+    sus = Suspension(fil, m, block_size=sus_cfg.get("block_size"))
+    if init.get("positions_file"):
+        try:
+            r0 = np.load(init["positions_file"])
+        except (OSError, ValueError) as e:
+            raise ValueError(f"`initial.positions_file` could not be read: {e}") from None
+        if r0.shape != (m, n, 3) or not np.all(np.isfinite(r0)):
+            raise ValueError(
+                f"`initial.positions_file` must hold a finite array of shape ({m}, {n}, 3) for "
+                f"a suspension; got shape {r0.shape}."
+            )
+        return sus, jnp.asarray(r0, jnp.float64)
+    clearance = 2.0 ** (1.0 / 6.0) * config["filament"]["self_avoidance_range"]
+    r0 = lattice_suspension(
+        m,
+        n,
+        config["filament"]["bond_length"],
+        spacing=sus_cfg.get("spacing"),
+        seed=sus_cfg["seed"],
+        clearance=clearance,
+        perturbation=init["perturbation"],
+    )
+    return sus, r0
 
 
 def chunk_edges(n_saves: int, chunks: int) -> list[int]:

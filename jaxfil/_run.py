@@ -9,6 +9,7 @@ import numpy as np
 
 from ._integrate import simulate
 from ._io import build, chunk_edges, config_to_toml, resolve_config
+from ._suspension import Suspension, simulate_suspension
 
 __all__ = ["run", "resume"]
 
@@ -37,9 +38,9 @@ def _create(path, config, r0):
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as f:
         f.create_dataset("t", data=np.zeros(1), maxshape=(None,), chunks=True)
-        n = r0.shape[0]
+        shape = tuple(r0.shape)  # (N, 3), or (M, N, 3) for a suspension
         f.create_dataset(
-            "positions", data=np.asarray(r0)[None], maxshape=(None, n, 3), chunks=(1, n, 3)
+            "positions", data=np.asarray(r0)[None], maxshape=(None, *shape), chunks=(1, *shape)
         )
         f.attrs["config"] = config_to_toml(config)
         f.attrs["jaxfil_version"] = _version()
@@ -90,7 +91,8 @@ def _integrate(path, config, fil, start_chunk, r_start, *, progress, log):
                 kwargs = {"temperature": temperature, "key": jax.random.fold_in(base_key, c)}
                 if "dt" in run_cfg:
                     kwargs["dt"] = run_cfg["dt"]
-            traj = simulate(
+            solve = simulate_suspension if isinstance(fil, Suspension) else simulate
+            traj = solve(
                 fil,
                 r,
                 float(times[i1] - times[i0]),
@@ -125,7 +127,10 @@ def _record_state(path, fil, log):
 
     with h5py.File(path, "r") as f:
         t, positions = f["t"][...], f["positions"][...]
-    if t.size < 16:
+    if isinstance(fil, Suspension):
+        state = {"state": "unclassified", "reason": "suspension (not classified)"}
+        summary = "unclassified (suspensions are not classified)"
+    elif t.size < 16:
         state = {"state": "unclassified", "reason": "fewer than 16 saved frames"}
         summary = "unclassified (fewer than 16 saved frames)"
     else:
@@ -144,7 +149,8 @@ def run(config=None, path=None, *, progress=False, log=None):
 
     Integrates in `run.chunks` chunks; after each, its frames are appended to the HDF5 file at
     `path` (default `output.path`), so an interrupted run keeps every completed chunk and can be
-    continued with `resume`. Datasets: `/t` `(T,)`, `/positions` `(T, N, 3)`; attributes:
+    continued with `resume`. Datasets: `/t` `(T,)`, `/positions` `(T, N, 3)` (`(T, M, N, 3)`
+    for a `[suspension]` of M filaments); attributes:
     `config` (the fully resolved configuration as TOML), `jaxfil_version`, `status`
     (`"running"` or `"complete"`), `num_steps`, `wall_time_s`, and once complete `state` (the
     `jaxfil.classify` label of the long-time state), `state_summary` (one line) and

@@ -254,3 +254,54 @@ def test_resume_rejects_foreign_files(tmp_path):
 def test_default_config_keys_match_schema():
     for section, entries in DEFAULT_CONFIG.items():
         assert set(entries) <= set(_SCHEMA[section])
+
+
+# ----------------------------------------------------------------------------------------------
+# Suspensions.
+
+SUSPENSION = """
+[filament]
+n_beads = 5
+[activity]
+stresslet = 0.3
+[suspension]
+n_filaments = 3
+spacing = 14.0
+seed = 2
+[run]
+t_final = 10.0
+n_saves = 5
+chunks = 2
+"""
+
+
+@pytest.mark.parametrize(
+    "user, where",
+    [
+        ({"suspension": {"n_filamants": 4}}, "suspension.n_filamants"),
+        ({"suspension": {"spacing": 10.0}}, "suspension.n_filaments"),
+        ({"suspension": {"n_filaments": 0}}, "suspension.n_filaments"),
+        ({"suspension": {"n_filaments": 2, "spacing": -1.0}}, "suspension.spacing"),
+        ({"suspension": {"n_filaments": 2}, "filament": {"boundary": "clamped"}}, "filament.bo"),
+        ({"suspension": {"n_filaments": 2}, "initial": {"shape": "helix"}}, "initial.shape"),
+        ({"suspension": {"n_filaments": 2}, "output": {"movie": True}}, "output.movie"),
+    ],
+)
+def test_bad_suspension_config_is_an_error_naming_the_key(user, where):
+    with pytest.raises(ValueError, match=f"`{where}"):
+        resolve_config(user)
+
+
+def test_suspension_run_writes_all_filaments_and_picture(tmp_path):
+    cfg = load_config(write(tmp_path / "s.toml", SUSPENSION))
+    assert cfg["run"]["solver"] == "tsit5" and cfg["output"]["movie"] is False
+    assert resolve_config(tomllib.loads(config_to_toml(cfg))) == cfg
+    sus, r0 = _run.build(cfg)
+    assert isinstance(sus, jaxfil.Suspension) and r0.shape == (3, 5, 3)
+    out = tmp_path / "s.h5"
+    assert main(["run", str(tmp_path / "s.toml"), "--output", str(out), "-q"]) == 0
+    with h5py.File(out) as f:
+        assert f["positions"].shape == (5, 3, 5, 3)
+        assert f.attrs["status"] == "complete"
+        np.testing.assert_allclose(f["positions"][0], r0)
+    assert out.with_suffix(".png").exists() and not out.with_suffix(".gif").exists()

@@ -1,0 +1,415 @@
+r"""Suspensions: many active filaments in one fluid, all beads coupled hydrodynamically.
+
+$M$ filaments of $N$ beads each, copies of one `ActiveFilament` template. The $MN$ beads move as
+
+$$\dot{\mathbf{R}}_n = \sum_m \mu^{TT}_{nm}\cdot\mathbf{F}_m
+  - \frac{7a^3}{6}\sum_{m\ne n}\mathcal{F}^0\mathcal{F}^1\nabla\mathbf{G}:\mathbf{s}_m
+  + \mathbf{V}^a_n + \sum_{m\ne n}(\text{quadrupole of }\mathbf{V}^a_m),$$
+
+the sums running over **all** beads of all filaments (Laskar & Adhikari 2015, Eq. 20, applied to
+the concatenated positions). Each filament keeps its own bonds, bending energy, tangents and
+stresslets $\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$; WCA self-avoidance acts
+between every pair of beads except bonded neighbours within one filament (the same exclusion
+as in a single `ActiveFilament`, where beads $|m - n| \ge 2$ interact).
+"""
+
+import math
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _hydro as hydro
+from ._integrate import SolveError, Trajectory, brownian_dynamics
+from ._model import ActiveFilament
+from ._potentials import self_avoidance_energy, self_avoidance_forces
+from ._validation import check_positive, is_concrete
+
+__all__ = ["Suspension", "simulate_suspension", "lattice_suspension", "plot_suspension"]
+
+
+class Suspension(eqx.Module):
+    r"""$M$ free active filaments of $N$ beads in one unbounded fluid (paper Eq. 20 for all beads).
+
+    Every filament is a copy of `filament` (same parameters, including a per-bead stresslet
+    profile). Hydrodynamic interactions (RPY mobility, stresslets, motile quadrupoles) couple all
+    $MN$ beads through the kernels of `jaxfil._hydro`, evaluated on the concatenated positions,
+    in blocks of `block_size` rows for large $MN$ (memory $O(\text{block}\times MN)$). WCA
+    self-avoidance acts between all bead pairs except bonded neighbours within a filament.
+
+    Only **free** filaments are supported: a tethered or clamped template raises `ValueError`
+    (the pin's constraint force would have to be solved for every filament jointly).
+
+    **Arguments:**
+
+    - `filament`: the `ActiveFilament` template, `boundary="free"`.
+    - `n_filaments`: $M \ge 1$.
+    - `block_size`: rows per block of the pair sums (WCA and hydrodynamics): `None` (direct up
+      to 256 beads in all, blocks of 256 rows above), `0` (always direct) or a positive int.
+    """
+
+    filament: ActiveFilament
+    n_filaments: int = eqx.field(static=True)
+    block_size: int | None = eqx.field(static=True)
+
+    def __init__(self, filament: ActiveFilament, n_filaments: int, *, block_size=None):
+        if not isinstance(filament, ActiveFilament):
+            raise ValueError(f"`filament` must be an ActiveFilament; got {type(filament)!r}.")
+        if filament.boundary != "free":
+            raise ValueError(
+                "a Suspension supports free filaments only (`boundary='free'`); got "
+                f"boundary={filament.boundary!r}."
+            )
+        if isinstance(n_filaments, bool) or int(n_filaments) != n_filaments or n_filaments < 1:
+            raise ValueError(f"`n_filaments` must be an integer >= 1; got {n_filaments!r}.")
+        hydro.resolve_block_size(block_size, 1)  # validates it
+        self.filament = filament
+        self.n_filaments = int(n_filaments)
+        self.block_size = None if block_size is None else int(block_size)
+
+    @property
+    def n_beads(self) -> int:
+        """Beads per filament, $N$."""
+        return self.filament.n_beads
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Shape `(M, N, 3)` of the positions."""
+        return (self.n_filaments, self.n_beads, 3)
+
+    def _check(self, positions):
+        if tuple(np.shape(positions)) != self.shape:
+            raise ValueError(
+                f"`positions` must have shape {self.shape} (filaments, beads, 3); got shape "
+                f"{tuple(np.shape(positions))}."
+            )
+
+    # ------------------------------------------------------------------------------------------
+    # Potentials and active terms, per filament and between filaments.
+
+    def energy(self, positions) -> jax.Array:
+        r"""Total potential energy: bonds and bending of every filament plus WCA between all
+        non-bonded pairs, a scalar."""
+        self._check(positions)
+        fil = self.filament
+        local = jnp.sum(jax.vmap(fil._local_energy)(positions))
+        wca = self_avoidance_energy(
+            positions.reshape(-1, 3),
+            fil.self_avoidance_strength,
+            fil.self_avoidance_range,
+            chain_length=self.n_beads,
+            block_size=self.block_size,
+        )
+        return local + wca
+
+    def forces(self, positions) -> jax.Array:
+        r"""Forces $-\nabla_n U + \alpha\mathbf{t}_n$ on every bead, `(M, N, 3)`."""
+        self._check(positions)
+        fil = self.filament
+        local = jax.vmap(fil._local_forces)(positions)
+        wca = self_avoidance_forces(
+            positions.reshape(-1, 3),
+            fil.self_avoidance_strength,
+            fil.self_avoidance_range,
+            chain_length=self.n_beads,
+            block_size=self.block_size,
+        )
+        return local + wca.reshape(self.shape)
+
+    def stresslets(self, positions) -> jax.Array:
+        r"""Active stresslets along each filament's own tangents, `(M, N, 3, 3)`."""
+        self._check(positions)
+        return jax.vmap(self.filament.stresslets)(positions)
+
+    # ------------------------------------------------------------------------------------------
+    # Velocities.
+
+    def velocity_unchecked(self, positions) -> jax.Array:
+        """`velocity` without the run-time checks (the vector field of the integrators)."""
+        self._check(positions)
+        fil = self.filament
+        a, eta = fil.bead_radius, fil.viscosity
+        r = positions.reshape(-1, 3)
+        f = self.forces(positions).reshape(-1, 3)
+        if fil.hydrodynamics == "local":
+            v = f / (6.0 * jnp.pi * eta * a)
+        else:
+            v = hydro.velocity_from_forces(
+                r, f, a, eta, faxen=fil.faxen, block_size=self.block_size
+            )
+            s = self.stresslets(positions).reshape(-1, 3, 3)
+            v = v + hydro.velocity_from_stresslets(
+                r, s, a, faxen=fil.faxen, block_size=self.block_size
+            )
+        if fil.motile:
+            q = jax.vmap(fil.swimming_velocities)(positions).reshape(-1, 3)
+            v = v + q
+            if fil.hydrodynamics == "full":
+                v = v + hydro.velocity_from_quadrupoles(r, q, a)
+        return v.reshape(self.shape)
+
+    def velocity(self, positions) -> jax.Array:
+        r"""Deterministic bead velocities `(M, N, 3)` (length / time) of all filaments.
+
+        **Raises:** `ValueError` for a wrong shape; under `jit`, an `EquinoxRuntimeError` if the
+        positions are not finite, two bonded beads coincide, or the velocity is not finite.
+        """
+        self._check(positions)
+        positions = eqx.error_if(
+            positions, ~jnp.all(jnp.isfinite(positions)), "`positions` contain non-finite values."
+        )
+        bonds = jnp.linalg.norm(jnp.diff(positions, axis=1), axis=-1)
+        positions = eqx.error_if(
+            positions,
+            jnp.any(bonds <= 1e-12 * self.filament.bead_radius),
+            "two bonded beads coincide: tangents and bond angles are undefined.",
+        )
+        v = self.velocity_unchecked(positions)
+        return eqx.error_if(
+            v, ~jnp.all(jnp.isfinite(v)), "the suspension velocity is not finite (beads overlap)."
+        )
+
+    def vector_field(self, t, y, args=None) -> jax.Array:
+        """`velocity_unchecked` with the `(t, y, args)` signature of a diffrax `ODETerm`."""
+        del t, args
+        return self.velocity_unchecked(y)
+
+    # ------------------------------------------------------------------------------------------
+    # Brownian motion (flattened to (MN, 3) for `brownian_dynamics`).
+
+    def _flat_velocity(self, r):
+        return self.velocity_unchecked(r.reshape(self.shape)).reshape(-1, 3)
+
+    def _noise_factor(self, r):
+        fil = self.filament
+        a, eta = fil.bead_radius, fil.viscosity
+        if fil.hydrodynamics == "local":
+            return jnp.eye(r.size, dtype=r.dtype) / jnp.sqrt(6.0 * jnp.pi * eta * a)
+        return jnp.linalg.cholesky(hydro.mobility_matrix(r, a, eta))
+
+
+@eqx.filter_jit
+def _solve(suspension, y0, ts, rtol, atol, solver, max_steps, progress, throw, adjoint):
+    # mirrors jaxfil._integrate._solve_ode
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
+    meter = diffrax.TqdmProgressMeter() if progress else diffrax.NoProgressMeter()
+    return diffrax.diffeqsolve(
+        diffrax.ODETerm(suspension.vector_field),
+        solver,
+        t0=ts[0],
+        t1=ts[-1],
+        dt0=None,
+        y0=y0,
+        saveat=diffrax.SaveAt(ts=ts),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+        progress_meter=meter,
+        throw=throw,
+        adjoint=adjoint,
+    )
+
+
+def _finish(sol, ts, t_final, traced):
+    # mirrors jaxfil._integrate._finish: a failed or non-finite solve raises SolveError
+    if traced:
+        return Trajectory(t=sol.ts, positions=sol.ys, stats=dict(sol.stats), result=sol.result)
+    finite = jnp.all(jnp.isfinite(sol.ys), axis=tuple(range(1, sol.ys.ndim)))
+    if not bool(sol.result == diffrax.RESULTS.successful) or not bool(jnp.all(finite)):
+        good = ts[finite]
+        last = float(good[-1]) if good.size else float(ts[0])
+        raise SolveError(
+            f"the solve failed ({diffrax.RESULTS[sol.result]!s}): last finite saved state at "
+            f"t = {last:.6g} of t_final = {float(t_final):.6g}; nothing after it is returned."
+        )
+    stats = {k: int(v) for k, v in sol.stats.items() if k.startswith("num_")}
+    return Trajectory(t=sol.ts, positions=sol.ys, stats=stats, result=sol.result)
+
+
+def simulate_suspension(
+    suspension: Suspension,
+    positions0,
+    t_final: float,
+    *,
+    n_saves: int = 101,
+    rtol: float = 1e-6,
+    atol: float = 1e-8,
+    solver: diffrax.AbstractSolver | None = None,
+    temperature: float = 0.0,
+    key=None,
+    dt: float | None = None,
+    progress: bool = False,
+    max_steps: int = 100_000,
+    t0: float = 0.0,
+    adjoint: diffrax.AbstractAdjoint | None = None,
+) -> Trajectory:
+    r"""Integrate a suspension from `positions0` `(M, N, 3)` for a time `t_final`.
+
+    Like `jaxfil.simulate`, but the default deterministic solver is the explicit
+    `diffrax.Tsit5()`: an implicit solver's Newton matrix is the dense $3MN\times 3MN$ Jacobian
+    (`jax.jacfwd`, $3MN$ forward passes), affordable only for small suspensions (pass
+    `solver=diffrax.Kvaerno5()` then). Explicit steps are limited by the fastest (bond) modes,
+    rates $\sim k/(6\pi\eta a)$, so long runs take many steps.
+
+    Brownian when `temperature > 0`: Euler-Maruyama with the Cholesky factor of the
+    $3MN\times 3MN$ RPY mobility (divergence-free for free filaments), `dt` defaulting to
+    $0.02\cdot 6\pi\eta a/k$; `key` required.
+
+    **Returns:** a `Trajectory` with `positions` `(T, M, N, 3)`.
+
+    **Raises:** `ValueError` for bad arguments; `SolveError` naming the last finite saved time if
+    the solve stops early or the state becomes non-finite (outside JAX transformations).
+    """
+    if not isinstance(suspension, Suspension):
+        raise ValueError(f"`suspension` must be a Suspension; got {type(suspension)!r}.")
+    suspension._check(positions0)
+    check_positive("t_final", t_final)
+    check_positive("rtol", rtol)
+    check_positive("atol", atol)
+    check_positive("temperature", temperature, allow_zero=True)
+    if int(max_steps) != max_steps or max_steps < 1:
+        raise ValueError(f"`max_steps` must be an integer >= 1; got {max_steps!r}.")
+    if int(n_saves) != n_saves or n_saves < 2:
+        raise ValueError(f"`n_saves` must be an integer >= 2; got {n_saves!r}.")
+    if adjoint is None:
+        adjoint = diffrax.RecursiveCheckpointAdjoint()
+    elif not isinstance(adjoint, diffrax.AbstractAdjoint):
+        raise ValueError(f"`adjoint` must be a diffrax adjoint; got {adjoint!r}.")
+    y0 = jnp.asarray(positions0, jnp.float64)
+    fil = suspension.filament
+    brownian = not (is_concrete(temperature) and float(temperature) == 0.0)
+    if brownian:
+        if fil.hydrodynamics == "full" and not fil.faxen:
+            raise ValueError(
+                "`temperature` must be 0 when `faxen=False`: the Oseen mobility is not positive "
+                "definite, so it has no Cholesky factor."
+            )
+        if dt is None:
+            dt = float(0.02 * 6.0 * math.pi * fil.viscosity * fil.bead_radius / fil.spring_constant)
+        traj = brownian_dynamics(
+            suspension._flat_velocity,
+            suspension._noise_factor,
+            y0.reshape(-1, 3),
+            t_final,
+            temperature=temperature,
+            key=key,
+            dt=dt,
+            n_saves=n_saves,
+            t0=t0,
+            solver=solver,
+            progress=progress,
+            adjoint=adjoint,
+        )
+        positions = traj.positions.reshape(-1, *suspension.shape)
+        return Trajectory(t=traj.t, positions=positions, stats=traj.stats, result=traj.result)
+    ts = jnp.linspace(t0, t0 + t_final, int(n_saves))
+    traced = not is_concrete((suspension, y0, t_final))
+    solver = diffrax.Tsit5() if solver is None else solver
+    sol = _solve(suspension, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
+    return _finish(sol, ts, t_final, traced)
+
+
+def lattice_suspension(
+    n_filaments: int,
+    n_beads: int,
+    bond_length: float = 4.0,
+    *,
+    spacing: float | None = None,
+    seed: int = 0,
+    clearance: float = 2.0 ** (1.0 / 6.0) * 2.0,
+    perturbation: float = 0.0,
+    max_tries: int = 200,
+) -> jax.Array:
+    r"""Straight filaments centred on a simple cubic lattice, randomly oriented, not overlapping.
+
+    Filament $k$ is centred on the $k$-th site of a $K^3$ lattice ($K = \lceil M^{1/3}\rceil$)
+    of the given `spacing`, centred on the origin, along a direction drawn uniformly on the
+    sphere; independent Gaussian displacements of standard deviation `perturbation` are added to
+    every bead. Directions (and the displacements) are redrawn until every bead is further than
+    `clearance` from every bead of the filaments already placed (the default is the WCA cut-off
+    $2^{1/6}\sigma$ at $\sigma = 2a$, $a = 1$: no self-avoidance force between filaments).
+
+    **Arguments:**
+
+    - `n_filaments` $M \ge 1$; `n_beads` $N \ge 3$; `bond_length` $b_0 > 0$.
+    - `spacing`: lattice constant (length); default $L + $ `clearance` with $L = (N-1)b_0$,
+      at which any orientations are non-overlapping.
+    - `seed`: NumPy seed (reproducible); `clearance` (length) > 0; `perturbation` >= 0.
+    - `max_tries`: draws per filament before giving up.
+
+    **Returns:** positions `(M, N, 3)`, float64.
+
+    **Raises:** `ValueError` if a filament cannot be placed in `max_tries` draws (the lattice is
+    too dense: increase `spacing`).
+    """
+    if isinstance(n_filaments, bool) or int(n_filaments) != n_filaments or n_filaments < 1:
+        raise ValueError(f"`n_filaments` must be an integer >= 1; got {n_filaments!r}.")
+    if isinstance(n_beads, bool) or int(n_beads) != n_beads or n_beads < 3:
+        raise ValueError(f"`n_beads` must be an integer >= 3; got {n_beads!r}.")
+    check_positive("bond_length", bond_length)
+    check_positive("clearance", clearance)
+    check_positive("perturbation", perturbation, allow_zero=True)
+    m, n = int(n_filaments), int(n_beads)
+    length = (n - 1) * float(bond_length)
+    if spacing is None:
+        spacing = length + float(clearance) + 1e-9 * length
+    check_positive("spacing", spacing)
+    side = max(1, math.ceil(round(m ** (1.0 / 3.0), 9)))
+    grid = np.stack(np.meshgrid(*(np.arange(side),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    centres = (grid[:m] - 0.5 * (side - 1)) * float(spacing)
+    rng = np.random.default_rng(seed)
+    s = (np.arange(n) - 0.5 * (n - 1)) * float(bond_length)
+    placed = []
+    for k in range(m):
+        for _ in range(max_tries):
+            d = rng.standard_normal(3)
+            d /= np.linalg.norm(d)
+            r = centres[k] + s[:, None] * d[None, :]
+            if perturbation > 0:
+                r = r + perturbation * rng.standard_normal((n, 3))
+            if not placed:
+                break
+            others = np.concatenate(placed)
+            near = np.abs(others - centres[k]).max(axis=1) <= length + clearance
+            if not near.any():
+                break
+            d2 = np.sum((r[:, None, :] - others[near][None]) ** 2, axis=-1)
+            if d2.min() > clearance**2:
+                break
+        else:
+            raise ValueError(
+                f"could not place filament {k} without overlap in {max_tries} draws at spacing "
+                f"{float(spacing):.6g} (filament length {length:.6g}); increase `spacing`."
+            )
+        placed.append(r)
+    return jnp.asarray(np.stack(placed))
+
+
+def plot_suspension(positions, *, ax=None, title=None):
+    """Draw every filament of one frame `(M, N, 3)`, projected on the plane of largest spread.
+
+    **Returns:** the matplotlib figure.
+    """
+    import matplotlib.pyplot as plt
+
+    from ._flowfield import PLANES, best_plane
+
+    positions = np.asarray(positions)
+    i, j = PLANES[best_plane(positions.reshape(-1, 3))]
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6, 6), dpi=120)
+    else:
+        fig = ax.figure
+    colours = plt.cm.viridis(np.linspace(0.0, 1.0, positions.shape[0]))
+    for r, c in zip(positions, colours, strict=True):
+        ax.plot(r[:, i], r[:, j], "-", lw=1.0, color=c)
+        ax.plot(r[0, i], r[0, j], "o", ms=2.0, color=c)
+    names = "xyz"
+    ax.set_xlabel(f"{names[i]} / a")
+    ax.set_ylabel(f"{names[j]} / a")
+    ax.set_aspect("equal", adjustable="datalim")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    return fig
