@@ -14,6 +14,7 @@ import json
 import pathlib
 import time
 
+import equinox as eqx
 import jax
 import matplotlib
 
@@ -48,14 +49,14 @@ def main():
     )
     n_total = args.n_filaments * args.n_beads
 
-    velocity = jax.jit(sus.velocity_unchecked)
+    velocity = eqx.filter_jit(lambda m, r: m.velocity_unchecked(r))
     start = time.perf_counter()
-    jax.block_until_ready(velocity(r0))
+    jax.block_until_ready(velocity(sus, r0))
     compile_s = time.perf_counter() - start
     times = []
     for _ in range(args.repeats):
         start = time.perf_counter()
-        jax.block_until_ready(velocity(r0))
+        jax.block_until_ready(velocity(sus, r0))
         times.append(time.perf_counter() - start)
     per_eval = min(times)
     print(
