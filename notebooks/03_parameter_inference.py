@@ -65,7 +65,7 @@ else:
     # modest grid and number of refits
     RTOL, ATOL = 1e-5, 1e-7
     N_OBS = 24
-    GRID = 7
+    GRID = 5
     N_SEEDS = 3  # coverage study
 TRUTH = np.array([np.log(S0), np.log(KBAR)])  # the fitted parameters: theta = log(s0, kbar)
 print(f"N = {N}, s0 = {S0:.6g}, kbar = {KBAR}, A_s = {float(TEMPLATE.activity_number):.1f}")
@@ -101,18 +101,18 @@ if TEST_MODE:
     start = jaxfil.straight(N, perturbation=1.0, seed=3)
     T_OBS = 3000.0
 else:
-    T_TRANSIENT = 2.4e5
+    T_TRANSIENT = 3.2e5
     transient = jaxfil.simulate(
         filament(TRUTH),
         jaxfil.straight(N, perturbation=0.05, seed=0),
         T_TRANSIENT,
-        n_saves=481,
+        n_saves=641,
         rtol=RTOL,
         atol=ATOL,
     )
     x_end = np.asarray(transient.positions[:, -1, 0])
     t_tr = np.asarray(transient.t)
-    late = t_tr > 0.4 * T_TRANSIENT  # on the limit cycle
+    late = t_tr > 1e5  # on the limit cycle (the beat sets in by t ~ 6e4)
     mean = x_end[late].mean()
     i_up = np.where(late[:-1] & (x_end[:-1] < mean) & (x_end[1:] >= mean))[0]
     crossings = t_tr[i_up] + (mean - x_end[i_up]) / (x_end[i_up + 1] - x_end[i_up]) * (

@@ -1,0 +1,172 @@
+"""Cost and memory of the gradient of a trajectory loss through `jaxfil.simulate`.
+
+A tethered filament (N = 32 by default, A_s = 400) from a slightly perturbed straight shape is
+integrated deterministically (Kvaerno5, PID, rtol = 1e-6) for a time long enough to take ~10^4
+implicit steps (`traj.stats["num_steps"]` is printed). The loss is a scalar of the trajectory
+(sum over saved frames of the squared transverse coordinates plus the final x coordinates);
+its gradient with respect to (s0, kbar) is taken by reverse mode with
+
+- the default adjoint (`diffrax.RecursiveCheckpointAdjoint()`, checkpoints chosen from
+  `max_steps`), and
+- `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` for a few C.
+
+In one process: compile time (first call minus the best later call) and run time (best of
+`--repeats`) of the forward loss and of each gradient, and the ratio gradient / forward.
+
+Memory: for several step budgets (`max_steps`, with t_final scaled so that the solve uses most
+of it), XLA's temporary allocation of the compiled gradient
+(`jax.jit(f).lower(...).compile().memory_analysis().temp_size_in_bytes`) with the default
+adjoint and with a fixed C, against that of the forward solve; the peak RSS of the process
+(`resource.getrusage`) is reported at the end.
+
+    python experiments/bench_gradient.py [--n-beads 32] [--repeats 1] [--checkpoints 32 256]
+        [--quick] [--json]
+"""
+
+import argparse
+import json
+import resource
+import time
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxfil
+
+RTOL, ATOL = 1e-6, 1e-8
+
+
+def make_problem(n_beads):
+    fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=n_beads, boundary="tethered")
+    r0 = jaxfil.straight(n_beads, perturbation=0.05, seed=0)
+    return fil, r0
+
+
+def loss_fn(fil, r0, t_final, max_steps, adjoint):
+    def loss(theta):
+        f = jaxfil.with_parameters(
+            fil, stresslet=jnp.exp(theta[0]), bending_rigidity=jnp.exp(theta[1])
+        )
+        traj = jaxfil.simulate(
+            f, r0, t_final, n_saves=21, rtol=RTOL, atol=ATOL, max_steps=max_steps, adjoint=adjoint
+        )
+        return jnp.sum(traj.positions[..., 1:] ** 2) * 1e-3 + jnp.sum(traj.positions[-1, :, 0])
+
+    return loss
+
+
+def timed(fn, arg, repeats):
+    t = time.perf_counter()
+    jax.block_until_ready(fn(arg))
+    first = time.perf_counter() - t
+    runs = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(arg))
+        runs.append(time.perf_counter() - t)
+    best = min(runs)
+    return first - best, best
+
+
+def temp_bytes(fn, arg):
+    compiled = jax.jit(fn).lower(arg).compile()
+    m = compiled.memory_analysis()
+    return int(m.temp_size_in_bytes) if m is not None else -1
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--n-beads", type=int, default=32)
+    p.add_argument("--t-final", type=float, default=None, help="default: ~1e4 steps")
+    p.add_argument("--repeats", type=int, default=1)
+    p.add_argument("--checkpoints", type=int, nargs="+", default=[32, 256])
+    p.add_argument("--quick", action="store_true", help="tiny run (N = 8, few steps)")
+    p.add_argument("--json", action="store_true", help="also print one JSON line")
+    args = p.parse_args(argv)
+    if args.quick:
+        args.n_beads, args.repeats, args.checkpoints = 8, 1, [8]
+    fil, r0 = make_problem(args.n_beads)
+    theta = jnp.log(jnp.array([float(fil.stresslet), float(fil.bending_rigidity)]))
+
+    # choose t_final for ~1e4 steps (or 300 when --quick) from a probe run
+    target = 300 if args.quick else 10_000
+    if args.t_final is None:
+        probe_t = 2e4
+        probe = jaxfil.simulate(fil, r0, probe_t, n_saves=2, rtol=RTOL, atol=ATOL)
+        t_final = probe_t * target / probe.stats["num_steps"]
+    else:
+        t_final = args.t_final
+    traj = jaxfil.simulate(fil, r0, t_final, n_saves=2, rtol=RTOL, atol=ATOL, max_steps=10**6)
+    n_steps = traj.stats["num_steps"]
+    max_steps = int(1.5 * n_steps) + 100
+    print(f"N = {args.n_beads}, t_final = {t_final:.4g}: {n_steps} steps (max_steps {max_steps})")
+
+    rows = []
+    fwd = jax.jit(loss_fn(fil, r0, t_final, max_steps, None))
+    c_fwd, r_fwd = timed(fwd, theta, args.repeats)
+    rows.append({"what": "forward loss", "compile_s": c_fwd, "run_s": r_fwd, "ratio": 1.0})
+    adjoints = [("grad, default adjoint", None)] + [
+        (f"grad, checkpoints={c}", diffrax.RecursiveCheckpointAdjoint(checkpoints=c))
+        for c in args.checkpoints
+    ]
+    grads = {}
+    for name, adj in adjoints:
+        g = jax.jit(jax.grad(loss_fn(fil, r0, t_final, max_steps, adj)))
+        c, r = timed(g, theta, args.repeats)
+        grads[name] = np.asarray(g(theta))
+        rows.append({"what": name, "compile_s": c, "run_s": r, "ratio": r / r_fwd})
+    ref = grads["grad, default adjoint"]
+    for row in rows[1:]:
+        row["max_rel_diff_vs_default"] = float(
+            np.max(np.abs(grads[row["what"]] - ref) / np.abs(ref))
+        )
+    print(f"\n{'':26s} {'compile s':>10s} {'run s':>9s} {'run / forward':>14s} {'grad diff':>10s}")
+    for row in rows:
+        diff = row.get("max_rel_diff_vs_default")
+        print(
+            f"{row['what']:26s} {row['compile_s']:10.1f} {row['run_s']:9.3f} {row['ratio']:14.2f} "
+            + (f"{diff:10.1e}" if diff is not None else "")
+        )
+
+    # memory against the step budget: temp allocation of the compiled executables
+    budgets = [100, 300, 1000] if args.quick else [1000, 4000, 16_000]
+    c_fixed = args.checkpoints[0]
+    mem = []
+    for steps in budgets:
+        t_b = t_final * steps / n_steps
+        m_fwd = temp_bytes(loss_fn(fil, r0, t_b, steps, None), theta)
+        m_def = temp_bytes(jax.grad(loss_fn(fil, r0, t_b, steps, None)), theta)
+        adj = diffrax.RecursiveCheckpointAdjoint(checkpoints=c_fixed)
+        m_fix = temp_bytes(jax.grad(loss_fn(fil, r0, t_b, steps, adj)), theta)
+        mem.append(
+            {"max_steps": steps, "forward": m_fwd, "grad_default": m_def, "grad_fixed": m_fix}
+        )
+    state = 3 * args.n_beads * 8
+    print(f"\nXLA temp allocation (MiB); one state = {state} B; fixed C = {c_fixed}")
+    print(f"{'max_steps':>10s} {'forward':>9s} {'grad default':>13s} {'grad C fixed':>13s}")
+    for m in mem:
+        print(
+            f"{m['max_steps']:10d} {m['forward'] / 2**20:9.2f} {m['grad_default'] / 2**20:13.2f} "
+            f"{m['grad_fixed'] / 2**20:13.2f}"
+        )
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"peak RSS of this process: {rss:.0f} MiB")
+    if args.json:
+        out = {
+            "n_beads": args.n_beads,
+            "t_final": t_final,
+            "num_steps": n_steps,
+            "max_steps": max_steps,
+            "timings": rows,
+            "memory_temp_bytes": mem,
+            "fixed_checkpoints": c_fixed,
+            "peak_rss_mib": rss,
+            "device": jax.devices()[0].platform,
+        }
+        print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
