@@ -69,6 +69,7 @@ from ._integrate import (  # noqa: E402
     brownian_dynamics as brownian_dynamics,
     simulate as simulate,
 )
+from ._limit_cycle import LimitCycle as LimitCycle, limit_cycle as limit_cycle  # noqa: E402
 from ._model import ActiveFilament as ActiveFilament  # noqa: E402
 from ._observables import (  # noqa: E402
     angular_velocity as angular_velocity,

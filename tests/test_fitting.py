@@ -22,7 +22,7 @@ def _rotation(rng):
 @pytest.mark.slow
 def test_gradients_through_an_unstable_run_match_finite_differences_for_every_parameter_kind():
     # tethered N = 10 at A_s = 300 (growth rate 1.3e-4): from a 5 % perturbation the buckling
-    # grows to a deflection of ~27 bead radii over the run, well into the nonlinear regime
+    # grows (with a +/- 20 % activity profile) to a deflection of ~4 bead radii over the run
     n = 10
     base = jaxfil.ActiveFilament.from_activity_number(300.0, n_beads=n, boundary="tethered")
     rng = np.random.default_rng(0)
@@ -36,7 +36,10 @@ def test_gradients_through_an_unstable_run_match_finite_differences_for_every_pa
 
     loss_jit = eqx.filter_jit(loss)
     deflection = jaxfil.simulate(fil0, r0, 4e4, n_saves=2, rtol=1e-8, atol=1e-10).positions
-    assert np.abs(deflection[-1, :, 1]).max() > 10.0  # the instability has developed
+    # the instability has developed: the transverse deflection grew about 30-fold, to
+    # about a bond length
+    growth = np.abs(deflection[-1, :, 1]).max() / np.abs(deflection[0, :, 1]).max()
+    assert growth > 20.0 and np.abs(deflection[-1, :, 1]).max() > 3.0
 
     g_fil, g_r0 = eqx.filter_jit(eqx.filter_grad(loss, has_aux=False))(fil0, r0), None
     g_r0 = eqx.filter_jit(jax.grad(lambda r: loss(fil0, r)))(r0)

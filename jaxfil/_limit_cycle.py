@@ -1,0 +1,275 @@
+r"""Periodic orbits (beats, rotations) by Newton shooting, differentiable by the implicit
+function theorem.
+
+A periodic orbit of $\dot{\mathbf{R}} = \mathbf{V}(\mathbf{R};\,\mathbf{p})$ is a zero of
+
+$$\mathbf{G}(\mathbf{x}, T;\,\mathbf{p}) = \begin{pmatrix}\varphi_T(\mathbf{x};\,\mathbf{p})
+  - \mathbf{x}\\ \mathbf{V}(\mathbf{x}_\mathrm{ref})\cdot(\mathbf{x} - \mathbf{x}_\mathrm{ref})
+  \end{pmatrix},$$
+
+with $\varphi_T$ the flow over a time $T$ and a phase condition (a Poincare section through
+the previous iterate). Its Jacobian, bordered by the flow direction,
+
+$$\mathbf{J} = \begin{pmatrix}\mathbf{M} - \mathbf{I} & \mathbf{V}(\varphi_T(\mathbf{x}))\\
+  \mathbf{V}(\mathbf{x}_\mathrm{ref})^T & 0\end{pmatrix},\qquad \mathbf{M} =
+  \partial\varphi_T/\partial\mathbf{x}\ \text{(the monodromy matrix)},$$
+
+comes exactly from forward-mode derivatives through the stiff solve (`diffrax.ForwardMode`).
+The rotations about a tethered bead (and translations of a free filament) carry orbits to
+orbits, so $\mathbf{J}$ is singular along them; Newton steps and sensitivities are taken as
+minimum-norm least-squares solutions, which leaves the period and every rigid-motion-invariant
+quantity uniquely defined. At the orbit, differentiating $\mathbf{G} = 0$ gives
+
+$$\begin{pmatrix}d\mathbf{x}\\ dT\end{pmatrix} = -\mathbf{J}^{+}
+  \begin{pmatrix}\partial\varphi_T/\partial\mathbf{p}\\ 0\end{pmatrix} d\mathbf{p},$$
+
+the derivative of the limit-cycle period (and of the orbit) with respect to every parameter of
+the filament, used by `jax.grad`/`jax.jvp` through `limit_cycle`.
+"""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.flatten_util import ravel_pytree
+
+from ._custom_types import Positions
+from ._geometry import check_filament_positions
+from ._model import ActiveFilament
+from ._validation import check_positive, is_concrete
+
+__all__ = ["LimitCycle", "limit_cycle"]
+
+
+class LimitCycle(eqx.Module):
+    """A periodic orbit.
+
+    **Fields:**
+
+    - `positions`: `(N, 3)`, a point of the orbit (length).
+    - `period`: $T$ (time).
+    - `multipliers`: `(3N,)` complex Floquet multipliers (eigenvalues of the monodromy matrix,
+      sorted by decreasing modulus). One equals 1 (the flow direction), one more for each
+      continuous symmetry; the orbit is linearly stable when all others lie inside the unit
+      circle.
+    - `residual`: $\\max|\\varphi_T(\\mathbf{x}) - \\mathbf{x}|$ at the returned point (length).
+    - `iterations`: Newton iterations taken.
+
+    `positions` and `period` are differentiable with respect to the filament's parameters
+    (implicit function theorem); the other fields are not.
+    """
+
+    positions: jax.Array
+    period: jax.Array
+    multipliers: jax.Array
+    residual: jax.Array
+    iterations: jax.Array
+
+    @property
+    def frequency(self) -> jax.Array:
+        """$2\\pi/T$ (1 / time)."""
+        return 2.0 * jnp.pi / self.period
+
+    @property
+    def stable(self) -> jax.Array:
+        """Whether all multipliers other than those of the flow and the symmetries are inside the
+        unit circle (those within 1e-6 of 1 are counted as neutral)."""
+        m = self.multipliers
+        return jnp.all((jnp.abs(m) < 1.0) | (jnp.abs(m - 1.0) < 1e-6))
+
+
+def _rate(system, y):
+    """dy/dt of an autonomous system: a filament's velocity, or a callable module's value."""
+    if isinstance(system, ActiveFilament):
+        return system.velocity_unchecked(y)
+    return system(y)
+
+
+def _flow(filament, x0, period, rtol, atol, max_steps, solver):
+    """phi_T(x0): the solve in scaled time s = t / T, so that T enters as a parameter."""
+
+    def field(s, y, args):
+        return period * _rate(filament, y)
+
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(field),
+        solver,
+        t0=0.0,
+        t1=1.0,
+        dt0=None,
+        y0=x0,
+        saveat=diffrax.SaveAt(t1=True),
+        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4),
+        max_steps=max_steps,
+        adjoint=diffrax.ForwardMode(),
+    )
+    return sol.ys[-1]
+
+
+def _bordered(filament, x, period, end, monodromy, reference):
+    n3 = x.size
+    v_end = _rate(filament, end).reshape(-1)
+    v_ref = _rate(filament, reference).reshape(-1)
+    top = jnp.concatenate([monodromy - jnp.eye(n3), v_end[:, None]], axis=1)
+    bottom = jnp.concatenate([v_ref, jnp.zeros(1)])[None, :]
+    return jnp.concatenate([top, bottom], axis=0)
+
+
+def _lstsq(a, b, rcond):
+    return jnp.linalg.lstsq(a, b, rcond=rcond)[0]
+
+
+def _newton(filament, x0, period0, opts):
+    """Newton shooting in a while loop: returns (x, T, M, residual, iterations)."""
+    rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts
+    shape = x0.shape
+
+    def flow_flat(v, t):
+        return _flow(filament, v.reshape(shape), t, rtol, atol, max_steps, solver).reshape(-1)
+
+    def linearise(x, t):
+        flat = x.reshape(-1)
+        m, end = jax.jacfwd(lambda v: (flow_flat(v, t),) * 2, has_aux=True)(flat)
+        return end.reshape(shape), m
+
+    def body(carry):
+        x, t, _, _, it = carry
+        end, m = linearise(x, t)
+        err = jnp.max(jnp.abs(end - x))
+        jac = _bordered(filament, x, t, end, m, x)
+        rhs = -jnp.concatenate([(end - x).reshape(-1), jnp.zeros(1)])
+        step = _lstsq(jac, rhs, rcond)
+        # damped: never change the period by more than a quarter per iteration (a full step
+        # from a poor guess can reach T <= 0, where the flow runs backwards and blows up)
+        alpha = jnp.minimum(1.0, 0.25 * jnp.abs(t) / (jnp.abs(step[-1]) + 1e-300))
+        return (x + alpha * step[:-1].reshape(shape), t + alpha * step[-1], m, err, it + 1)
+
+    def cond(carry):
+        *_, err, it = carry
+        return (err > tol) & (it < max_iterations)
+
+    n3 = x0.size
+    init = (x0, period0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), jnp.asarray(0))
+    x, t, m, _, it = jax.lax.while_loop(cond, body, init)
+    end, m = linearise(x, t)
+    return x, t, m, jnp.max(jnp.abs(end - x)), it
+
+
+def limit_cycle(
+    filament: ActiveFilament | eqx.Module,
+    positions_guess: Positions,
+    period_guess: float,
+    *,
+    tol: float = 1e-6,
+    max_iterations: int = 12,
+    rtol: float = 1e-9,
+    atol: float = 1e-11,
+    max_steps: int = 100_000,
+    solver: diffrax.AbstractSolver | None = None,
+    rcond: float = 1e-9,
+) -> LimitCycle:
+    r"""Find a periodic orbit (a beat, a rotation) near a guess, by Newton shooting.
+
+    Start from a state on or near the attractor (e.g. the last frame of a `jaxfil.simulate`
+    run that has settled into a beat) and a period estimate (e.g. from
+    `jaxfil.classify_run(...).period` or `jaxfil.dominant_frequency`). Each iteration costs one
+    stiff solve over a period carrying $3N$ forward-mode tangents (the monodromy matrix).
+
+    Differentiable: `jax.grad`/`jax.jvp` of any function of `cycle.positions` and
+    `cycle.period` with respect to the filament's parameters (scalar or profile `stresslet`,
+    rigidities, ...) use the implicit function theorem at the orbit (see the module
+    docstring), e.g. the derivative of the beat period with respect to an activity profile.
+    The guess carries no derivative.
+
+    **Arguments:**
+
+    - `filament`: the model; or any autonomous system given as an `eqx.Module` whose call
+      `system(y)` returns $\dot y$ with the shape of `y` (its float array fields are the
+      parameters that derivatives are taken with respect to).
+    - `positions_guess`: `(N, 3)` a state near the orbit (length); for a general system, any
+      `y` of the shape it takes.
+    - `period_guess`: the period estimate (time), > 0.
+    - `tol`: convergence when $\max|\varphi_T(\mathbf{x}) - \mathbf{x}| \le$ `tol` (length), > 0.
+    - `max_iterations`: Newton iterations, >= 1.
+    - `rtol`, `atol`: tolerances of each solve over a period (tighter than `tol`).
+    - `max_steps`: step limit of each solve.
+    - `solver`: default `diffrax.Kvaerno5()`.
+    - `rcond`: relative cut-off of the least-squares solves (singular values below
+      `rcond` times the largest are the symmetry directions).
+
+    **Returns:** a `LimitCycle`.
+
+    **Raises:** `RuntimeError` (outside `jit`) when Newton does not reach `tol` within
+    `max_iterations`, naming the residual reached; a failed solve raises from diffrax.
+    """
+    if isinstance(filament, ActiveFilament):
+        check_filament_positions(positions_guess, filament.n_beads)
+    elif not callable(filament):
+        raise ValueError(
+            "`filament` must be an ActiveFilament or a callable eqx.Module `system(y) -> dy/dt`."
+        )
+    check_positive("period_guess", period_guess)
+    check_positive("tol", tol)
+    check_positive("rtol", rtol)
+    check_positive("atol", atol)
+    check_positive("rcond", rcond)
+    if int(max_iterations) != max_iterations or max_iterations < 1:
+        raise ValueError(f"`max_iterations` must be an integer >= 1; got {max_iterations!r}.")
+    solver = diffrax.Kvaerno5() if solver is None else solver
+    opts = (rtol, atol, int(max_steps), solver, tol, int(max_iterations), rcond)
+    x_guess = jnp.asarray(positions_guess, jnp.float64)
+    t_guess = jnp.asarray(period_guess, jnp.float64)
+    cycle = _limit_cycle(filament, x_guess, t_guess, opts)
+    if is_concrete((cycle.residual, cycle.positions)) and not float(cycle.residual) <= tol:
+        raise RuntimeError(
+            f"limit_cycle did not converge: residual {float(cycle.residual):.3g} > tol = {tol:g} "
+            f"after {int(cycle.iterations)} Newton iterations (period estimate "
+            f"{float(cycle.period):.6g}); start from a state closer to the orbit, or give a "
+            "better period guess."
+        )
+    return cycle
+
+
+@eqx.filter_jit
+def _limit_cycle(filament, x_guess, t_guess, opts):
+    dynamic, static = eqx.partition(filament, eqx.is_inexact_array)
+    p0, unravel = ravel_pytree(dynamic)
+
+    def rebuild(p):
+        return eqx.combine(unravel(p), static)
+
+    @jax.custom_jvp
+    def solve(p, x_guess, t_guess):
+        return _newton(rebuild(p), x_guess, t_guess, opts)
+
+    @solve.defjvp
+    def solve_jvp(primals, tangents):
+        p, x_guess, t_guess = primals
+        dp, _, _ = tangents  # the guess does not move the orbit
+        out = _newton(rebuild(p), x_guess, t_guess, opts)
+        x, t, m, residual, it = out
+        rtol, atol, max_steps, solver, *_, rcond = opts
+        shape = x.shape
+
+        # exact partial derivatives of the flow at the orbit, by forward mode
+        def flow_of_p(q):
+            return _flow(rebuild(q), x, t, rtol, atol, max_steps, solver).reshape(-1)
+
+        dphi_dp = jax.jacfwd(flow_of_p)(p)  # (3N, P)
+        end = x + 0.0  # at the orbit phi_T(x) = x (to the Newton tolerance)
+        jac = _bordered(rebuild(p), x, t, end, m, x)
+        rhs = jnp.concatenate([dphi_dp, jnp.zeros((1, p.size))], axis=0)
+        sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1, P): d(x, T)/dp
+        sensitivity = jax.lax.stop_gradient(sensitivity)
+        d = sensitivity @ dp
+        zeros = (jnp.zeros_like(m), jnp.zeros_like(residual))
+        it_tangent = np.zeros(it.shape, dtype=jax.dtypes.float0)
+        return out, (d[:-1].reshape(shape), d[-1], *zeros, it_tangent)
+
+    x, t, m, residual, it = solve(p0, x_guess, t_guess)
+    multipliers = jnp.linalg.eigvals(jax.lax.stop_gradient(m))
+    multipliers = multipliers[jnp.argsort(-jnp.abs(multipliers))]
+    return LimitCycle(
+        positions=x, period=t, multipliers=multipliers, residual=residual, iterations=it
+    )
