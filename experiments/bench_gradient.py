@@ -1,10 +1,10 @@
 """Cost and memory of the gradient of a trajectory loss through `jaxfil.simulate`.
 
-A tethered filament (N = 32 by default, A_s = 400) from a slightly perturbed straight shape is
-integrated deterministically (Kvaerno5, PID, rtol = 1e-6) for a time long enough to take ~10^4
-implicit steps (`traj.stats["num_steps"]` is printed). The loss is a scalar of the trajectory
-(sum over saved frames of the squared transverse coordinates plus the final x coordinates);
-its gradient with respect to (s0, kbar) is taken by reverse mode with
+A tethered filament (N = 16 by default, A_s = 400: it buckles and beats with period ~5.6e4) from
+a slightly perturbed straight shape is integrated deterministically (Kvaerno5, PID, rtol = 1e-6)
+for t_final = 2e5, ~10^4 implicit steps (`traj.stats["num_steps"]` is printed). The loss is a
+scalar of the trajectory (sum over saved frames of the squared transverse coordinates plus
+the final x coordinates); its gradient with respect to (s0, kbar) is taken by reverse mode with
 
 - the default adjoint (`diffrax.RecursiveCheckpointAdjoint()`, checkpoints chosen from
   `max_steps`), and
@@ -19,8 +19,8 @@ of it), XLA's temporary allocation of the compiled gradient
 adjoint and with a fixed C, against that of the forward solve; the peak RSS of the process
 (`resource.getrusage`) is reported at the end.
 
-    python experiments/bench_gradient.py [--n-beads 32] [--repeats 1] [--checkpoints 32 256]
-        [--quick] [--json]
+    python experiments/bench_gradient.py [--n-beads 16] [--t-final 2e5] [--repeats 1]
+        [--checkpoints 32 256] [--quick] [--json]
 """
 
 import argparse
@@ -78,8 +78,8 @@ def temp_bytes(fn, arg):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--n-beads", type=int, default=32)
-    p.add_argument("--t-final", type=float, default=None, help="default: ~1e4 steps")
+    p.add_argument("--n-beads", type=int, default=16)
+    p.add_argument("--t-final", type=float, default=None, help="default 2e5: ~1e4 steps at N = 16")
     p.add_argument("--repeats", type=int, default=1)
     p.add_argument("--checkpoints", type=int, nargs="+", default=[32, 256])
     p.add_argument("--quick", action="store_true", help="tiny run (N = 8, few steps)")
@@ -90,14 +90,9 @@ def main(argv=None):
     fil, r0 = make_problem(args.n_beads)
     theta = jnp.log(jnp.array([float(fil.stresslet), float(fil.bending_rigidity)]))
 
-    # choose t_final for ~1e4 steps (or 300 when --quick) from a probe run
-    target = 300 if args.quick else 10_000
-    if args.t_final is None:
-        probe_t = 2e4
-        probe = jaxfil.simulate(fil, r0, probe_t, n_saves=2, rtol=RTOL, atol=ATOL)
-        t_final = probe_t * target / probe.stats["num_steps"]
-    else:
-        t_final = args.t_final
+    # the beating tethered N = 16 filament at A_s = 400 takes ~2900 steps per period (5.6e4)
+    # at rtol 1e-6, so t_final = 2e5 is ~1e4 steps; --quick: N = 8 over t = 3000 (~100 steps)
+    t_final = args.t_final if args.t_final is not None else (3000.0 if args.quick else 2e5)
     traj = jaxfil.simulate(fil, r0, t_final, n_saves=2, rtol=RTOL, atol=ATOL, max_steps=10**6)
     n_steps = traj.stats["num_steps"]
     max_steps = int(1.5 * n_steps) + 100
