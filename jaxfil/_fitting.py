@@ -292,6 +292,16 @@ def _hessian_fd(grad_fn, x, step):
     return 0.5 * (hess + hess.T)
 
 
+def _objective(residuals, params, args):
+    r = residuals(params, *args)
+    return 0.5 * jnp.sum(r**2)
+
+
+# Compiled once per residual function (and argument shapes): refits of new data passed through
+# `args` reuse the executable instead of recompiling the differentiated solve.
+_objective_value_and_grad = eqx.filter_jit(jax.value_and_grad(_objective, argnums=1))
+
+
 def _wolfe_step(value_and_grad, x, value, grad, direction, c1=1e-4, c2=0.9, max_trials=40):
     """A step length meeting the weak Wolfe conditions, by bracketing and bisection."""
     slope = float(jnp.vdot(grad, direction))
@@ -319,9 +329,10 @@ def _wolfe_step(value_and_grad, x, value, grad, direction, c1=1e-4, c2=0.9, max_
 
 
 def fit(
-    residuals: Callable[[Any], jax.Array],
+    residuals: Callable[..., jax.Array],
     params0,
     *,
+    args: tuple | None = None,
     optimizer: str | optax.GradientTransformation = "lbfgs",
     learning_rate: float = 1e-2,
     max_steps: int = 100,
@@ -346,7 +357,11 @@ def fit(
 
     **Arguments:**
 
-    - `residuals`: `residuals(params) -> array` (any shape), differentiable in `params`.
+    - `residuals`: `residuals(params, *args) -> array` (any shape), differentiable in `params`.
+    - `args`: a tuple of extra arguments of `residuals` (e.g. the observed data). The
+      value-and-gradient is compiled once per `residuals` function and argument shapes, so
+      refitting new data passed here (rather than captured in a new closure) does not
+      recompile the differentiated solve.
     - `params0`: the starting point, any pytree of float arrays (fit log-parameters for
       positive quantities: the optimiser then cannot step to a negative rigidity).
     - `optimizer`: `"lbfgs"` (`optax.lbfgs()`), `"adam"` (`optax.adam(learning_rate)`), or any
@@ -398,13 +413,17 @@ def fit(
 
     x0, unravel = ravel_pytree(params0)
     x0 = jnp.asarray(x0, jnp.float64)
-    n_res = int(np.size(jax.eval_shape(residuals, params0)))
+    args = () if args is None else args
+    if not isinstance(args, tuple):
+        raise ValueError(f"`args` must be a tuple of extra arguments; got {type(args).__name__}.")
+    n_res = int(np.size(jax.eval_shape(residuals, params0, *args)))
 
     def objective(x):
-        r = residuals(unravel(x))
-        return 0.5 * jnp.sum(r**2)
+        return _objective(residuals, unravel(x), args)
 
-    compiled = jax.jit(jax.value_and_grad(objective))
+    def compiled(x):
+        value, grad = _objective_value_and_grad(residuals, unravel(x), args)
+        return value, ravel_pytree(grad)[0]
 
     def value_and_grad(x):
         value, grad = compiled(x)

@@ -254,3 +254,23 @@ def test_fit_recovers_activity_and_rigidity_from_a_noisy_simulated_run():
     stds = np.array([res.std["log_kbar"], res.std["log_s0"]])
     assert np.all(stds < 0.02)  # and the ellipse is informative: both known to 2 %
     assert "true" in res.summary(truth)
+
+
+def test_refitting_new_data_through_args_does_not_recompile():
+    traces = []
+    x = jnp.linspace(0.0, 1.0, 20)
+
+    def residuals(p, data):
+        traces.append(1)
+        return p["a"] * x + p["b"] - data
+
+    first = jaxfil.fit(
+        residuals, {"a": 0.0, "b": 0.0}, args=(2.0 * x + 1.0 + 0.01 * jnp.sin(9 * x),)
+    )
+    n_traces = len(traces)
+    second = jaxfil.fit(residuals, {"a": 0.0, "b": 0.0}, args=(-x + 3.0 + 0.01 * jnp.cos(7 * x),))
+    assert len(traces) == n_traces  # the compiled value-and-gradient was reused
+    np.testing.assert_allclose([first.params["a"], first.params["b"]], [2.0, 1.0], atol=0.02)
+    np.testing.assert_allclose([second.params["a"], second.params["b"]], [-1.0, 3.0], atol=0.02)
+    with pytest.raises(ValueError, match="`args`"):
+        jaxfil.fit(residuals, {"a": 0.0, "b": 0.0}, args=x)
