@@ -30,19 +30,25 @@ def test_gradients_through_an_unstable_run_match_finite_differences_for_every_pa
     fil0 = jaxfil.with_parameters(base, stresslet=profile)
     r0 = jaxfil.straight(n, perturbation=0.05, seed=0)
 
-    def loss(fil, positions0):
-        traj = jaxfil.simulate(fil, positions0, 4e4, n_saves=5, rtol=1e-8, atol=1e-10)
-        return jnp.sum(traj.positions[-1, :, 1] ** 2) + jnp.sum(traj.positions[2, :, 0])
+    def observed(positions):
+        return jnp.sum(positions[-1, :, 1] ** 2) + jnp.sum(positions[2, :, 0])
 
-    loss_jit = eqx.filter_jit(loss)
-    deflection = jaxfil.simulate(fil0, r0, 4e4, n_saves=2, rtol=1e-8, atol=1e-10).positions
+    def run(fil, positions0):
+        return jaxfil.simulate(fil, positions0, 4e4, n_saves=5, rtol=1e-8, atol=1e-10).positions
+
+    def loss(fil, positions0):
+        return observed(run(fil, positions0))
+
+    run_jit = eqx.filter_jit(run)
+    loss_jit = lambda fil, positions0: observed(run_jit(fil, positions0))  # noqa: E731
+    deflection = run_jit(fil0, r0)
     # the instability has developed: the transverse deflection grew about 30-fold, to
     # about a bond length
     growth = np.abs(deflection[-1, :, 1]).max() / np.abs(deflection[0, :, 1]).max()
     assert growth > 20.0 and np.abs(deflection[-1, :, 1]).max() > 3.0
 
-    g_fil, g_r0 = eqx.filter_jit(eqx.filter_grad(loss, has_aux=False))(fil0, r0), None
-    g_r0 = eqx.filter_jit(jax.grad(lambda r: loss(fil0, r)))(r0)
+    # one compiled reverse pass for every parameter and the initial positions
+    g_fil, g_r0 = eqx.filter_jit(eqx.filter_grad(lambda args: loss(*args)))((fil0, r0))
 
     def fd(direction_fn, h):
         return (loss_jit(*direction_fn(h)) - loss_jit(*direction_fn(-h))) / (2 * h)
