@@ -339,7 +339,7 @@ def fit(
     gtol: float = 1e-8,
     ftol: float = 1e-12,
     noise_std: float | None = None,
-    hessian: str = "finite-difference",
+    hessian: str | None = "finite-difference",
     hessian_step: float = 1e-4,
     progress: bool = False,
 ) -> FitResult:
@@ -375,7 +375,9 @@ def fit(
     - `hessian`: `"finite-difference"` (central differences of the exact gradient, $2P$ gradient
       evaluations, the default since reverse-mode solves cannot be forward-differentiated) or
       `"autodiff"` (`jax.hessian`; for residuals whose solves support forward-over-reverse,
-      e.g. `diffrax.DirectAdjoint`, or closed-form models).
+      e.g. `diffrax.DirectAdjoint`, or closed-form models), or `None` to skip the uncertainty
+      (design problems, where the optimum is a valley of equally good solutions: `std`,
+      `covariance` and `hessian` are then NaN).
     - `hessian_step`: relative step of the finite-difference Hessian.
     - `progress`: print the loss at each step.
 
@@ -392,8 +394,10 @@ def fit(
             raise ValueError(f"`{name}` must be finite and >= 0; got {value!r}.")
     if noise_std is not None and not (math.isfinite(noise_std) and noise_std > 0):
         raise ValueError(f"`noise_std` must be finite and > 0; got {noise_std!r}.")
-    if hessian not in ("finite-difference", "autodiff"):
-        raise ValueError(f"`hessian` must be 'finite-difference' or 'autodiff'; got {hessian!r}.")
+    if hessian not in ("finite-difference", "autodiff", None):
+        raise ValueError(
+            f"`hessian` must be 'finite-difference', 'autodiff' or None; got {hessian!r}."
+        )
     lbfgs = isinstance(optimizer, str) and optimizer == "lbfgs"
     if lbfgs:
         # optax's L-BFGS supplies the quasi-Newton direction; the step length comes from a
@@ -464,6 +468,20 @@ def fit(
             converged = True
             break
 
+    n_par = x.size
+    if hessian is None:
+        return FitResult(
+            params=unravel(x),
+            std=unravel(jnp.full(n_par, jnp.nan)),
+            covariance=np.full((n_par, n_par), np.nan),
+            hessian=np.full((n_par, n_par), np.nan),
+            noise_std=float("nan") if noise_std is None else float(noise_std),
+            loss=value,
+            history=np.asarray(history),
+            gradient_norm=float(jnp.max(jnp.abs(grad))),
+            n_steps=n_steps,
+            converged=converged,
+        )
     if hessian == "autodiff":
         hess = np.asarray(jax.hessian(objective)(x))
     else:
@@ -472,9 +490,9 @@ def fit(
     if not eig[0] > 0:
         raise ValueError(
             f"the Hessian at the estimate is not positive definite (eigenvalues {eig}): the "
-            "estimate is not a strict minimum, or a parameter is not identifiable from the data."
+            "estimate is not a strict minimum, or a parameter is not identifiable from the data "
+            "(for design problems with a valley of solutions, pass `hessian=None`)."
         )
-    n_par = x.size
     if noise_std is None:
         if n_res <= n_par:
             raise ValueError(

@@ -280,3 +280,12 @@ def test_refitting_new_data_through_args_does_not_recompile():
     np.testing.assert_allclose([second.params["a"], second.params["b"]], [-1.0, 3.0], atol=0.02)
     with pytest.raises(ValueError, match="`args`"):
         jaxfil.fit(residuals, {"a": 0.0, "b": 0.0}, args=x)
+
+
+def test_design_fits_with_a_valley_of_solutions_skip_the_uncertainty():
+    # two parameters, one target: every (a, b) with a + b = 1 is optimal
+    res = jaxfil.fit(lambda p: jnp.atleast_1d(p[0] + p[1] - 1.0), jnp.zeros(2), hessian=None)
+    np.testing.assert_allclose(float(res.params.sum()), 1.0, atol=1e-8)
+    assert np.all(np.isnan(res.std)) and np.isnan(res.covariance).all()
+    with pytest.raises(ValueError, match="hessian=None"):
+        jaxfil.fit(lambda p: jnp.atleast_1d(p[0] + p[1] - 1.0), jnp.zeros(2), noise_std=1.0)
