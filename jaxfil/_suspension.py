@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _hydro as hydro
-from ._integrate import SolveError, Trajectory, brownian_dynamics
+from ._integrate import Trajectory, _finish, brownian_dynamics
 from ._model import ActiveFilament
 from ._potentials import self_avoidance_energy, self_avoidance_forces
 from ._validation import check_positive, is_concrete
@@ -209,22 +209,6 @@ def _solve(suspension, y0, ts, rtol, atol, solver, max_steps, progress, throw, a
         throw=throw,
         adjoint=adjoint,
     )
-
-
-def _finish(sol, ts, t_final, traced):
-    # mirrors jaxfil._integrate._finish: a failed or non-finite solve raises SolveError
-    if traced:
-        return Trajectory(t=sol.ts, positions=sol.ys, stats=dict(sol.stats), result=sol.result)
-    finite = jnp.all(jnp.isfinite(sol.ys), axis=tuple(range(1, sol.ys.ndim)))
-    if not bool(sol.result == diffrax.RESULTS.successful) or not bool(jnp.all(finite)):
-        good = ts[finite]
-        last = float(good[-1]) if good.size else float(ts[0])
-        raise SolveError(
-            f"the solve failed ({diffrax.RESULTS[sol.result]!s}): last finite saved state at "
-            f"t = {last:.6g} of t_final = {float(t_final):.6g}; nothing after it is returned."
-        )
-    stats = {k: int(v) for k, v in sol.stats.items() if k.startswith("num_")}
-    return Trajectory(t=sol.ts, positions=sol.ys, stats=stats, result=sol.result)
 
 
 def simulate_suspension(
