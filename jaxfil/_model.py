@@ -37,6 +37,18 @@ from ._validation import check_positions, check_positive, is_concrete
 __all__ = ["ActiveFilament"]
 
 
+@eqx.filter_jit
+def _compiled(method, *args):
+    """`method(*args)` as one compiled XLA call (cached per model structure and shapes).
+
+    The public methods of `ActiveFilament` go through this, so that calling them eagerly costs
+    one compilation instead of dispatching (and compiling) hundreds of small operations; under an
+    outer `jit`/`grad`/`vmap` it is an inlined nested call. Internal code calls the
+    underscore-prefixed bodies directly.
+    """
+    return method(*args)
+
+
 @eqx.filter_custom_jvp
 def _velocity(filament, positions):
     return filament._constrained(positions)[0]
@@ -49,7 +61,7 @@ def _velocity_jvp(primals, tangents):
     out = _velocity(filament, positions)
     tangent = jnp.zeros_like(out)
     if t_positions is not None:
-        jac = filament.velocity_jacobian(positions)
+        jac = filament._velocity_jacobian_impl(positions)
         tangent = tangent + jnp.einsum("nipj,pj->ni", jac, t_positions)
     if any(leaf is not None for leaf in jax.tree_util.tree_leaves(t_filament)):
         _, t_params = eqx.filter_jvp(
@@ -252,6 +264,9 @@ class ActiveFilament(eqx.Module):
 
     def energy(self, positions: Positions) -> jax.Array:
         r"""Total potential energy $U = U^C + U^E + U^S$ (+ the clamp's bending term), a scalar."""
+        return _compiled(ActiveFilament._energy_impl, self, positions)
+
+    def _energy_impl(self, positions: Positions) -> jax.Array:
         return self._local_energy(positions) + self._self_avoidance_energy(positions)
 
     def _local_forces(self, positions):
@@ -264,6 +279,9 @@ class ActiveFilament(eqx.Module):
 
         The tether's constraint force is not included (see `constraint_force`).
         """
+        return _compiled(ActiveFilament._forces_impl, self, positions)
+
+    def _forces_impl(self, positions: Positions) -> Vectors:
         # closed form, blocked over rows for large N: no dense (N, N, 3) pair arrays, no tape
         wca = self_avoidance_forces(
             positions, self.self_avoidance_strength, self.self_avoidance_range
@@ -286,6 +304,9 @@ class ActiveFilament(eqx.Module):
     def stresslets(self, positions: Positions) -> Tensors:
         r"""Active stresslets $\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$,
         shape `(N, 3, 3)` (1 / time)."""
+        return _compiled(ActiveFilament._stresslets_impl, self, positions)
+
+    def _stresslets_impl(self, positions: Positions) -> Tensors:
         t = tangents(positions)
         s0 = jnp.broadcast_to(self.stresslet, (self.n_beads,))
         tt = t[:, :, None] * t[:, None, :]
@@ -308,7 +329,7 @@ class ActiveFilament(eqx.Module):
         a = self.bead_radius
         v = jnp.zeros_like(positions)
         if self.hydrodynamics == "full":
-            s = self.stresslets(positions)
+            s = self._stresslets_impl(positions)
             v = v + hydro.velocity_from_stresslets(positions, s, a, faxen=self.faxen)
         if self.motile:
             q = self.swimming_velocities(positions)
@@ -318,7 +339,7 @@ class ActiveFilament(eqx.Module):
         return v
 
     def _unconstrained_velocity(self, positions):
-        return self._mobility_times(positions, self.forces(positions)) + self._active_velocity(
+        return self._mobility_times(positions, self._forces_impl(positions)) + self._active_velocity(
             positions
         )
 
@@ -357,7 +378,7 @@ class ActiveFilament(eqx.Module):
             hydro._pair_velocity_from_force, a=a, eta=eta, faxen=self.faxen
         )
         force_jac = functools.partial(hydro._force_pair_jacobians, a=a, eta=eta, faxen=self.faxen)
-        f = self.forces(positions)
+        f = self._forces_impl(positions)
         channels.append(
             (force_kernel, f, self._force_jacobian(positions), lambda w: w / drag, force_jac)
         )
@@ -365,7 +386,7 @@ class ActiveFilament(eqx.Module):
             s_kernel = functools.partial(hydro._pair_velocity_from_stresslet, a=a, faxen=self.faxen)
             s_jac = functools.partial(hydro._stresslet_pair_jacobians, a=a, faxen=self.faxen)
             ds = banded_jacobian(self.stresslets, positions, 1)
-            channels.append((s_kernel, self.stresslets(positions), ds, None, s_jac))
+            channels.append((s_kernel, self._stresslets_impl(positions), ds, None, s_jac))
         if self.motile:
             q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
             q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
@@ -382,6 +403,9 @@ class ActiveFilament(eqx.Module):
         banded Jacobians of forces and stresslets, and dense products with the pair tensors.
         Equal to `jax.jacfwd` of the plain velocity to round-off (tested), and much cheaper.
         """
+        return _compiled(ActiveFilament._velocity_jacobian_impl, self, positions)
+
+    def _velocity_jacobian_impl(self, positions: Positions) -> jax.Array:
         n = self.n_beads
         jac = jnp.zeros((n, 3, n, 3), positions.dtype)
         for kernel, w, dw, self_map, pair_jacobians in self._channels(positions):
@@ -414,6 +438,9 @@ class ActiveFilament(eqx.Module):
     def constraint_force(self, positions: Positions) -> jax.Array:
         r"""Force `(3,)` that the tether or clamp exerts on bead 1 (zeros when `"free"`)."""
         check_filament_positions(positions, self.n_beads)
+        return _compiled(ActiveFilament._constraint_force_impl, self, positions)
+
+    def _constraint_force_impl(self, positions):
         return self._constrained(positions)[1]
 
     def velocity(self, positions: Positions) -> Vectors:
@@ -432,6 +459,9 @@ class ActiveFilament(eqx.Module):
         or the result is not finite (e.g. non-neighbouring beads coincide).
         """
         check_filament_positions(positions, self.n_beads)
+        return _compiled(ActiveFilament._checked_velocity, self, positions)
+
+    def _checked_velocity(self, positions):
         positions = eqx.error_if(
             positions,
             ~jnp.all(jnp.isfinite(positions)),
@@ -463,6 +493,9 @@ class ActiveFilament(eqx.Module):
         `hydrodynamics="full"`: the overlap-corrected RPY `mobility_matrix` (Oseen off-diagonal
         when `faxen=False`, which is not positive definite); `"local"`: $\mathbf{I}/(6\pi\eta a)$.
         """
+        return _compiled(ActiveFilament._mobility_impl, self, positions)
+
+    def _mobility_impl(self, positions: Positions) -> jax.Array:
         a, eta = self.bead_radius, self.viscosity
         n3 = 3 * self.n_beads
         if self.hydrodynamics == "local":
@@ -493,7 +526,10 @@ class ActiveFilament(eqx.Module):
         for the deterministic velocity, so the noise covariance is the Schur complement
         $\mu - \mu_{:,1}\mu_{11}^{-1}\mu_{1,:}$ and bead 1 never moves.
         """
-        mu = self.mobility(positions)
+        return _compiled(ActiveFilament._noise_factor_impl, self, positions)
+
+    def _noise_factor_impl(self, positions: Positions) -> jax.Array:
+        mu = self._mobility_impl(positions)
         chol = jnp.linalg.cholesky(mu)
         return self._constraint_projection(mu) @ chol
 
@@ -507,12 +543,15 @@ class ActiveFilament(eqx.Module):
         divergence-free, and this drift keeps the Gibbs distribution stationary. Computed by
         forward-mode differentiation of $\mathbf{D}$.
         """
+        return _compiled(ActiveFilament._ito_drift_impl, self, positions, temperature)
+
+    def _ito_drift_impl(self, positions: Positions, temperature) -> Vectors:
         n3 = 3 * self.n_beads
         if self.boundary == "free" or self.hydrodynamics == "local":
             return jnp.zeros_like(positions)
 
         def constrained(flat):
-            mu = self.mobility(flat.reshape(-1, 3))
+            mu = self._mobility_impl(flat.reshape(-1, 3))
             p = self._constraint_projection(mu)
             return p @ mu @ p.T
 
@@ -536,11 +575,14 @@ class ActiveFilament(eqx.Module):
         """
         check_filament_positions(positions, self.n_beads)
         check_positions("points", points)
+        return _compiled(ActiveFilament._flow_impl, self, positions, points)
+
+    def _flow_impl(self, positions, points):
         a, eta = self.bead_radius, self.viscosity
         _, f_c = self._constrained(positions)
-        forces = self.forces(positions).at[0].add(f_c)
+        forces = self._forces_impl(positions).at[0].add(f_c)
         v = hydro.flow_from_forces(points, positions, forces, a, eta)
-        v = v + hydro.flow_from_stresslets(points, positions, self.stresslets(positions), a)
+        v = v + hydro.flow_from_stresslets(points, positions, self._stresslets_impl(positions), a)
         if self.motile:
             q = self.swimming_velocities(positions)
             v = v + hydro.flow_from_quadrupoles(points, positions, q, a)

@@ -244,7 +244,8 @@ def test_stresslet_profile_is_per_bead():
     s = fil.stresslets(r)
     t = jaxfil.tangents(r)
     np.testing.assert_allclose(s[3], profile[3] * (jnp.outer(t[3], t[3]) - jnp.eye(3) / 3))
-    np.testing.assert_allclose(jnp.trace(s, axis1=1, axis2=2), 0.0, atol=1e-16)
+    # traceless to round-off: three O(s0) diagonal terms cancel, to a few ulp of max|s0| = 0.5
+    np.testing.assert_allclose(jnp.trace(s, axis1=1, axis2=2), 0.0, atol=4 * 2.2e-16 * 0.5)
 
 
 # ----------------------------------------------------------------------------------------------
