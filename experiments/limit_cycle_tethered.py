@@ -31,7 +31,7 @@ def main():
     parser.add_argument("--t-settle", type=float, default=3e5)
     parser.add_argument("--tol", type=float, default=1e-4)
     parser.add_argument("--rtol", type=float, default=1e-7)
-    parser.add_argument("--fd-step", type=float, default=1e-4, help="relative step of the FD check")
+    parser.add_argument("--fd-step", type=float, default=1e-3, help="relative step of the FD check")
     args = parser.parse_args()
 
     n = args.n_beads
@@ -49,35 +49,43 @@ def main():
         period_guess = float(state.period)
 
     kw = {"tol": args.tol, "rtol": args.rtol, "atol": args.rtol * 1e-2}
-
-    def period_of(s0):
-        return jaxfil.limit_cycle(
-            jaxfil.with_parameters(fil, stresslet=s0), x_guess, period_guess, **kw
-        ).period
-
     t0 = time.perf_counter()
     cycle = jaxfil.limit_cycle(fil, x_guess, period_guess, **kw)
     t_cycle = time.perf_counter() - t0
     print(
         f"limit cycle ({t_cycle:.1f} s, {int(cycle.iterations)} Newton iterations): "
         f"T = {float(cycle.period):.8g} (guess {period_guess:.8g}), residual "
-        f"{float(cycle.residual):.2e}, |multipliers| {np.round(np.abs(cycle.multipliers[:6]), 6)}",
+        f"{float(cycle.residual):.2e}, |multipliers| {np.round(np.abs(cycle.multipliers[:8]), 6)}",
         flush=True,
     )
+
+    # every further solve starts from the converged orbit (one or two Newton iterations)
+    x_orbit, t_orbit = cycle.positions, float(cycle.period)
+
+    def period_of(s0):
+        return jaxfil.limit_cycle(
+            jaxfil.with_parameters(fil, stresslet=s0), x_orbit, t_orbit, **kw
+        ).period
 
     s0 = float(fil.stresslet)
     t0 = time.perf_counter()
     d_uniform = float(jax.grad(period_of)(s0))
     t_grad = time.perf_counter() - t0
     h = args.fd_step * s0
+    t0 = time.perf_counter()
     fd_uniform = (float(period_of(s0 + h)) - float(period_of(s0 - h))) / (2 * h)
+    t_fd = time.perf_counter() - t0
+    rel = abs(d_uniform - fd_uniform) / abs(fd_uniform)
     print(
-        f"dT/ds0: IFT {d_uniform:.8g}, FD {fd_uniform:.8g} ({t_grad:.1f} s for the IFT)", flush=True
+        f"dT/ds0: IFT {d_uniform:.8g}, FD {fd_uniform:.8g} (relative difference {rel:.2e}; "
+        f"{t_grad:.1f} s for the IFT, {t_fd:.1f} s for the two FD solves)",
+        flush=True,
     )
 
-    profile = jnp.full(n, s0)
-    d_profile = np.asarray(jax.grad(period_of)(profile))
-    print("dT/ds0(n) per bead:", np.array2string(d_profile, precision=5), flush=True)
+    t0 = time.perf_counter()
+    d_profile = np.asarray(jax.grad(period_of)(jnp.full(n, s0)))
+    t_profile = time.perf_counter() - t0
+    print(f"dT/ds0(n) per bead ({t_profile:.1f} s):", np.array2string(d_profile, precision=5))
     print(f"sum over beads {d_profile.sum():.8g} (= dT/ds0 {d_uniform:.8g})", flush=True)
 
     result = {
@@ -91,8 +99,16 @@ def main():
         "multipliers_abs": np.abs(np.asarray(cycle.multipliers)).tolist(),
         "dT_ds0_ift": d_uniform,
         "dT_ds0_fd": fd_uniform,
+        "dT_ds0_rel_diff": rel,
+        "fd_step": h,
         "dT_ds0_profile": d_profile.tolist(),
-        "seconds": {"settle": t_settle, "limit_cycle": t_cycle, "gradient": t_grad},
+        "seconds": {
+            "settle": t_settle,
+            "limit_cycle": t_cycle,
+            "gradient": t_grad,
+            "fd": t_fd,
+            "profile_gradient": t_profile,
+        },
     }
     OUT.mkdir(exist_ok=True)
     (OUT / "limit_cycle_tethered.json").write_text(json.dumps(result, indent=1, default=float))

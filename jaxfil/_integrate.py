@@ -65,8 +65,10 @@ def _progress(progress):
 
 
 @eqx.filter_jit
-def _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, throw, adjoint):
-    term = diffrax.ODETerm(filament.vector_field)
+def _solve_ode(system, y0, ts, rtol, atol, solver, max_steps, progress, throw, adjoint):
+    """The deterministic solve of any model with a diffrax `vector_field(t, y, args)` (a
+    filament, a suspension), saving at `ts`."""
+    term = diffrax.ODETerm(system.vector_field)
     controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
     return diffrax.diffeqsolve(
         term,
@@ -95,9 +97,7 @@ class _FilamentDrift(eqx.Module):
 
 
 @eqx.filter_jit
-def _solve_sde(
-    drift, factor, y0, ts, n_steps, temperature, key, solver, progress, throw, adjoint
-):
+def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progress, throw, adjoint):
     shape = y0.shape
     n3 = y0.size
     amplitude = jnp.sqrt(2.0 * temperature)
@@ -288,9 +288,7 @@ def simulate(
     if not brownian:
         traced = not is_concrete((filament, y0, t_final))
         solver = diffrax.Kvaerno5() if solver is None else solver
-        sol = _solve_ode(
-            filament, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint
-        )
+        sol = _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
         return _finish(sol, ts, t_final, traced)
 
     if filament.hydrodynamics == "full" and not filament.faxen:

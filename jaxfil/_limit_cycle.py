@@ -27,11 +27,14 @@ the derivative of the limit-cycle period (and of the orbit) with respect to ever
 the filament, used by `jax.grad`/`jax.jvp` through `limit_cycle`.
 """
 
+import functools
+
 import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 from jax.flatten_util import ravel_pytree
 
 from ._custom_types import Positions
@@ -54,7 +57,7 @@ class LimitCycle(eqx.Module):
       continuous symmetry; the orbit is linearly stable when all others lie inside the unit
       circle.
     - `residual`: $\\max|\\varphi_T(\\mathbf{x}) - \\mathbf{x}|$ at the returned point (length).
-    - `iterations`: Newton iterations taken.
+    - `iterations`: Newton iterations taken (solves with their monodromy matrix).
 
     `positions` and `period` are differentiable with respect to the filament's parameters
     (implicit function theorem); the other fields are not.
@@ -121,7 +124,12 @@ def _lstsq(a, b, rcond):
 
 
 def _newton(filament, x0, period0, opts):
-    """Newton shooting in a while loop: returns (x, T, M, residual, iterations)."""
+    """Newton shooting in a while loop: returns (x, T, M, residual, evaluations).
+
+    Every iteration evaluates the flow and the monodromy matrix at the current iterate and stops
+    there when the residual is within `tol`; the returned point is the last one evaluated, so
+    its monodromy matrix and residual are exact and no extra solve is spent after convergence.
+    """
     rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts
     shape = x0.shape
 
@@ -134,7 +142,7 @@ def _newton(filament, x0, period0, opts):
         return end.reshape(shape), m
 
     def body(carry):
-        x, t, _, _, it = carry
+        x, t, *_, it = carry
         end, m = linearise(x, t)
         err = jnp.max(jnp.abs(end - x))
         jac = _bordered(filament, x, t, end, m, x)
@@ -143,17 +151,17 @@ def _newton(filament, x0, period0, opts):
         # damped: never change the period by more than a quarter per iteration (a full step
         # from a poor guess can reach T <= 0, where the flow runs backwards and blows up)
         alpha = jnp.minimum(1.0, 0.25 * jnp.abs(t) / (jnp.abs(step[-1]) + 1e-300))
-        return (x + alpha * step[:-1].reshape(shape), t + alpha * step[-1], m, err, it + 1)
+        x_next = x + alpha * step[:-1].reshape(shape)
+        return (x_next, t + alpha * step[-1], x, t, m, err, it + 1)
 
     def cond(carry):
         *_, err, it = carry
         return (err > tol) & (it < max_iterations)
 
     n3 = x0.size
-    init = (x0, period0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), jnp.asarray(0))
-    x, t, m, _, it = jax.lax.while_loop(cond, body, init)
-    end, m = linearise(x, t)
-    return x, t, m, jnp.max(jnp.abs(end - x)), it
+    init = (x0, period0, x0, period0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), jnp.asarray(0))
+    _, _, x, t, m, err, it = jax.lax.while_loop(cond, body, init)
+    return x, t, m, err, it
 
 
 def limit_cycle(
@@ -233,41 +241,56 @@ def limit_cycle(
 
 @eqx.filter_jit
 def _limit_cycle(filament, x_guess, t_guess, opts):
-    dynamic, static = eqx.partition(filament, eqx.is_inexact_array)
-    p0, unravel = ravel_pytree(dynamic)
+    leaves, treedef = jax.tree_util.tree_flatten(filament)
+    is_param = [eqx.is_inexact_array(leaf) for leaf in leaves]
+    params = tuple(leaf for leaf, keep in zip(leaves, is_param, strict=True) if keep)
 
-    def rebuild(p):
-        return eqx.combine(unravel(p), static)
+    def rebuild(params):
+        it = iter(params)
+        return jax.tree_util.tree_unflatten(
+            treedef,
+            [next(it) if keep else leaf for leaf, keep in zip(leaves, is_param, strict=True)],
+        )
 
+    # one argument per parameter leaf, with symbolic zeros: the implicit-function derivative
+    # carries forward-mode tangents only for the parameters that are being differentiated
     @jax.custom_jvp
-    def solve(p, x_guess, t_guess):
-        return _newton(rebuild(p), x_guess, t_guess, opts)
+    def solve(params, x_guess, t_guess):
+        return _newton(rebuild(params), x_guess, t_guess, opts)
 
-    @solve.defjvp
+    @functools.partial(solve.defjvp, symbolic_zeros=True)
     def solve_jvp(primals, tangents):
-        p, x_guess, t_guess = primals
-        dp, _, _ = tangents  # the guess does not move the orbit
-        out = _newton(rebuild(p), x_guess, t_guess, opts)
+        params, x_guess, t_guess = primals
+        d_params = tangents[0]  # the guess does not move the orbit
+        out = _newton(rebuild(params), x_guess, t_guess, opts)
         x, t, m, residual, it = out
         rtol, atol, max_steps, solver, *_, rcond = opts
         shape = x.shape
+        zeros = tuple(jnp.zeros_like(o) for o in (x, t, m, residual))
+        it_tangent = np.zeros(it.shape, dtype=jax.dtypes.float0)
+        active = [i for i, d in enumerate(d_params) if not isinstance(d, SymbolicZero)]
+        if not active:
+            return out, (*zeros, it_tangent)
+        p0, unravel = ravel_pytree([params[i] for i in active])
+        dp, _ = ravel_pytree([d_params[i] for i in active])
 
         # exact partial derivatives of the flow at the orbit, by forward mode
         def flow_of_p(q):
-            return _flow(rebuild(q), x, t, rtol, atol, max_steps, solver).reshape(-1)
+            full = list(params)
+            for i, leaf in zip(active, unravel(q), strict=True):
+                full[i] = leaf
+            return _flow(rebuild(full), x, t, rtol, atol, max_steps, solver).reshape(-1)
 
-        dphi_dp = jax.jacfwd(flow_of_p)(p)  # (3N, P)
+        dphi_dp = jax.jacfwd(flow_of_p)(p0)  # (3N, P_active)
         end = x + 0.0  # at the orbit phi_T(x) = x (to the Newton tolerance)
-        jac = _bordered(rebuild(p), x, t, end, m, x)
-        rhs = jnp.concatenate([dphi_dp, jnp.zeros((1, p.size))], axis=0)
-        sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1, P): d(x, T)/dp
+        jac = _bordered(rebuild(params), x, t, end, m, x)
+        rhs = jnp.concatenate([dphi_dp, jnp.zeros((1, p0.size))], axis=0)
+        sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1, P_active): d(x, T)/dp
         sensitivity = jax.lax.stop_gradient(sensitivity)
         d = sensitivity @ dp
-        zeros = (jnp.zeros_like(m), jnp.zeros_like(residual))
-        it_tangent = np.zeros(it.shape, dtype=jax.dtypes.float0)
-        return out, (d[:-1].reshape(shape), d[-1], *zeros, it_tangent)
+        return out, (d[:-1].reshape(shape), d[-1], *zeros[2:], it_tangent)
 
-    x, t, m, residual, it = solve(p0, x_guess, t_guess)
+    x, t, m, residual, it = solve(params, x_guess, t_guess)
     multipliers = jnp.linalg.eigvals(jax.lax.stop_gradient(m))
     multipliers = multipliers[jnp.argsort(-jnp.abs(multipliers))]
     return LimitCycle(

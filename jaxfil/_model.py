@@ -339,9 +339,9 @@ class ActiveFilament(eqx.Module):
         return v
 
     def _unconstrained_velocity(self, positions):
-        return self._mobility_times(positions, self._forces_impl(positions)) + self._active_velocity(
-            positions
-        )
+        return self._mobility_times(
+            positions, self._forces_impl(positions)
+        ) + self._active_velocity(positions)
 
     def _constrained(self, positions):
         """Velocities and the constraint force on bead 1, `(V (N, 3), F_c (3,))`."""

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _hydro as hydro
-from ._integrate import Trajectory, _finish, brownian_dynamics
+from ._integrate import Trajectory, _finish, _solve_ode, brownian_dynamics
 from ._model import ActiveFilament
 from ._potentials import self_avoidance_energy, self_avoidance_forces
 from ._validation import check_positive, is_concrete
@@ -190,27 +190,6 @@ class Suspension(eqx.Module):
         return jnp.linalg.cholesky(hydro.mobility_matrix(r, a, eta))
 
 
-@eqx.filter_jit
-def _solve(suspension, y0, ts, rtol, atol, solver, max_steps, progress, throw, adjoint):
-    # mirrors jaxfil._integrate._solve_ode
-    controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
-    meter = diffrax.TqdmProgressMeter() if progress else diffrax.NoProgressMeter()
-    return diffrax.diffeqsolve(
-        diffrax.ODETerm(suspension.vector_field),
-        solver,
-        t0=ts[0],
-        t1=ts[-1],
-        dt0=None,
-        y0=y0,
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=controller,
-        max_steps=max_steps,
-        progress_meter=meter,
-        throw=throw,
-        adjoint=adjoint,
-    )
-
-
 def simulate_suspension(
     suspension: Suspension,
     positions0,
@@ -290,7 +269,7 @@ def simulate_suspension(
     ts = jnp.linspace(t0, t0 + t_final, int(n_saves))
     traced = not is_concrete((suspension, y0, t_final))
     solver = diffrax.Tsit5() if solver is None else solver
-    sol = _solve(suspension, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
+    sol = _solve_ode(suspension, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
     return _finish(sol, ts, t_final, traced)
 
 

@@ -232,9 +232,9 @@ def test_short_suspension_solve_runs_deterministic_and_brownian():
     assert traj.positions.shape == (5, 2, 6, 3) and traj.stats["num_steps"] > 0
     assert bool(jnp.all(jnp.isfinite(traj.positions)))
     # a second call with new positions reuses the compiled solve
-    n_compiled = jaxfil._suspension._solve._cached._cache_size()
+    n_compiled = jaxfil._integrate._solve_ode._cached._cache_size()
     jaxfil.simulate_suspension(sus, r0 + 0.01, 20.0, n_saves=5)
-    assert jaxfil._suspension._solve._cached._cache_size() == n_compiled
+    assert jaxfil._integrate._solve_ode._cached._cache_size() == n_compiled
 
     hot = jaxfil.simulate_suspension(sus, r0, 1.0, n_saves=3, temperature=0.05, key=0, dt=0.1)
     again = jaxfil.simulate_suspension(sus, r0, 1.0, n_saves=3, temperature=0.05, key=0, dt=0.1)
