@@ -8,7 +8,10 @@ the final x coordinates); its gradient with respect to (s0, kbar) is taken by re
 
 - the default adjoint (`diffrax.RecursiveCheckpointAdjoint()`, checkpoints chosen from
   `max_steps`), and
-- `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` for a few C.
+- `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` for a few C;
+
+and by forward mode (`jax.jacfwd` with `diffrax.ForwardMode()`: one tangent per parameter,
+memory independent of the number of steps), the cheaper route for a few parameters.
 
 In one process: compile time (first call minus the best later call) and run time (best of
 `--repeats`) of the forward loss and of each gradient, and the ratio gradient / forward.
@@ -96,7 +99,10 @@ def main(argv=None):
     traj = jaxfil.simulate(fil, r0, t_final, n_saves=2, rtol=RTOL, atol=ATOL, max_steps=10**6)
     n_steps = traj.stats["num_steps"]
     max_steps = int(1.5 * n_steps) + 100
-    print(f"N = {args.n_beads}, t_final = {t_final:.4g}: {n_steps} steps (max_steps {max_steps})")
+    print(
+        f"N = {args.n_beads}, t_final = {t_final:.4g}: {n_steps} steps (max_steps {max_steps})",
+        flush=True,
+    )
 
     rows = []
     fwd = jax.jit(loss_fn(fil, r0, t_final, max_steps, None))
@@ -112,6 +118,11 @@ def main(argv=None):
         c, r = timed(g, theta, args.repeats)
         grads[name] = np.asarray(g(theta))
         rows.append({"what": name, "compile_s": c, "run_s": r, "ratio": r / r_fwd})
+    # forward mode: one tangent per parameter (two here), memory independent of the step count
+    g = jax.jit(jax.jacfwd(loss_fn(fil, r0, t_final, max_steps, diffrax.ForwardMode())))
+    c, r = timed(g, theta, args.repeats)
+    grads["jacfwd, ForwardMode"] = np.asarray(g(theta))
+    rows.append({"what": "jacfwd, ForwardMode", "compile_s": c, "run_s": r, "ratio": r / r_fwd})
     ref = grads["grad, default adjoint"]
     for row in rows[1:]:
         row["max_rel_diff_vs_default"] = float(
@@ -135,16 +146,26 @@ def main(argv=None):
         m_def = temp_bytes(jax.grad(loss_fn(fil, r0, t_b, steps, None)), theta)
         adj = diffrax.RecursiveCheckpointAdjoint(checkpoints=c_fixed)
         m_fix = temp_bytes(jax.grad(loss_fn(fil, r0, t_b, steps, adj)), theta)
+        m_fm = temp_bytes(jax.jacfwd(loss_fn(fil, r0, t_b, steps, diffrax.ForwardMode())), theta)
         mem.append(
-            {"max_steps": steps, "forward": m_fwd, "grad_default": m_def, "grad_fixed": m_fix}
+            {
+                "max_steps": steps,
+                "forward": m_fwd,
+                "grad_default": m_def,
+                "grad_fixed": m_fix,
+                "forward_mode": m_fm,
+            }
         )
     state = 3 * args.n_beads * 8
     print(f"\nXLA temp allocation (MiB); one state = {state} B; fixed C = {c_fixed}")
-    print(f"{'max_steps':>10s} {'forward':>9s} {'grad default':>13s} {'grad C fixed':>13s}")
+    print(
+        f"{'max_steps':>10s} {'forward':>9s} {'grad default':>13s} {'grad C fixed':>13s} "
+        f"{'ForwardMode':>12s}"
+    )
     for m in mem:
         print(
             f"{m['max_steps']:10d} {m['forward'] / 2**20:9.2f} {m['grad_default'] / 2**20:13.2f} "
-            f"{m['grad_fixed'] / 2**20:13.2f}"
+            f"{m['grad_fixed'] / 2**20:13.2f} {m['forward_mode'] / 2**20:12.2f}"
         )
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak RSS of this process: {rss:.0f} MiB")

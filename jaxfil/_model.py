@@ -58,16 +58,17 @@ def _velocity(filament, positions):
 def _velocity_jvp(primals, tangents):
     filament, positions = primals
     t_filament, t_positions = tangents
-    out = _velocity(filament, positions)
-    tangent = jnp.zeros_like(out)
+    if any(leaf is not None for leaf in jax.tree_util.tree_leaves(t_filament)):
+        # parameter tangents by forward mode through the velocity (which also gives the primal)
+        out, tangent = eqx.filter_jvp(
+            lambda f: f._constrained(positions)[0], (filament,), (t_filament,)
+        )
+    else:
+        out = _velocity(filament, positions)
+        tangent = jnp.zeros_like(out)
     if t_positions is not None:
         jac = filament._velocity_jacobian_impl(positions)
         tangent = tangent + jnp.einsum("nipj,pj->ni", jac, t_positions)
-    if any(leaf is not None for leaf in jax.tree_util.tree_leaves(t_filament)):
-        _, t_params = eqx.filter_jvp(
-            lambda f: f._constrained(positions)[0], (filament,), (t_filament,)
-        )
-        tangent = tangent + t_params
     return out, tangent
 
 
