@@ -302,6 +302,20 @@ def _objective(residuals, params, args):
 _objective_value_and_grad = eqx.filter_jit(jax.value_and_grad(_objective, argnums=1))
 
 
+@eqx.filter_jit
+def _objective_value_and_grad_forward(residuals, params, args):
+    """The same by forward mode: one tangent per parameter (`jax.jacfwd`), for models whose
+    solves use `diffrax.ForwardMode()`; the value comes with the tangents' primal pass."""
+    flat, unravel = ravel_pytree(params)
+
+    def value_twice(x):
+        value = _objective(residuals, unravel(x), args)
+        return value, value
+
+    grad, value = jax.jacfwd(value_twice, has_aux=True)(flat)
+    return value, unravel(grad)
+
+
 def _wolfe_step(value_and_grad, x, value, grad, direction, c1=1e-4, c2=0.9, max_trials=40):
     """A step length meeting the weak Wolfe conditions, by bracketing and bisection."""
     slope = float(jnp.vdot(grad, direction))
@@ -341,19 +355,20 @@ def fit(
     noise_std: float | None = None,
     hessian: str | None = "finite-difference",
     hessian_step: float = 1e-4,
+    gradient: str = "reverse",
     progress: bool = False,
 ) -> FitResult:
     r"""Least-squares fit of parameters through any differentiable model, with uncertainties.
 
-    Minimises $\mathcal{L}(\theta) = \frac12\sum_i r_i(\theta)^2$ with optax (L-BFGS with a zoom
-    line search by default), where `residuals(params)` returns model minus data, e.g. the
-    positions of a `jaxfil.simulate` run minus observed positions, or a shape loss's terms.
-    Gradients are exact, by reverse mode through the solves. For data with independent
-    Gaussian noise of standard deviation $\sigma$ the Laplace approximation of the posterior
-    (flat prior) is Gaussian with covariance $\sigma^2\mathbf{H}^{-1}$, $\mathbf{H} =
-    \nabla^2\mathcal{L}$ at the estimate; $\sigma$ is `noise_std` when given, otherwise
-    estimated as $\hat\sigma^2 = 2\mathcal{L}/(n - P)$ from the $n$ residuals and $P$
-    parameters.
+    Minimises $\mathcal{L}(\theta) = \frac12\sum_i r_i(\theta)^2$ with optax (L-BFGS with a
+    weak-Wolfe line search by default), where `residuals(params)` returns model minus data, e.g.
+    the positions of a `jaxfil.simulate` run minus observed positions, or a shape loss's terms.
+    Gradients are exact, by reverse mode through the solves (or forward mode, `gradient=`).
+    For data with independent Gaussian noise of standard deviation $\sigma$ the Laplace
+    approximation of the posterior (flat prior) is Gaussian with covariance
+    $\sigma^2\mathbf{H}^{-1}$, $\mathbf{H} = \nabla^2\mathcal{L}$ at the estimate; $\sigma$
+    is `noise_std` when given, otherwise estimated as $\hat\sigma^2 = 2\mathcal{L}/(n - P)$
+    from the $n$ residuals and $P$ parameters.
 
     **Arguments:**
 
@@ -379,6 +394,12 @@ def fit(
       (design problems, where the optimum is a valley of equally good solutions: `std`,
       `covariance` and `hessian` are then NaN).
     - `hessian_step`: relative step of the finite-difference Hessian.
+    - `gradient`: `"reverse"` (`jax.value_and_grad`: any number of parameters; solves inside
+      `residuals` use a reverse-mode adjoint such as the default
+      `diffrax.RecursiveCheckpointAdjoint()`) or `"forward"` (`jax.jacfwd`: one tangent per
+      parameter, cheaper for a few parameters and with memory independent of the number of
+      steps; solves inside `residuals` must then use `adjoint=diffrax.ForwardMode()`, and
+      `hessian="autodiff"` is forward-over-forward).
     - `progress`: print the loss at each step.
 
     **Returns:** a `FitResult`. `converged` is False when `max_steps` ran out first; the
@@ -398,6 +419,8 @@ def fit(
         raise ValueError(
             f"`hessian` must be 'finite-difference', 'autodiff' or None; got {hessian!r}."
         )
+    if gradient not in ("reverse", "forward"):
+        raise ValueError(f"`gradient` must be 'reverse' or 'forward'; got {gradient!r}.")
     lbfgs = isinstance(optimizer, str) and optimizer == "lbfgs"
     if lbfgs:
         # optax's L-BFGS supplies the quasi-Newton direction; the step length comes from a
@@ -425,8 +448,12 @@ def fit(
     def objective(x):
         return _objective(residuals, unravel(x), args)
 
+    value_and_grad_fn = (
+        _objective_value_and_grad if gradient == "reverse" else _objective_value_and_grad_forward
+    )
+
     def compiled(x):
-        value, grad = _objective_value_and_grad(residuals, unravel(x), args)
+        value, grad = value_and_grad_fn(residuals, unravel(x), args)
         return value, ravel_pytree(grad)[0]
 
     def value_and_grad(x):
@@ -483,7 +510,8 @@ def fit(
             converged=converged,
         )
     if hessian == "autodiff":
-        hess = np.asarray(jax.hessian(objective)(x))
+        outer = jax.jacfwd(jax.grad(objective) if gradient == "reverse" else jax.jacfwd(objective))
+        hess = np.asarray(outer(x))
     else:
         hess = _hessian_fd(lambda y: compiled(y)[1], x, hessian_step)
     eig = np.linalg.eigvalsh(hess)

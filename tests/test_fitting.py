@@ -205,12 +205,17 @@ def test_fit_gives_the_exact_least_squares_covariance_for_a_linear_model():
     y = x @ theta + 0.1 * rng.standard_normal(40)
     exact = np.linalg.lstsq(x, y, rcond=None)[0]
     sigma2 = np.sum((x @ exact - y) ** 2) / (40 - 3)
-    for optimizer, hessian in (("lbfgs", "finite-difference"), ("lbfgs", "autodiff")):
+    for hessian, gradient in (
+        ("finite-difference", "reverse"),
+        ("autodiff", "reverse"),
+        ("finite-difference", "forward"),
+        ("autodiff", "forward"),
+    ):
         res = jaxfil.fit(
             lambda p: x @ p["theta"] - y,
             {"theta": jnp.zeros(3)},
-            optimizer=optimizer,
             hessian=hessian,
+            gradient=gradient,
             max_steps=200,
         )
         assert res.converged
@@ -237,6 +242,8 @@ def test_fit_argument_errors_name_the_argument():
         jaxfil.fit(lambda p: p, jnp.ones(2), noise_std=-1.0)
     with pytest.raises(ValueError, match="`hessian`"):
         jaxfil.fit(lambda p: p, jnp.ones(2), hessian="exact")
+    with pytest.raises(ValueError, match="`gradient`"):
+        jaxfil.fit(lambda p: p, jnp.ones(2), gradient="adjoint")
 
 
 @pytest.mark.slow
