@@ -119,15 +119,20 @@ if TEST_MODE:
     START = bent.at[:, 2].add(0.3 * jnp.sin(jnp.arange(N)))
     T_RUN, N_SAVES = 2000.0, 21
 else:
-    settle = jaxfil.simulate(
-        TEMPLATE,
-        jaxfil.straight(N, perturbation=0.05, seed=0),
-        T_SETTLE,
-        n_saves=301,
-        rtol=RTOL,
-        atol=ATOL,
-    )
-    baseline_state = jaxfil.classify_run(TEMPLATE, settle.t, settle.positions)
+
+    def settle_from_straight(fil):
+        """A run of `fil` from a perturbed straight shape to T_SETTLE, and its classification."""
+        run = jaxfil.simulate(
+            fil,
+            jaxfil.straight(N, perturbation=0.05, seed=0),
+            T_SETTLE,
+            n_saves=301,
+            rtol=RTOL,
+            atol=ATOL,
+        )
+        return run, jaxfil.classify_run(fil, run.t, run.positions)
+
+    settle, baseline_state = settle_from_straight(TEMPLATE)
     print(f"uniform profile after t = {T_SETTLE:g}: {baseline_state.summary()}")
     assert baseline_state.state == "rotating", baseline_state.summary()
     START = settle.positions[-1]
@@ -425,18 +430,10 @@ fig.savefig(os.path.join(OUT, "04_design.png"), dpi=100)
 if not TEST_MODE:
     designed_fil = filament(THETA)
     try:
-        fresh = jaxfil.simulate(
-            designed_fil,
-            jaxfil.straight(N, perturbation=0.05, seed=0),
-            T_SETTLE,
-            n_saves=301,
-            rtol=RTOL,
-            atol=ATOL,
-        )
+        fresh, fresh_state = settle_from_straight(designed_fil)
     except jaxfil.SolveError as error:
         print(f"the fresh run of the designed filament did not settle: {error}")
     else:
-        fresh_state = jaxfil.classify_run(designed_fil, fresh.t, fresh.positions)
         print(f"designed profile after t = {T_SETTLE:g}: {fresh_state.summary()}")
         w = np.asarray(jaxfil.angular_velocity(designed_fil, fresh.positions[-1]))
         w_hat = w / np.linalg.norm(w)
