@@ -2,19 +2,26 @@
 
 Sweeps the activity number A_s for free filaments (N = 48, 80, 128) and tethered ones (N = 64)
 at the paper's parameters (a = 1, b0 = 4, k = 1, kbar = 0.4, eta = 1/6, WCA self-avoidance
-eps = 1, sigma = 2a), from a straight shape with a small random transverse perturbation. All
-the A_s of one (boundary, N) are integrated together: `jax.vmap` over the filament's stresslet
-of one `jaxfil.simulate` (Kvaerno5, rtol 1e-6). The long-time state of each run is classified
-(`jaxfil.classify_run`, last half of the frames).
+eps = 1, sigma = 2a), from a straight shape with a small random transverse perturbation
+(`initial.perturbation` 0.05, seed 1), and classifies each run's long-time state
+(`jaxfil.classify_run` on the last half of the frames).
 
-Writes `experiments/output/fig3_runs.h5` (every trajectory, with its classification as
-attributes), `fig3_states.json` (the state diagram data), `fig3_state_diagram.png` (the
-diagram) and `fig3_conformations.png` (final conformations, one panel a run).
+Each member of the sweep is one `jaxfil.run` (Kvaerno5, rtol 1e-6) written to its own HDF5
+file chunk by chunk, so an interrupted sweep keeps every chunk computed: rerunning the command
+resumes unfinished members and skips finished ones. (Integrating the members of one
+(boundary, N) together under `jax.vmap` is `--vmap`: it shares the compilation, but every member
+then takes the smallest member's steps, and one member's failure loses all of them.)
 
-The duration of each (boundary, N) is set by its slowest-growing member (see `duration`).
-Cost on 2 cores: a few minutes per case at N = 48-64, more at N = 80 and 128.
+Writes `experiments/output/fig3_runs/<boundary>_N<n>_A<A_s>.h5` (each trajectory, with its
+classification as attributes), `fig3_states.json` (the state diagram data: label, period,
+speeds, deformation and planarity of every member), `fig3_state_diagram.png` and
+`fig3_conformations.png` (late conformations in their best-fit plane, one panel a member).
+
+The duration of each member is `--e-folds` (40) e-foldings of its linear instability, within
+[`--t-min`, `--t-max`]; the state is classified on the last `--window` (0.3) of the frames.
 
     python experiments/fig3_state_diagram.py [--quick] [--cases free:48 tethered:64 ...]
+        [--plot-only]
 """
 
 import argparse
@@ -35,16 +42,17 @@ import numpy as np
 import jaxfil
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
+RUNS = OUT / "fig3_runs"
 # A_s well above the thresholds (free 39.9 at N = 48, 22.5 at N = 80, 12.2 at N = 128; tethered
 # 12.2 at N = 64): near threshold the growth rates are ~1e-7 and the instability needs ~1e8
-# time units to saturate.
+# time units to saturate. s0 = A_s kappa / L stays within the paper's 0 - 0.5.
 ACTIVITY = {
     ("free", 48): [240.0, 480.0, 960.0],
     ("tethered", 64): [144.0, 288.0, 576.0],
     ("free", 80): [280.0, 560.0, 1120.0],
     ("free", 128): [120.0, 240.0, 480.0],
 }
-QUICK = {("free", 24): [600.0, 1200.0], ("tethered", 16): [200.0, 800.0]}
+QUICK = {("free", 16): [400.0, 800.0], ("tethered", 16): [200.0, 400.0]}
 MARKERS = {
     "stationary": ("s", "0.6"),
     "translating": (">", "C0"),
@@ -52,115 +60,236 @@ MARKERS = {
     "translating and rotating": ("D", "C2"),
     "oscillating": ("*", "C3"),
     "aperiodic": ("x", "k"),
+    "unfinished": ("$?$", "m"),
 }
 
 
-def duration(base, activities, t_min, t_max):
-    """Long enough for the slowest-growing member: 12 e-foldings of its linear instability
-    (from the 0.05 perturbation to a saturated state), plus `t_min`, capped at `t_max`."""
-    rate = float(np.min(np.asarray(jaxfil.scan(base, activities).eigenvalues[:, 0].real)))
-    if rate <= 0:
-        return t_max
-    return float(min(t_min + 12.0 / rate, t_max))
+def duration(base, activities, e_folds, t_min, t_max):
+    """Per member: `e_folds` e-foldings of its linear instability, at least `t_min`, at most
+    `t_max`. From the 0.05 perturbation the instability saturates after 8 - 16 e-foldings
+    (free N = 48 at A_s = 240: 13.5; tethered N = 64 at A_s = 144: still growing after 16);
+    the rest of the run is the long-time state that is classified."""
+    rates = np.asarray(jaxfil.scan(base, np.asarray(activities)).eigenvalues[:, 0].real)
+    return [float(t_max) if r <= 0 else float(np.clip(e_folds / r, t_min, t_max)) for r in rates]
 
 
-def sweep(boundary, n, activities, t_min, t_max, n_saves):
+def member_path(boundary, n, a_s):
+    return RUNS / f"{boundary}_N{n}_A{a_s:g}.h5"
+
+
+def config(boundary, n, a_s, t_final, args):
+    return {
+        "filament": {"n_beads": n, "boundary": boundary},
+        "activity": {"activity_number": a_s},
+        "initial": {"shape": "straight", "perturbation": 0.05, "seed": 1},
+        "run": {
+            "t_final": t_final,
+            "n_saves": args.n_saves,
+            "chunks": args.chunks,
+            "rtol": args.rtol,
+        },
+        "output": {"picture": False, "movie": False},
+    }
+
+
+def status(path):
+    if not path.exists():
+        return None
+    try:
+        with h5py.File(path, "r") as f:
+            return str(f.attrs["status"])
+    except (OSError, KeyError):
+        return None
+
+
+def run_member(boundary, n, a_s, t_final, args):
+    """Run, resume or skip one member; its file then holds every chunk computed."""
+    path = member_path(boundary, n, a_s)
+    state = status(path)
+    t0 = time.perf_counter()
+    log = None if args.quiet else (lambda msg: print(f"  {path.stem}: {msg}", flush=True))
+    try:
+        if state == "complete":
+            return path
+        if state == "running":
+            jaxfil.resume(path, log=log)
+        else:
+            jaxfil.run(config(boundary, n, a_s, t_final, args), path, log=log)
+    except jaxfil.SolveError as e:  # the file keeps the chunks before the failed one
+        print(f"  {path.stem}: solve failed ({e}); kept what was computed", flush=True)
+    print(f"  {path.stem}: {time.perf_counter() - t0:.0f} s", flush=True)
+    return path
+
+
+def run_vmapped(boundary, n, activities, t_final, args):
+    """All members of one (boundary, N) in one vmapped solve of the longest duration."""
     base = jaxfil.ActiveFilament(n_beads=n, boundary=boundary, stresslet=0.0)
-    t_final = duration(base, np.asarray(activities), t_min, t_max)
-    print(f"{boundary} N = {n}: t_final = {t_final:.3g}", flush=True)
     s0 = jnp.asarray(activities) * base.kappa / base.contour_length
-    r0 = jaxfil.straight(n, 4.0, perturbation=0.05, seed=1)
+    r0 = jaxfil.straight(n, base.bond_length, perturbation=0.05, seed=1)
 
     @eqx.filter_jit
     def solve(s):
         fil = eqx.tree_at(lambda f: f.stresslet, base, s)
-        # under jit a failed solve raises (eqx.error_if), naming the failure
-        traj = jaxfil.simulate(fil, r0, t_final, n_saves=n_saves, max_steps=200_000)
+        traj = jaxfil.simulate(
+            fil, r0, t_final, n_saves=args.n_saves, rtol=args.rtol, max_steps=1_000_000
+        )
         return traj.t, traj.positions
 
     t, pos = jax.vmap(solve)(s0)
-    out = []
     for k, a_s in enumerate(activities):
         fil = eqx.tree_at(lambda f: f.stresslet, base, s0[k])
         c = jaxfil.classify_run(fil, t[k], pos[k])
-        out.append((a_s, np.asarray(t[k]), np.asarray(pos[k]), c))
-    return out
+        with h5py.File(member_path(boundary, n, a_s), "w") as f:
+            f["t"], f["positions"] = np.asarray(t[k]), np.asarray(pos[k])
+            f.attrs.update(
+                status="complete",
+                state=c.state,
+                state_summary=c.summary(),
+                classification=json.dumps(c.as_dict()),
+            )
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--quick", action="store_true", help="two small cases (a smoke test)")
-    p.add_argument("--t-min", type=float, default=6e5, help="time after the instability grows")
-    p.add_argument("--t-max", type=float, default=4e6, help="cap on the duration")
-    p.add_argument("--n-saves", type=int, default=241)
-    p.add_argument("--cases", nargs="*", help="boundary:N to run, e.g. free:48 tethered:64")
-    args = p.parse_args()
-    table = QUICK if args.quick else ACTIVITY
-    if args.cases:
-        keep = {(c.split(":")[0], int(c.split(":")[1])) for c in args.cases}
-        table = {k: v for k, v in table.items() if k in keep}
-    OUT.mkdir(exist_ok=True)
+def classify_member(boundary, n, a_s, t, positions, window):
+    fil = jaxfil.ActiveFilament.from_activity_number(a_s, n_beads=n, boundary=boundary)
+    return jaxfil.classify_run(fil, t, positions, window=window)
+
+
+def collect(table, window):
     rows = []
-    runs_path = OUT / "fig3_runs.h5"
-    with h5py.File(runs_path, "w") as f:
-        for (boundary, n), activities in table.items():
-            t0 = time.perf_counter()
-            for a_s, t, pos, c in sweep(
-                boundary, n, activities, args.t_min, args.t_max, args.n_saves
-            ):
-                g = f.create_group(f"{boundary}_N{n}_A{a_s:g}")
-                g["t"], g["positions"] = t, pos
-                g.attrs.update(boundary=boundary, n_beads=n, activity_number=a_s)
-                record = {"boundary": boundary, "n_beads": n, "activity_number": a_s}
+    for (boundary, n), activities in table.items():
+        for a_s in activities:
+            path = member_path(boundary, n, a_s)
+            record = {"boundary": boundary, "n_beads": n, "activity_number": a_s}
+            if status(path) == "complete":
+                with h5py.File(path, "r") as f:
+                    t, pos = f["t"][...], f["positions"][...]
+                    record["t_final"] = float(t[-1])
+                    record["num_steps"] = int(f.attrs.get("num_steps", -1))
+                    record["wall_time_s"] = float(f.attrs.get("wall_time_s", float("nan")))
+                c = classify_member(boundary, n, a_s, t, pos, window)
                 record.update(c.as_dict())
-                g.attrs["classification"] = json.dumps(record)
-                rows.append(record)
-                print(f"{boundary:9s} N = {n:4d} A_s = {a_s:7.1f}: {c.summary()}", flush=True)
-            print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
-    (OUT / "fig3_states.json").write_text(json.dumps(rows, indent=1))
+            else:
+                record["state"] = "unfinished"
+                if path.exists():
+                    with h5py.File(path, "r") as f:
+                        record["t_reached"] = float(f["t"][-1])
+            rows.append(record)
+    return rows
 
+
+def draw(table, rows, window, suffix=""):
     cases = list(table)
-    fig, ax = plt.subplots(figsize=(7, 3.8), dpi=130)
+    fig, ax = plt.subplots(figsize=(7, 0.9 + 0.7 * len(cases)), dpi=130)
     for y, (boundary, n) in enumerate(cases):
         for r in rows:
             if (r["boundary"], r["n_beads"]) == (boundary, n):
-                m, col = MARKERS.get(r["state"], ("?", "m"))
+                m, col = MARKERS.get(r["state"], ("$?$", "m"))
                 ax.scatter(r["activity_number"], y, marker=m, color=col, s=90)
     for state, (m, col) in MARKERS.items():
-        ax.scatter([], [], marker=m, color=col, label=state)
+        if any(r["state"] == state for r in rows):
+            ax.scatter([], [], marker=m, color=col, label=state)
     ax.set_yticks(range(len(cases)), [f"{b}, N = {n}" for b, n in cases])
+    ax.set_ylim(-0.5, len(cases) - 0.5)
     ax.set_xscale("log")
     ax.set_xlabel(r"$\mathcal{A}_s = L s_0/\kappa$")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.set_title("long-time states (jaxfil.classify_run)")
     fig.tight_layout()
-    fig.savefig(OUT / "fig3_state_diagram.png")
+    fig.savefig(OUT / f"fig3_state_diagram{suffix}.png")
     plt.close(fig)
 
-    n_runs = len(rows)
     cols = max(len(v) for v in table.values())
-    fig, axes = plt.subplots(len(cases), cols, figsize=(3 * cols, 2.6 * len(cases)), dpi=110)
-    axes = np.atleast_2d(axes)
-    with h5py.File(runs_path, "r") as f:
-        for y, (boundary, n) in enumerate(cases):
-            for x, a_s in enumerate(table[(boundary, n)]):
-                g = f[f"{boundary}_N{n}_A{a_s:g}"]
-                pos = g["positions"][...]
-                _, _, e1, e2 = jaxfil.best_fit_plane(pos[pos.shape[0] // 2 :])
-                ax = axes[y, x]
-                for k in np.linspace(pos.shape[0] // 2, pos.shape[0] - 1, 6).astype(int):
-                    ax.plot(pos[k] @ e1, pos[k] @ e2, "-", lw=1, alpha=0.4 + 0.1 * (k % 6))
-                state = json.loads(g.attrs["classification"])["state"]
-                ax.set_title(f"{boundary} N={n} A={a_s:g}\n{state}", fontsize=8)
-                ax.set_aspect("equal")
-                ax.set_xticks([])
-                ax.set_yticks([])
+    fig, axes = plt.subplots(
+        len(cases), cols, figsize=(3 * cols, 2.6 * len(cases)), dpi=110, squeeze=False
+    )
+    for y, (boundary, n) in enumerate(cases):
+        for x in range(cols):
+            axes[y, x].set_axis_off()
+        for x, a_s in enumerate(table[(boundary, n)]):
+            path = member_path(boundary, n, a_s)
+            if status(path) != "complete":
+                continue
+            with h5py.File(path, "r") as f:
+                pos = f["positions"][...]
+            (state,) = [
+                r["state"]
+                for r in rows
+                if (r["boundary"], r["n_beads"], r["activity_number"]) == (boundary, n, a_s)
+            ]
+            late = pos[int(np.floor((1 - window) * (pos.shape[0] - 1))) :]
+            _, _, e1, e2 = jaxfil.best_fit_plane(late)
+            ax = axes[y, x]
+            ax.set_axis_on()
+            # tethered: about the fixed pivot; free: about the centre of mass of each frame
+            for j, k in enumerate(np.linspace(0, late.shape[0] - 1, 6).astype(int)):
+                rel = late[k] - (late[k][0] if boundary != "free" else late[k].mean(axis=0))
+                ax.plot(rel @ e1, rel @ e2, "-", lw=1.2, color=plt.cm.viridis(j / 5))
+            ax.set_title(f"{boundary} N={n} A={a_s:g}\n{state}", fontsize=8)
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
     fig.tight_layout()
-    fig.savefig(OUT / "fig3_conformations.png")
+    fig.savefig(OUT / f"fig3_conformations{suffix}.png")
     plt.close(fig)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--quick", action="store_true", help="four short members (a smoke test)")
+    p.add_argument("--cases", nargs="*", help="boundary:N to run, e.g. free:48 tethered:64")
+    p.add_argument("--e-folds", type=float, default=40.0, help="duration in e-foldings")
+    p.add_argument("--t-min", type=float, default=1e6, help="shortest duration")
+    p.add_argument("--t-max", type=float, default=8e6, help="longest duration")
+    p.add_argument("--window", type=float, default=0.3, help="fraction of frames classified")
+    p.add_argument("--n-saves", type=int, default=401)
+    p.add_argument("--chunks", type=int, default=24, help="chunks written to disk per member")
+    p.add_argument("--rtol", type=float, default=1e-6)
+    p.add_argument("--vmap", action="store_true", help="one vmapped solve per (boundary, N)")
+    p.add_argument("--plot-only", action="store_true", help="draw from the files present")
+    p.add_argument("--quiet", action="store_true", help="no per-chunk messages")
+    args = p.parse_args()
+    table = QUICK if args.quick else ACTIVITY
+    if args.quick:
+        args.t_min, args.t_max = min(args.t_min, 2e5), min(args.t_max, 6e5)
+        args.n_saves = min(args.n_saves, 121)
+    if args.cases:
+        keep = {(c.split(":")[0], int(c.split(":")[1])) for c in args.cases}
+        table = {k: v for k, v in table.items() if k in keep}
+        if not table:
+            known = list(QUICK if args.quick else ACTIVITY)
+            p.error(f"--cases {args.cases} matches none of {known}")
+    RUNS.mkdir(parents=True, exist_ok=True)
+    if not args.plot_only:
+        for (boundary, n), activities in table.items():
+            base = jaxfil.ActiveFilament(n_beads=n, boundary=boundary, stresslet=0.0)
+            t_finals = duration(base, activities, args.e_folds, args.t_min, args.t_max)
+            print(
+                f"{boundary} N = {n}: t_final = " + ", ".join(f"{t:.3g}" for t in t_finals),
+                flush=True,
+            )
+            if args.vmap:
+                run_vmapped(boundary, n, activities, max(t_finals), args)
+            else:
+                for a_s, t_final in zip(activities, t_finals, strict=True):
+                    run_member(boundary, n, a_s, t_final, args)
+    rows = collect(table, args.window)
+    for r in rows:
+        print(
+            f"{r['boundary']:9s} N = {r['n_beads']:4d} A_s = {r['activity_number']:7.1f}: "
+            f"{r['state']}"
+            + (
+                f", period {r['period']:.4g}"
+                if r.get("period") == r.get("period") and r.get("period") is not None
+                else ""
+            ),
+            flush=True,
+        )
+    suffix = "_quick" if args.quick else ""
+    (OUT / f"fig3_states{suffix}.json").write_text(json.dumps(rows, indent=1))
+    draw(table, rows, args.window, suffix)
     print(
-        f"{n_runs} runs; wrote {runs_path}, fig3_states.json, fig3_state_diagram.png, "
-        "fig3_conformations.png"
+        f"{len(rows)} members; wrote {OUT}/fig3_states{suffix}.json, "
+        f"fig3_state_diagram{suffix}.png, fig3_conformations{suffix}.png"
     )
 
 

@@ -72,6 +72,7 @@ from ._integrate import (  # noqa: E402
 from ._limit_cycle import LimitCycle as LimitCycle, limit_cycle as limit_cycle  # noqa: E402
 from ._model import ActiveFilament as ActiveFilament  # noqa: E402
 from ._observables import (  # noqa: E402
+    DissipatedPower as DissipatedPower,
     angular_velocity as angular_velocity,
     bead_velocities as bead_velocities,
     beat_amplitude as beat_amplitude,
@@ -80,6 +81,7 @@ from ._observables import (  # noqa: E402
     centre_of_mass_velocity as centre_of_mass_velocity,
     curvature_chi as curvature_chi,
     curvature_omega as curvature_omega,
+    dissipated_power as dissipated_power,
     dominant_frequency as dominant_frequency,
     local_active_velocities as local_active_velocities,
     local_angular_velocity as local_angular_velocity,
@@ -96,6 +98,7 @@ from ._potentials import (  # noqa: E402
     self_avoidance_energy as self_avoidance_energy,
     self_avoidance_forces as self_avoidance_forces,
 )
+from ._run import resume as resume, run as run  # noqa: E402
 from ._stability import (  # noqa: E402
     ScanResult as ScanResult,
     Spectrum as Spectrum,

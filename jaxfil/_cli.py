@@ -40,9 +40,9 @@ Unknown keys and out-of-range values are errors naming the key. The HDF5 file ho
 /positions (T, N, 3) and attributes config (the resolved configuration as TOML text),
 jaxfil_version, status, num_steps, wall_time_s, and when complete state (the classified
 long-time state: stationary, translating, rotating, translating and rotating, oscillating,
-aperiodic), state_summary and classification (JSON: the observables behind the call; criteria
-in `help(jaxfil.classify)`). An interrupted run keeps every completed chunk;
-`jaxfil run --resume OUT.h5` continues it.
+aperiodic), state_summary and classification (JSON: the observables behind the call, criteria
+in `help(jaxfil.classify)`, and the mean dissipated power). An interrupted run keeps every
+completed chunk; `jaxfil run --resume OUT.h5` continues it.
 """
 
 

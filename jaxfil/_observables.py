@@ -8,8 +8,11 @@ at the saved frames (`filament.velocity`), not from finite differences in time.
   centre of mass, or the pivot when tethered/clamped), `tip_trajectory`;
 - the local relations of the paper: `curvature_chi` (Eq. 23) and `curvature_omega` (Eq. 24);
 - shape: `best_fit_plane`, `planarity`, `tangent_angles` and `signed_curvature` (kymographs);
-- oscillations: `dominant_frequency`, `beat_amplitude`.
+- oscillations: `dominant_frequency`, `beat_amplitude`;
+- energetics: `dissipated_power` (the rate of work the beads do on the fluid).
 """
+
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -35,6 +38,8 @@ __all__ = [
     "bead_velocities",
     "local_active_velocities",
     "local_angular_velocity",
+    "DissipatedPower",
+    "dissipated_power",
 ]
 
 
@@ -259,3 +264,92 @@ def beat_amplitude(signal) -> float:
     """Half the peak-to-peak excursion of a signal `(T,)` (its units)."""
     x = np.asarray(signal, dtype=np.float64)
     return 0.5 * float(x.max() - x.min())
+
+
+class DissipatedPower(NamedTuple):
+    """The rate of work the beads do on the fluid, split by source (energy / time), each of
+    shape `(...)` (one value a frame). See `dissipated_power`."""
+
+    total: jax.Array
+    forces: jax.Array
+    active: jax.Array
+
+
+# One-body dissipation constants (exterior Stokes flows of a sphere of radius a):
+# - the minimal model's stresslet flow -(7a^3/6) F^1 grad G : s is exactly the flow of a sphere
+#   whose surface moves with (7/5) s . rho (its value on |x| = a), whose dissipation is
+#   4 pi eta a^3 E:E for a surface velocity E . rho: 4 pi eta a^3 (7/5)^2 s:s;
+# - a motile sphere's degenerate quadrupole (a^3 / 2r^3)(3 xx - I) . q is the flow of a squirmer
+#   with B1 = 3|q|/2, which dissipates (16 pi / 3) eta a B1^2 = 12 pi eta a |q|^2.
+# Both are checked against volume integrals of 2 eta E:E of the flow functions (tests).
+STRESSLET_DISSIPATION = 4.0 * (7.0 / 5.0) ** 2
+SQUIRMER_DISSIPATION = 12.0
+
+
+@eqx.filter_jit
+def _power(filament, positions, velocities):
+    def one(r, v):
+        f = filament._forces_impl(r)
+        drive = v
+        active = jnp.zeros((), r.dtype)
+        eta, a = filament.viscosity, filament.bead_radius
+        if filament.motile:
+            q = filament.swimming_velocities(r)
+            drive = v - q
+            active = active + SQUIRMER_DISSIPATION * jnp.pi * eta * a * jnp.sum(q**2)
+        if filament.hydrodynamics == "full":
+            s = filament._stresslets_impl(r)
+            active = active + STRESSLET_DISSIPATION * jnp.pi * eta * a**3 * jnp.sum(s**2)
+        forces = jnp.sum(f * drive)
+        return jnp.stack([forces + active, forces, active])
+
+    return jax.vmap(one)(positions, velocities)
+
+
+def dissipated_power(filament: ActiveFilament, positions, velocities=None) -> DissipatedPower:
+    r"""The power the filament puts into the fluid, which the fluid dissipates, at every frame.
+
+    In the model's superposition approximation each bead exerts on the fluid the one-body
+    traction of its force, of its active slip and (when motile) of its swimming mode, and its
+    surface moves with its velocity $\mathbf{V}_n$ plus that slip. The work rate
+    $\sum_n\oint\mathbf{u}_n\cdot\mathbf{f}_n\,dS$ is then
+
+    $$P = \underbrace{\sum_n \mathbf{F}_n\cdot(\mathbf{V}_n - \mathbf{q}_n)}_{\texttt{forces}}
+    + \underbrace{\sum_n\Big[4\pi\eta a^3\big(\tfrac75\big)^2\,\mathbf{s}_n:\mathbf{s}_n
+    + 12\pi\eta a\,|\mathbf{q}_n|^2\Big]}_{\texttt{active}},$$
+
+    with $\mathbf{F}_n = -\nabla_n U + \alpha\mathbf{t}_n$ the bead forces (`filament.forces`;
+    the tether's constraint force acts on the pinned bead and does no work),
+    $\mathbf{V}_n$ the model's velocities, $\mathbf{s}_n$ the stresslets and $\mathbf{q}_n$
+    the swimming velocities. The constants are those of exact single-sphere flows: the
+    stresslet flow of the minimal model (CONVENTIONS: $-\frac{7a^3}{6}\mathcal{F}^1\nabla
+    \mathbf{G}:\mathbf{s}$) is the exterior flow of a sphere whose surface moves with
+    $\frac75\mathbf{s}\cdot\boldsymbol\rho$, and a motile bead's quadrupole flow is that of a
+    squirmer with $B_1 = \frac32|\mathbf{q}|$; each matches the volume integral
+    $2\eta\int\mathbf{E}:\mathbf{E}\,dV$ of the flow (tested). For $s_n = s_0(\mathbf{t}
+    \mathbf{t} - \mathbf{I}/3)$ the active term is $\frac{392}{75}\pi\eta a^3\sum_n s_{0,n}^2$,
+    independent of the shape.
+
+    Without tangential forces or swimming, `forces` $= -dU/dt$ (the release rate of elastic and
+    steric energy), so over a steady state (rotating, translating, or a limit cycle) its mean
+    vanishes and the mean power is the active one; for a passive filament it is
+    $\mathbf{F}\cdot\boldsymbol\mu\mathbf{F}\ge 0$. With `hydrodynamics="local"` the
+    stresslets make no flow and contribute nothing; motile beads still swim and do.
+
+    **Arguments:** `filament`; `positions` `(T, N, 3)` or `(N, 3)` (length); `velocities` of the
+    same shape (default: from the model, `bead_velocities`).
+
+    **Returns:** `DissipatedPower(total, forces, active)`, each `(T,)` (or scalars for one
+    frame), energy / time.
+    """
+    positions = _frames(positions)
+    v = bead_velocities(filament, positions) if velocities is None else jnp.asarray(velocities)
+    if v.shape != positions.shape:
+        raise ValueError(
+            f"`velocities` must have the shape of `positions`, {positions.shape}; got {v.shape}."
+        )
+    single = positions.ndim == 2
+    out = _power(filament, positions[None] if single else positions, v[None] if single else v)
+    if single:
+        out = out[0]
+    return DissipatedPower(out[..., 0], out[..., 1], out[..., 2])

@@ -123,8 +123,6 @@ def _record_state(path, fil, log):
     """Classify the finished run and store the result and key observables as attributes."""
     import json
 
-    from ._classify import classify_run
-
     with h5py.File(path, "r") as f:
         t, positions = f["t"][...], f["positions"][...]
     if isinstance(fil, Suspension):
@@ -134,8 +132,18 @@ def _record_state(path, fil, log):
         state = {"state": "unclassified", "reason": "fewer than 16 saved frames"}
         summary = "unclassified (fewer than 16 saved frames)"
     else:
-        c = classify_run(fil, t, positions)
+        from ._classify import classify
+        from ._observables import bead_velocities, dissipated_power
+
+        v = bead_velocities(fil, positions)
+        c = classify(t, positions, v, boundary=fil.boundary)
         state, summary = c.as_dict(), c.summary()
+        # the mean power over the classified window (the last half of the frames)
+        start = int(np.floor(0.5 * (t.size - 1)))
+        power = dissipated_power(fil, positions[start:], v[start:])
+        state["mean_power"] = float(np.mean(power.total))
+        state["mean_power_forces"] = float(np.mean(power.forces))
+        state["active_power"] = float(np.mean(power.active))
     with h5py.File(path, "a") as f:
         f.attrs["state"] = state["state"]
         f.attrs["state_summary"] = summary
@@ -155,7 +163,9 @@ def run(config=None, path=None, *, progress=False, log=None):
     (`"running"` or `"complete"`), `num_steps`, `wall_time_s`, and once complete `state` (the
     `jaxfil.classify` label of the long-time state), `state_summary` (one line) and
     `classification` (JSON: the label and the observables behind it: mean |V_CM| and
-    |Omega|, period, deformation ratio, beat amplitude, planarity, window).
+    |Omega|, period, deformation ratio, beat amplitude, planarity, window; and the mean
+    `jaxfil.dissipated_power` over the window, `mean_power`, with its force part
+    `mean_power_forces` (-dU/dt, near zero in a steady state) and `active_power`).
 
     **Returns:** `(path, config)`.
 

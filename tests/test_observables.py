@@ -214,6 +214,13 @@ def test_simulated_runs_are_classified_and_recorded(tmp_path):
     local = np.asarray(jaxfil.local_angular_velocity(fil, pos[-1]))
     assert np.dot(omega, local) / (np.linalg.norm(omega) * np.linalg.norm(local)) > 0.999
     assert 1.5 < np.linalg.norm(omega) / np.linalg.norm(local) < 2.5
+    # energy balance of the steady rotation: the shape is steady, so the forces do no net work
+    # (-dU/dt = 0) and the filament dissipates only its stresslets' one-body power
+    s0 = float(fil.stresslet)
+    active = 392.0 / 75.0 * np.pi * float(fil.viscosity * fil.bead_radius**3) * 16 * s0**2
+    assert record["active_power"] == pytest.approx(active, rel=1e-12)
+    assert abs(record["mean_power_forces"]) < 1e-4 * active
+    assert record["mean_power"] == pytest.approx(active, rel=1e-4)
 
     passive = jaxfil.ActiveFilament(n_beads=16, boundary="tethered", stresslet=0.0)
     traj = jaxfil.simulate(passive, jaxfil.arc(16, 4.0, radius=40.0), 4e5, n_saves=101)
