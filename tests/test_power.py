@@ -52,9 +52,7 @@ def test_single_sphere_dissipation_constants_match_volume_integrals_of_the_flows
     assert STRESSLET_DISSIPATION == pytest.approx(4.0 * 49.0 / 25.0, rel=1e-15)
     # Stokes drag: the work rate of a force on a translating sphere, F.V = F^2 / (6 pi eta a)
     assert forced == pytest.approx(float(force @ force) / (6.0 * np.pi * ETA * A), rel=1e-10)
-    assert motile == pytest.approx(
-        SQUIRMER_DISSIPATION * np.pi * ETA * A * float(q @ q), rel=1e-10
-    )
+    assert motile == pytest.approx(SQUIRMER_DISSIPATION * np.pi * ETA * A * float(q @ q), rel=1e-10)
 
 
 def test_force_term_is_minus_the_energy_release_rate_along_a_simulated_run():
