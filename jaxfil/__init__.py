@@ -76,6 +76,7 @@ from ._observables import (  # noqa: E402
     angular_velocity as angular_velocity,
     bead_velocities as bead_velocities,
     beat_amplitude as beat_amplitude,
+    bending_modes as bending_modes,
     best_fit_plane as best_fit_plane,
     centre_of_mass as centre_of_mass,
     centre_of_mass_velocity as centre_of_mass_velocity,

@@ -7,7 +7,8 @@ at the saved frames (`filament.velocity`), not from finite differences in time.
 - rigid motion: `centre_of_mass`, `centre_of_mass_velocity`, `angular_velocity` (about the
   centre of mass, or the pivot when tethered/clamped), `tip_trajectory`;
 - the local relations of the paper: `curvature_chi` (Eq. 23) and `curvature_omega` (Eq. 24);
-- shape: `best_fit_plane`, `planarity`, `tangent_angles` and `signed_curvature` (kymographs);
+- shape: `best_fit_plane`, `planarity`, `tangent_angles` and `signed_curvature` (kymographs),
+  `bending_modes` (which elastic modes a shape excites);
 - oscillations: `dominant_frequency`, `beat_amplitude`;
 - energetics: `dissipated_power` (the rate of work the beads do on the fluid).
 """
@@ -33,6 +34,7 @@ __all__ = [
     "planarity",
     "tangent_angles",
     "signed_curvature",
+    "bending_modes",
     "dominant_frequency",
     "beat_amplitude",
     "bead_velocities",
@@ -217,6 +219,39 @@ def tangent_angles(positions, plane=None) -> np.ndarray:
         e1, e2 = (np.asarray(e, dtype=np.float64) for e in plane)
     b = np.asarray(jnp.vectorize(bonds, signature="(n,d)->(m,d)")(positions))
     return np.unwrap(np.arctan2(b @ e2, b @ e1), axis=-1)
+
+
+def bending_modes(positions, n_modes: int = 6, plane=None) -> np.ndarray:
+    r"""Amplitudes of the bending modes in a shape: the cosine transform of the in-plane
+    tangent angle, `(T, n_modes)` (rad).
+
+    With bonds $j = 0..N-2$ at arclength $s_j = (j + \tfrac12)b$ and tangent angles
+    $\theta_j$ (`tangent_angles`), $a_k = \frac{2}{N-1}\sum_j(\theta_j - \bar\theta)
+    \cos(k\pi s_j/L)$, $k = 1..$`n_modes`, so that $\theta_j = \bar\theta + \sum_k a_k
+    \cos(k\pi s_j/L)$ exactly when `n_modes` $= N - 2$ (the discrete cosines are orthogonal).
+    Mode $k$ bends the filament with $k - 1$ inflection points and curvature $\propto
+    \sin(k\pi s/L)$, zero at both ends as at a free or hinged end: $k = 1$ is the C shape of the
+    first elastic eigenmode, $k = 2$ the S shape of the second, and so on (the eigenmodes of the
+    discrete bending energy $\bar\kappa\sum(1 - \cos\phi)$ in the tangent angles, to second
+    order). The mean angle $\bar\theta$ (the orientation) is removed.
+
+    **Arguments:** `positions` `(T, N, 3)` or `(N, 3)`; `n_modes` in [1, N - 2]; `plane`
+    `(e1, e2)` as in `tangent_angles` (default: the best-fit plane of all frames).
+
+    **Returns:** `(T, n_modes)`, or `(n_modes,)` for one frame.
+    """
+    positions = np.asarray(_frames(positions))
+    single = positions.ndim == 2
+    frames = positions[None] if single else positions
+    m = frames.shape[1] - 1  # bonds
+    if int(n_modes) != n_modes or not 1 <= n_modes <= m - 1:
+        raise ValueError(f"`n_modes` must be an integer in [1, {m - 1}] (N - 2); got {n_modes!r}.")
+    theta = tangent_angles(frames, plane)
+    theta = theta - theta.mean(axis=-1, keepdims=True)
+    k = np.arange(1, int(n_modes) + 1)
+    basis = np.cos(np.pi * np.outer(k, np.arange(m) + 0.5) / m)  # (n_modes, m)
+    amp = (2.0 / m) * theta @ basis.T
+    return amp[0] if single else amp
 
 
 def signed_curvature(positions, normal=None) -> np.ndarray:

@@ -225,3 +225,32 @@ def test_simulated_runs_are_classified_and_recorded(tmp_path):
     passive = jaxfil.ActiveFilament(n_beads=16, boundary="tethered", stresslet=0.0)
     traj = jaxfil.simulate(passive, jaxfil.arc(16, 4.0, radius=40.0), 4e5, n_saves=101)
     assert jaxfil.classify_run(passive, traj.t, traj.positions).state == "stationary"
+
+
+def test_bending_modes_recover_the_cosine_amplitudes_of_a_shape():
+    n, b = 20, 4.0
+    m = n - 1
+    s = (np.arange(m) + 0.5) / m
+    amps = np.array([0.0, 0.7, -0.2, 0.0, 0.05])  # mostly the S-shaped second mode
+    theta = 0.4 + sum(a * np.cos((k + 1) * np.pi * s) for k, a in enumerate(amps))
+    bond = b * np.stack([np.cos(theta), np.sin(theta), np.zeros(m)], axis=-1)
+    planar = np.concatenate([np.zeros((1, 3)), np.cumsum(bond, axis=0)])
+    q, _ = np.linalg.qr(np.random.default_rng(0).normal(size=(3, 3)))
+    rot = q * np.sign(np.linalg.det(q))  # a proper rotation
+    pos = planar @ rot.T + np.array([5.0, -3.0, 2.0])
+    plane = (rot[:, 0], rot[:, 1])  # the shape's own x and y axes
+    got = jaxfil.bending_modes(pos, n_modes=5, plane=plane)
+    np.testing.assert_allclose(got, amps, atol=1e-12)
+    # in the best-fit plane the sense of the angle is a convention: magnitudes agree
+    frames = np.stack([pos, pos])
+    np.testing.assert_allclose(
+        np.abs(jaxfil.bending_modes(frames, n_modes=5)), np.abs([amps] * 2), atol=1e-12
+    )
+    # all N - 2 modes reconstruct the angles exactly
+    full = jaxfil.bending_modes(pos, n_modes=m - 1, plane=plane)
+    k = np.arange(1, m)
+    rebuilt = 0.4 + np.cos(np.pi * np.outer(s, k)) @ full
+    np.testing.assert_allclose(rebuilt, theta, atol=1e-12)
+    for bad in (0, m, 2.5):
+        with pytest.raises(ValueError, match="n_modes"):
+            jaxfil.bending_modes(pos, n_modes=bad)
