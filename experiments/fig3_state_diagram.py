@@ -14,8 +14,9 @@ then takes the smallest member's steps, and one member's failure loses all of th
 
 Writes `experiments/output/fig3_runs/<boundary>_N<n>_A<A_s>.h5` (each trajectory, with its
 classification as attributes), `fig3_states.json` (the state diagram data: label, period,
-speeds, deformation and planarity of every member), `fig3_state_diagram.png` and
-`fig3_conformations.png` (late conformations in their best-fit plane, one panel a member).
+speeds, deformation, planarity and the rms `jaxfil.bending_modes` amplitudes of every member),
+`fig3_state_diagram.png` and `fig3_conformations.png` (late conformations in their best-fit
+plane, one panel a member).
 
 The duration of each member is `--e-folds` (40) e-foldings of its linear instability, within
 [`--t-min`, `--t-max`]; the state is classified on the last `--window` (0.3) of the frames.
@@ -168,6 +169,11 @@ def collect(table, window):
                     record["wall_time_s"] = float(f.attrs.get("wall_time_s", float("nan")))
                 c = classify_member(boundary, n, a_s, t, pos, window)
                 record.update(c.as_dict())
+                # which elastic modes the long-time shapes excite: rms amplitude of each
+                late = pos[int(np.floor((1 - window) * (t.size - 1))) :]
+                rms = np.sqrt(np.mean(jaxfil.bending_modes(late, n_modes=6) ** 2, axis=0))
+                record["bending_mode_rms"] = [float(x) for x in rms]
+                record["dominant_mode"] = int(np.argmax(rms) + 1)
             else:
                 record["state"] = "unfinished"
                 if path.exists():
@@ -224,7 +230,12 @@ def draw(table, rows, window, suffix=""):
             for j, k in enumerate(np.linspace(0, late.shape[0] - 1, 6).astype(int)):
                 rel = late[k] - (late[k][0] if boundary != "free" else late[k].mean(axis=0))
                 ax.plot(rel @ e1, rel @ e2, "-", lw=1.2, color=plt.cm.viridis(j / 5))
-            ax.set_title(f"{boundary} N={n} A={a_s:g}\n{state}", fontsize=8)
+            (mode,) = [
+                r["dominant_mode"]
+                for r in rows
+                if (r["boundary"], r["n_beads"], r["activity_number"]) == (boundary, n, a_s)
+            ]
+            ax.set_title(f"{boundary} N={n} A={a_s:g}\n{state}, mode {mode}", fontsize=8)
             ax.set_aspect("equal")
             ax.set_xticks([])
             ax.set_yticks([])
