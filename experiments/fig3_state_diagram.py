@@ -6,11 +6,15 @@ eps = 1, sigma = 2a), from a straight shape with a small random transverse pertu
 (`initial.perturbation` 0.05, seed 1), and classifies each run's long-time state
 (`jaxfil.classify_run` on the last half of the frames).
 
-Each member of the sweep is one `jaxfil.run` (Kvaerno5, rtol 1e-6) written to its own HDF5
-file chunk by chunk, so an interrupted sweep keeps every chunk computed: rerunning the command
-resumes unfinished members and skips finished ones. (Integrating the members of one
-(boundary, N) together under `jax.vmap` is `--vmap`: it shares the compilation, but every member
-then takes the smallest member's steps, and one member's failure loses all of them.)
+Each member of the sweep is a `jaxfil.run` (Kvaerno5, rtol 1e-6) written to its own HDF5 file
+chunk by chunk, so an interrupted sweep keeps every chunk computed: rerunning the command
+resumes unfinished members and skips finished ones. A member whose state is still aperiodic at
+its end (not settled: slow beats need two periods in the window) is continued from its last
+frame, doubling its duration, up to `--t-max`; each continuation is another file
+(`<member>.cont<k>.h5`), joined to the others when the member is read. (Integrating the
+members of one (boundary, N) together under `jax.vmap` is `--vmap`: it shares the compilation,
+but every member then takes the smallest member's steps, and one member's failure loses all of
+them.)
 
 Writes `experiments/output/fig3_runs/<boundary>_N<n>_A<A_s>.h5` (each trajectory, with its
 classification as attributes), `fig3_states.json` (the state diagram data: label, period,
@@ -18,8 +22,9 @@ speeds, deformation, planarity and the rms `jaxfil.bending_modes` amplitudes of 
 `fig3_state_diagram.png` and `fig3_conformations.png` (late conformations in their best-fit
 plane, one panel a member).
 
-The duration of each member is `--e-folds` (40) e-foldings of its linear instability, within
-[`--t-min`, `--t-max`]; the state is classified on the last `--window` (0.3) of the frames.
+The first duration of each member is `--e-folds` (40) e-foldings of its linear instability,
+within [`--t-min`, `--t-max` / 2]; the state is classified on the last `--window` (0.4) of the
+frames.
 
     python experiments/fig3_state_diagram.py [--quick] [--cases free:48 tethered:64 ...]
         [--plot-only]
@@ -51,7 +56,7 @@ ACTIVITY = {
     ("free", 48): [240.0, 480.0, 960.0],
     ("tethered", 64): [144.0, 288.0, 576.0],
     ("free", 80): [280.0, 560.0, 1120.0],
-    ("free", 128): [120.0, 240.0, 480.0],
+    ("free", 128): [480.0, 960.0, 1920.0],
 }
 QUICK = {("free", 16): [400.0, 800.0], ("tethered", 16): [200.0, 400.0]}
 MARKERS = {
@@ -103,23 +108,67 @@ def status(path):
         return None
 
 
+def segment_path(boundary, n, a_s, k):
+    """Segment k of a member: 0 is the run from the straight shape, k >= 1 its continuations."""
+    base = member_path(boundary, n, a_s)
+    return base if k == 0 else base.with_name(f"{base.stem}.cont{k}.h5")
+
+
+def load_member(boundary, n, a_s):
+    """The member's frames, its complete segments joined end to end: `(t, positions)`."""
+    ts, ps, offset = [], [], 0.0
+    k = 0
+    while status(segment_path(boundary, n, a_s, k)) == "complete":
+        with h5py.File(segment_path(boundary, n, a_s, k), "r") as f:
+            t, pos = f["t"][...], f["positions"][...]
+        skip = 0 if k == 0 else 1  # a continuation starts at its parent's last frame
+        ts.append(t[skip:] + offset)
+        ps.append(pos[skip:])
+        offset += float(t[-1])
+        k += 1
+    if not ts:
+        return None, None
+    return np.concatenate(ts), np.concatenate(ps)
+
+
 def run_member(boundary, n, a_s, t_final, args):
-    """Run, resume or skip one member; its file then holds every chunk computed."""
-    path = member_path(boundary, n, a_s)
-    state = status(path)
+    """Run (or resume) one member, then continue it, doubling its duration each time, while
+    its classified state is aperiodic (not yet settled) and it is shorter than `--t-max`.
+    Every segment is its own `jaxfil.run` file, so nothing computed is lost."""
+    log = None if args.quiet else (lambda msg: print(f"  {boundary} N{n} A{a_s:g}: {msg}"))
     t0 = time.perf_counter()
-    log = None if args.quiet else (lambda msg: print(f"  {path.stem}: {msg}", flush=True))
+    k = 0
     try:
-        if state == "complete":
-            return path
-        if state == "running":
-            jaxfil.resume(path, log=log)
-        else:
-            jaxfil.run(config(boundary, n, a_s, t_final, args), path, log=log)
-    except jaxfil.SolveError as e:  # the file keeps the chunks before the failed one
-        print(f"  {path.stem}: solve failed ({e}); kept what was computed", flush=True)
-    print(f"  {path.stem}: {time.perf_counter() - t0:.0f} s", flush=True)
-    return path
+        while True:
+            path = segment_path(boundary, n, a_s, k)
+            state = status(path)
+            if state == "running":
+                jaxfil.resume(path, log=log)
+            elif state is None:
+                if k == 0:
+                    jaxfil.run(config(boundary, n, a_s, t_final, args), path, log=log)
+                else:
+                    t, pos = load_member(boundary, n, a_s)
+                    c = classify_member(boundary, n, a_s, t, pos, args.window)
+                    if c.state != "aperiodic" or t[-1] >= args.t_max * (1 - 1e-9):
+                        break
+                    dt = float(t[1] - t[0])
+                    frames = int(round(min(t[-1], args.t_max - t[-1]) / dt))
+                    start = path.with_suffix(".initial.npy")
+                    np.save(start, pos[-1])
+                    cfg = config(boundary, n, a_s, frames * dt, args)
+                    cfg["initial"] = {"positions_file": str(start)}
+                    cfg["run"]["n_saves"] = frames + 1
+                    cfg["run"]["chunks"] = max(1, frames // 16)
+                    if log is not None:
+                        log(
+                            f"{c.state} at t = {t[-1]:.4g}: continuing to {t[-1] + frames * dt:.4g}"
+                        )
+                    jaxfil.run(cfg, path, log=log)
+            k += 1
+    except jaxfil.SolveError as e:  # the files keep every chunk before the failed one
+        print(f"  {boundary} N{n} A{a_s:g}: solve failed ({e}); kept what was computed")
+    print(f"  {boundary} N{n} A{a_s:g}: {time.perf_counter() - t0:.0f} s", flush=True)
 
 
 def run_vmapped(boundary, n, activities, t_final, args):
@@ -159,14 +208,18 @@ def collect(table, window):
     rows = []
     for (boundary, n), activities in table.items():
         for a_s in activities:
-            path = member_path(boundary, n, a_s)
             record = {"boundary": boundary, "n_beads": n, "activity_number": a_s}
-            if status(path) == "complete":
-                with h5py.File(path, "r") as f:
-                    t, pos = f["t"][...], f["positions"][...]
-                    record["t_final"] = float(t[-1])
-                    record["num_steps"] = int(f.attrs.get("num_steps", -1))
-                    record["wall_time_s"] = float(f.attrs.get("wall_time_s", float("nan")))
+            t, pos = load_member(boundary, n, a_s)
+            if t is not None:
+                record["t_final"] = float(t[-1])
+                steps = wall = 0.0
+                k = 0
+                while status(segment_path(boundary, n, a_s, k)) == "complete":
+                    with h5py.File(segment_path(boundary, n, a_s, k), "r") as f:
+                        steps += int(f.attrs["num_steps"])
+                        wall += float(f.attrs["wall_time_s"])
+                    k += 1
+                record.update(num_steps=int(steps), wall_time_s=wall, segments=k)
                 c = classify_member(boundary, n, a_s, t, pos, window)
                 record.update(c.as_dict())
                 # which elastic modes the long-time shapes excite: rms amplitude of each
@@ -176,9 +229,6 @@ def collect(table, window):
                 record["dominant_mode"] = int(np.argmax(rms) + 1)
             else:
                 record["state"] = "unfinished"
-                if path.exists():
-                    with h5py.File(path, "r") as f:
-                        record["t_reached"] = float(f["t"][-1])
             rows.append(record)
     return rows
 
@@ -212,11 +262,9 @@ def draw(table, rows, window, suffix=""):
         for x in range(cols):
             axes[y, x].set_axis_off()
         for x, a_s in enumerate(table[(boundary, n)]):
-            path = member_path(boundary, n, a_s)
-            if status(path) != "complete":
+            _, pos = load_member(boundary, n, a_s)
+            if pos is None:
                 continue
-            with h5py.File(path, "r") as f:
-                pos = f["positions"][...]
             (state,) = [
                 r["state"]
                 for r in rows
@@ -250,8 +298,8 @@ def main():
     p.add_argument("--cases", nargs="*", help="boundary:N to run, e.g. free:48 tethered:64")
     p.add_argument("--e-folds", type=float, default=40.0, help="duration in e-foldings")
     p.add_argument("--t-min", type=float, default=1e6, help="shortest duration")
-    p.add_argument("--t-max", type=float, default=8e6, help="longest duration")
-    p.add_argument("--window", type=float, default=0.3, help="fraction of frames classified")
+    p.add_argument("--t-max", type=float, default=1.6e7, help="longest duration")
+    p.add_argument("--window", type=float, default=0.4, help="fraction of frames classified")
     p.add_argument("--n-saves", type=int, default=401)
     p.add_argument("--chunks", type=int, default=24, help="chunks written to disk per member")
     p.add_argument("--rtol", type=float, default=1e-6)
@@ -273,7 +321,7 @@ def main():
     if not args.plot_only:
         for (boundary, n), activities in table.items():
             base = jaxfil.ActiveFilament(n_beads=n, boundary=boundary, stresslet=0.0)
-            t_finals = duration(base, activities, args.e_folds, args.t_min, args.t_max)
+            t_finals = duration(base, activities, args.e_folds, args.t_min, args.t_max / 2)
             print(
                 f"{boundary} N = {n}: t_final = " + ", ".join(f"{t:.3g}" for t in t_finals),
                 flush=True,
