@@ -271,13 +271,15 @@ def draw(table, rows, window, suffix=""):
                 if (r["boundary"], r["n_beads"], r["activity_number"]) == (boundary, n, a_s)
             ]
             late = pos[int(np.floor((1 - window) * (pos.shape[0] - 1))) :]
-            _, _, e1, e2 = jaxfil.best_fit_plane(late)
+            # tethered: about the fixed pivot; free: about the centre of mass of each frame,
+            # in the plane that fits these shapes best
+            ref = late[:, :1] if boundary != "free" else late.mean(axis=1, keepdims=True)
+            rel = late - ref
+            _, _, e1, e2 = jaxfil.best_fit_plane(rel)
             ax = axes[y, x]
             ax.set_axis_on()
-            # tethered: about the fixed pivot; free: about the centre of mass of each frame
             for j, k in enumerate(np.linspace(0, late.shape[0] - 1, 6).astype(int)):
-                rel = late[k] - (late[k][0] if boundary != "free" else late[k].mean(axis=0))
-                ax.plot(rel @ e1, rel @ e2, "-", lw=1.2, color=plt.cm.viridis(j / 5))
+                ax.plot(rel[k] @ e1, rel[k] @ e2, "-", lw=1.2, color=plt.cm.viridis(j / 5))
             (mode,) = [
                 r["dominant_mode"]
                 for r in rows
