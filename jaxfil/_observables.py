@@ -369,7 +369,9 @@ def dissipated_power(filament: ActiveFilament, positions, velocities=None) -> Di
     steric energy), so over a steady state (rotating, translating, or a limit cycle) its mean
     vanishes and the mean power is the active one; for a passive filament it is
     $\mathbf{F}\cdot\boldsymbol\mu\mathbf{F}\ge 0$. With `hydrodynamics="local"` the
-    stresslets make no flow and contribute nothing; motile beads still swim and do.
+    stresslets make no flow and contribute nothing; motile beads still swim and do. With
+    `faxen=False` (point stresslets, as in Jayaraman et al.) the same one-body constant is used:
+    a point singularity has no surface to dissipate on, so the Faxen-corrected sphere stands in.
 
     **Arguments:** `filament`; `positions` `(T, N, 3)` or `(N, 3)` (length); `velocities` of the
     same shape (default: from the model, `bead_velocities`).
