@@ -24,7 +24,7 @@ plane, one panel a member).
 
 The first duration of each member is `--e-folds` (40) e-foldings of its linear instability,
 within [`--t-min`, `--t-max` / 2]; the state is classified on the last `--window` (0.4) of the
-frames.
+frames (longer windows, up to 0.7, when that one is aperiodic; see `classify_member`).
 
     python experiments/fig3_state_diagram.py [--quick] [--cases free:48 tethered:64 ...]
         [--plot-only]
@@ -149,7 +149,7 @@ def run_member(boundary, n, a_s, t_final, args):
                     jaxfil.run(config(boundary, n, a_s, t_final, args), path, log=log)
                 else:
                     t, pos = load_member(boundary, n, a_s)
-                    c = classify_member(boundary, n, a_s, t, pos, args.window)
+                    c, _ = classify_member(boundary, n, a_s, t, pos, args.window)
                     if c.state != "aperiodic" or t[-1] >= args.t_max * (1 - 1e-9):
                         break
                     dt = float(t[1] - t[0])
@@ -200,8 +200,17 @@ def run_vmapped(boundary, n, activities, t_final, args):
 
 
 def classify_member(boundary, n, a_s, t, positions, window):
+    """The member's state on the last `window` of its frames; if that is aperiodic, on longer
+    windows (0.5, 0.6, 0.7), the first that is not. A transient in a window can only spoil a
+    steady or periodic call, not make one, so a longer window that settles the call is
+    trusted; slow beats need two periods in the window. Returns `(Classification, window)`."""
     fil = jaxfil.ActiveFilament.from_activity_number(a_s, n_beads=n, boundary=boundary)
-    return jaxfil.classify_run(fil, t, positions, window=window)
+    v = jaxfil.bead_velocities(fil, positions)
+    for w in [window] + [x for x in (0.5, 0.6, 0.7) if x > window]:
+        c = jaxfil.classify(t, positions, v, boundary=boundary, window=w)
+        if c.state != "aperiodic":
+            break
+    return c, w
 
 
 def collect(table, window):
@@ -220,10 +229,11 @@ def collect(table, window):
                         wall += float(f.attrs["wall_time_s"])
                     k += 1
                 record.update(num_steps=int(steps), wall_time_s=wall, segments=k)
-                c = classify_member(boundary, n, a_s, t, pos, window)
+                c, used = classify_member(boundary, n, a_s, t, pos, window)
                 record.update(c.as_dict())
+                record["window_fraction"] = used
                 # which elastic modes the long-time shapes excite: rms amplitude of each
-                late = pos[int(np.floor((1 - window) * (t.size - 1))) :]
+                late = pos[int(np.floor((1 - used) * (t.size - 1))) :]
                 rms = np.sqrt(np.mean(jaxfil.bending_modes(late, n_modes=6) ** 2, axis=0))
                 record["bending_mode_rms"] = [float(x) for x in rms]
                 record["dominant_mode"] = int(np.argmax(rms) + 1)
@@ -233,7 +243,7 @@ def collect(table, window):
     return rows
 
 
-def draw(table, rows, window, suffix=""):
+def draw(table, rows, suffix=""):
     cases = list(table)
     fig, ax = plt.subplots(figsize=(7, 0.9 + 0.7 * len(cases)), dpi=130)
     for y, (boundary, n) in enumerate(cases):
@@ -265,12 +275,13 @@ def draw(table, rows, window, suffix=""):
             _, pos = load_member(boundary, n, a_s)
             if pos is None:
                 continue
-            (state,) = [
-                r["state"]
+            (rec,) = [
+                r
                 for r in rows
                 if (r["boundary"], r["n_beads"], r["activity_number"]) == (boundary, n, a_s)
             ]
-            late = pos[int(np.floor((1 - window) * (pos.shape[0] - 1))) :]
+            state, mode = rec["state"], rec["dominant_mode"]
+            late = pos[int(np.floor((1 - rec["window_fraction"]) * (pos.shape[0] - 1))) :]
             # tethered: about the fixed pivot; free: about the centre of mass of each frame,
             # in the plane that fits these shapes best
             ref = late[:, :1] if boundary != "free" else late.mean(axis=1, keepdims=True)
@@ -280,11 +291,6 @@ def draw(table, rows, window, suffix=""):
             ax.set_axis_on()
             for j, k in enumerate(np.linspace(0, late.shape[0] - 1, 6).astype(int)):
                 ax.plot(rel[k] @ e1, rel[k] @ e2, "-", lw=1.2, color=plt.cm.viridis(j / 5))
-            (mode,) = [
-                r["dominant_mode"]
-                for r in rows
-                if (r["boundary"], r["n_beads"], r["activity_number"]) == (boundary, n, a_s)
-            ]
             ax.set_title(f"{boundary} N={n} A={a_s:g}\n{state}, mode {mode}", fontsize=8)
             ax.set_aspect("equal")
             ax.set_xticks([])
@@ -347,7 +353,7 @@ def main():
         )
     suffix = "_quick" if args.quick else ""
     (OUT / f"fig3_states{suffix}.json").write_text(json.dumps(rows, indent=1))
-    draw(table, rows, args.window, suffix)
+    draw(table, rows, suffix)
     print(
         f"{len(rows)} members; wrote {OUT}/fig3_states{suffix}.json, "
         f"fig3_state_diagram{suffix}.png, fig3_conformations{suffix}.png"
