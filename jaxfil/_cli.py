@@ -26,7 +26,10 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               scale), seed, radius and pitch (arc, helix); or positions_file (.npy, (N, 3))
   [run]       t_final (> 0), n_saves (>= 2 frames, both ends included), rtol, atol (> 0),
               solver ("kvaerno5" | "kvaerno3" | "tsit5" | "dopri8"; "euler" when Brownian),
-              chunks (>= 1: the run is written to disk chunk by chunk), seed (noise), dt (Brownian)
+              chunks (>= 1: the run is written to disk chunk by chunk), seed (noise), dt (Brownian),
+              root_find_kappa (in (0, 1), default 0.01) and root_find_max_steps (>= 1, default
+              10): the implicit solvers' chord-Newton stopping rule (diffrax VeryChord); 0.5 and
+              30 take ~2.5x fewer steps on fast-deforming states
   [output]    path (.h5, relative to the working directory), picture (true | false),
               movie (true | false)
   [suspension] (optional) n_filaments (>= 1) free copies of [filament] in one fluid, all

@@ -84,6 +84,8 @@ _SCHEMA = {
         "chunks": (int, ("min", 1)),
         "seed": (int, ("min", 0)),
         "dt": (float, _POSITIVE),
+        "root_find_kappa": (float, ("open_unit", None)),
+        "root_find_max_steps": (int, ("min", 1)),
     },
     "output": {
         "path": (str, None),
@@ -125,6 +127,8 @@ def _check_value(where, value, kind, constraint):
         raise ValueError(f"`{where}` must be > 0; got {value!r}.")
     if name == "nonnegative" and not value >= 0:
         raise ValueError(f"`{where}` must be >= 0; got {value!r}.")
+    if name == "open_unit" and not 0 < value < 1:
+        raise ValueError(f"`{where}` must be in (0, 1); got {value!r}.")
     if name == "min" and value < arg:
         raise ValueError(f"`{where}` must be >= {arg}; got {value!r}.")
     if name == "choice" and value not in arg:
@@ -185,6 +189,12 @@ def resolve_config(user: dict | None = None) -> dict:
                 raise ValueError(f"`initial.{key}` applies to arc and helix shapes only.")
     if "suspension" in config:
         _resolve_suspension(config, user)
+    for key in ("root_find_kappa", "root_find_max_steps"):
+        if key in config["run"] and config["run"]["solver"] not in ("kvaerno5", "kvaerno3"):
+            raise ValueError(
+                f"`run.{key}` applies to the implicit solvers (kvaerno5, kvaerno3) only; "
+                f"the solver is {config['run']['solver']!r}."
+            )
     if config["run"]["chunks"] > config["run"]["n_saves"] - 1:
         raise ValueError(
             f"`run.chunks` must be <= run.n_saves - 1 = {config['run']['n_saves'] - 1}; "

@@ -28,10 +28,17 @@ def _version():
     return __version__
 
 
-def _solver(name):
+def _solver(run_cfg):
     import diffrax
 
-    return getattr(diffrax, _SOLVERS[name])()
+    cls = getattr(diffrax, _SOLVERS[run_cfg["solver"]])
+    if "root_find_kappa" not in run_cfg and "root_find_max_steps" not in run_cfg:
+        return cls()
+    # diffrax's defaults: VeryChord with kappa 1e-2, 10 iterations
+    root_finder = diffrax.with_stepsize_controller_tols(diffrax.VeryChord)(
+        kappa=run_cfg.get("root_find_kappa", 1e-2)
+    )
+    return cls(root_finder=root_finder, root_find_max_steps=run_cfg.get("root_find_max_steps", 10))
 
 
 def _create(path, config, r0):
@@ -100,7 +107,7 @@ def _integrate(path, config, fil, start_chunk, r_start, *, progress, log):
                 n_saves=i1 - i0 + 1,
                 rtol=run_cfg["rtol"],
                 atol=run_cfg["atol"],
-                solver=_solver(run_cfg["solver"]),
+                solver=_solver(run_cfg),
                 **kwargs,
             )
             positions = np.asarray(traj.positions)

@@ -66,6 +66,9 @@ def test_resolved_config_round_trips_through_toml():
         ({"run": {"solver": "euler"}}, "run.solver"),
         ({"run": {"chunks": 100, "n_saves": 11}}, "run.chunks"),
         ({"output": {"movie": "yes"}}, "output.movie"),
+        ({"run": {"root_find_kappa": 1.0}}, "run.root_find_kappa"),
+        ({"run": {"root_find_max_steps": 0}}, "run.root_find_max_steps"),
+        ({"run": {"solver": "tsit5", "root_find_kappa": 0.5}}, "run.root_find_kappa"),
     ],
 )
 def test_bad_config_is_an_error_naming_the_key(user, where):
@@ -249,6 +252,16 @@ def test_resume_rejects_foreign_files(tmp_path):
     with h5py.File(bogus, "w") as f:
         f["t"] = np.zeros(3)
     assert main(["run", "--resume", str(bogus), "-q"]) == 2
+
+
+def test_root_finder_settings_reach_the_implicit_solver():
+    from jaxfil._run import _solver
+
+    run_cfg = resolve_config({"run": {"root_find_kappa": 0.5, "root_find_max_steps": 30}})["run"]
+    solver = _solver(run_cfg)
+    assert solver.root_find_max_steps == 30 and solver.root_finder.kappa == 0.5
+    default = _solver(resolve_config({})["run"])
+    assert default.root_find_max_steps == 10 and default.root_finder.kappa == 1e-2
 
 
 def test_default_config_keys_match_schema():
