@@ -150,10 +150,10 @@ def run_member(boundary, n, a_s, t_final, args):
                 else:
                     t, pos = load_member(boundary, n, a_s)
                     c, _ = classify_member(boundary, n, a_s, t, pos, args.window)
-                    if c.state != "aperiodic" or t[-1] >= args.t_max * (1 - 1e-9):
-                        break
                     dt = float(t[1] - t[0])
                     frames = int(round(min(t[-1], args.t_max - t[-1]) / dt))
+                    if c.state != "aperiodic" or frames < 1:
+                        break
                     start = path.with_suffix(".initial.npy")
                     np.save(start, pos[-1])
                     cfg = config(boundary, n, a_s, frames * dt, args)
