@@ -8,11 +8,12 @@ eps = 1, sigma = 2a), from a straight shape with a small random transverse pertu
 
 Each member of the sweep is a `jaxfil.run` (Kvaerno5, rtol 1e-6, chord-Newton `kappa` 0.5 with
 up to 30 iterations: 2.2-2.5x fewer steps than diffrax's default on beating and curling states)
-written to its own HDF5 file chunk by chunk, so an interrupted sweep keeps every chunk computed: rerunning the command
-resumes unfinished members and skips finished ones. A member whose state is still aperiodic at
-its end (not settled: slow beats need two periods in the window) is continued from its last
-frame, doubling its duration, up to `--t-max`; each continuation is another file
-(`<member>.cont<k>.h5`), joined to the others when the member is read. (Integrating the
+written to its own HDF5 file chunk by chunk, so an interrupted sweep keeps every chunk computed:
+rerunning the command resumes unfinished members and skips finished ones. A member whose state
+is still aperiodic at its end (not settled: slow beats need two periods in the window) is
+continued from its last frame, doubling its duration, up to `--t-max`; each continuation is
+another file (`<member>.cont<k>.h5`), joined to the others when the member is read.
+(Integrating the
 members of one (boundary, N) together under `jax.vmap` is `--vmap`: it shares the compilation,
 but every member then takes the smallest member's steps, and one member's failure loses all of
 them.)
