@@ -12,11 +12,10 @@ written to its own HDF5 file chunk by chunk, so an interrupted sweep keeps every
 rerunning the command resumes unfinished members and skips finished ones. A member whose state
 is still aperiodic at its end (not settled: slow beats need two periods in the window) is
 continued from its last frame, doubling its duration, up to `--t-max`; each continuation is
-another file (`<member>.cont<k>.h5`), joined to the others when the member is read.
-(Integrating the
-members of one (boundary, N) together under `jax.vmap` is `--vmap`: it shares the compilation,
-but every member then takes the smallest member's steps, and one member's failure loses all of
-them.)
+another file (`<member>.cont<k>.h5`), joined to the others when the member is read. (Integrating
+the members of one (boundary, N) together under `jax.vmap` is `--vmap`: it shares the
+compilation, but every member then takes the smallest member's steps, and one member's failure
+loses all of them.)
 
 Writes `experiments/output/fig3_runs/<boundary>_N<n>_A<A_s>.h5` (each trajectory, with its
 classification as attributes), `fig3_states.json` (the state diagram data: label, period,
