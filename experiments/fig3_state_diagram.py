@@ -271,6 +271,10 @@ def draw(table, rows, suffix=""):
     ax.set_yticks(range(len(cases)), [f"{b}, N = {n}" for b, n in cases])
     ax.set_ylim(-0.5, len(cases) - 0.5)
     ax.set_xscale("log")
+    lo, hi = min(min(v) for v in table.values()), max(max(v) for v in table.values())
+    ticks = [x for x in (10, 20, 50, 100, 200, 500, 1000, 2000, 5000) if lo / 2 <= x <= 2 * hi]
+    ax.set_xticks(ticks, [f"{x:g}" for x in ticks])
+    ax.minorticks_off()
     ax.set_xlabel(r"$\mathcal{A}_s = L s_0/\kappa$")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.set_title("long-time states (jaxfil.classify_run)")
@@ -278,7 +282,11 @@ def draw(table, rows, suffix=""):
     fig.savefig(OUT / f"fig3_state_diagram{suffix}.png")
     plt.close(fig)
 
-    cols = max(len(v) for v in table.values())
+    done = {(r["boundary"], r["n_beads"]) for r in rows if r["state"] != "unfinished"}
+    cases = [c for c in cases if c in done]
+    if not cases:
+        return
+    cols = max(len(table[c]) for c in cases)
     fig, axes = plt.subplots(
         len(cases), cols, figsize=(3 * cols, 2.6 * len(cases)), dpi=110, squeeze=False
     )
