@@ -195,7 +195,7 @@ def _flow(args) -> int:
             raise ValueError(f"{str(path)!r} is not a jaxfil run output file ({e}).") from None
         if "suspension" in config:
             raise ValueError("`jaxfil flow` draws single filaments; this run is a suspension.")
-        fil, _ = build(config)
+        fil, _ = build(config, positions=False)
         title = f"{fil.boundary} filament, N = {fil.n_beads}, t = {t[frame]:.4g} (frame {frame})"
         fig = plot_filament_flow(fil, r, plane=args.plane, n=args.grid, title=title)
     except ValueError as e:

@@ -266,9 +266,11 @@ def config_to_toml(config: dict) -> str:
     return "\n".join(lines)
 
 
-def build(config: dict):
+def build(config: dict, positions: bool = True):
     """The model and initial positions of a resolved configuration: an `ActiveFilament` and
-    `(N, 3)`, or with a `[suspension]` section a `Suspension` and `(M, N, 3)`."""
+    `(N, 3)`, or with a `[suspension]` section a `Suspension` and `(M, N, 3)`. With
+    `positions=False` the positions are `None` (and `initial.positions_file` is not read: a
+    stored run's model can be rebuilt where its starting file is not)."""
     import jax.numpy as jnp
 
     from ._geometry import arc, helix, straight
@@ -299,6 +301,15 @@ def build(config: dict):
 
     init = config["initial"]
     n, b0 = fil_cfg["n_beads"], fil_cfg["bond_length"]
+    if not positions:
+        if "suspension" in config:
+            from ._suspension import Suspension
+
+            sus_cfg = config["suspension"]
+            return Suspension(
+                fil, sus_cfg["n_filaments"], block_size=sus_cfg.get("block_size")
+            ), None
+        return fil, None
     if "suspension" in config:
         return _build_suspension(config, fil)
     if init.get("positions_file"):

@@ -213,7 +213,7 @@ def resume(path, *, progress=False, log=None):
     edges = chunk_edges(config["run"]["n_saves"], config["run"]["chunks"])
     if n_done - 1 not in edges:
         raise ValueError(f"{str(path)!r} holds {n_done} frames, not a whole number of chunks.")
-    fil, _ = build(config)
+    fil, _ = build(config, positions=False)
     start = edges.index(n_done - 1)
     if log is not None:
         log(f"resuming at chunk {start + 1}/{config['run']['chunks']} ({n_done} frames on disk)")

@@ -94,6 +94,10 @@ def test_positions_file_sets_the_initial_shape(tmp_path):
     np.save(tmp_path / "start.npy", r[:5])
     with pytest.raises(ValueError, match="initial.positions_file"):
         _run.build(load_config(cfg))
+    # the model alone is rebuilt without reading the file (resume, `jaxfil flow`)
+    (tmp_path / "start.npy").unlink()
+    fil, none = _run.build(load_config(cfg), positions=False)
+    assert none is None and fil.n_beads == 6
 
 
 def test_run_help_documents_every_config_key(capsys):
