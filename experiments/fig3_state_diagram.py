@@ -240,6 +240,10 @@ def collect(table, window):
                 record.update(num_steps=int(steps), wall_time_s=wall, segments=k)
                 c, used = classify_member(boundary, n, a_s, t, pos, window)
                 record.update(c.as_dict())
+                if status(segment_path(boundary, n, a_s, k)) == "running":
+                    # a continuation is under way: the call so far is not the member's state
+                    record["state_so_far"] = record["state"]
+                    record["state"] = "unfinished"
                 record["window_fraction"] = used
                 # which elastic modes the long-time shapes excite: rms amplitude of each
                 late = pos[int(np.floor((1 - used) * (t.size - 1))) :]
