@@ -124,20 +124,25 @@ def segment_path(boundary, n, a_s, k):
 
 
 def load_member(boundary, n, a_s):
-    """The member's frames, its complete segments joined end to end: `(t, positions)`."""
+    """The member's frames, its complete segments joined end to end, and their totals:
+    `(t, positions, {"num_steps", "wall_time_s", "segments"})`, or `(None, None, None)`."""
     ts, ps, offset = [], [], 0.0
+    totals = {"num_steps": 0, "wall_time_s": 0.0, "segments": 0}
     k = 0
     while status(segment_path(boundary, n, a_s, k)) == "complete":
         with h5py.File(segment_path(boundary, n, a_s, k), "r") as f:
             t, pos = f["t"][...], f["positions"][...]
+            totals["num_steps"] += int(f.attrs["num_steps"])
+            totals["wall_time_s"] += float(f.attrs["wall_time_s"])
         skip = 0 if k == 0 else 1  # a continuation starts at its parent's last frame
         ts.append(t[skip:] + offset)
         ps.append(pos[skip:])
         offset += float(t[-1])
         k += 1
     if not ts:
-        return None, None
-    return np.concatenate(ts), np.concatenate(ps)
+        return None, None, None
+    totals["segments"] = k
+    return np.concatenate(ts), np.concatenate(ps), totals
 
 
 def run_member(boundary, n, a_s, t_final, args):
@@ -157,7 +162,7 @@ def run_member(boundary, n, a_s, t_final, args):
                 if k == 0:
                     jaxfil.run(config(boundary, n, a_s, t_final, args), path, log=log)
                 else:
-                    t, pos = load_member(boundary, n, a_s)
+                    t, pos, _ = load_member(boundary, n, a_s)
                     c, _ = classify_member(boundary, n, a_s, t, pos, args.window)
                     dt = float(t[1] - t[0])
                     frames = int(round(min(t[-1], args.t_max - t[-1]) / dt))
@@ -223,24 +228,19 @@ def classify_member(boundary, n, a_s, t, positions, window):
 
 
 def collect(table, window):
-    rows = []
+    """Every member's record (state, observables, cost) and, for finished members, the frames
+    of its classified window: `(rows, {(boundary, n, a_s): late frames})`."""
+    rows, late_frames = [], {}
     for (boundary, n), activities in table.items():
         for a_s in activities:
             record = {"boundary": boundary, "n_beads": n, "activity_number": a_s}
-            t, pos = load_member(boundary, n, a_s)
+            t, pos, totals = load_member(boundary, n, a_s)
             if t is not None:
                 record["t_final"] = float(t[-1])
-                steps = wall = 0.0
-                k = 0
-                while status(segment_path(boundary, n, a_s, k)) == "complete":
-                    with h5py.File(segment_path(boundary, n, a_s, k), "r") as f:
-                        steps += int(f.attrs["num_steps"])
-                        wall += float(f.attrs["wall_time_s"])
-                    k += 1
-                record.update(num_steps=int(steps), wall_time_s=wall, segments=k)
+                record.update(totals)
                 c, used = classify_member(boundary, n, a_s, t, pos, window)
                 record.update(c.as_dict())
-                if status(segment_path(boundary, n, a_s, k)) == "running":
+                if status(segment_path(boundary, n, a_s, totals["segments"])) == "running":
                     # a continuation is under way: the call so far is not the member's state
                     record["state_so_far"] = record["state"]
                     record["state"] = "unfinished"
@@ -250,6 +250,7 @@ def collect(table, window):
                 rms = np.sqrt(np.mean(jaxfil.bending_modes(late, n_modes=6) ** 2, axis=0))
                 record["bending_mode_rms"] = [float(x) for x in rms]
                 record["dominant_mode"] = int(np.argmax(rms) + 1)
+                late_frames[(boundary, n, a_s)] = late
             else:
                 record["state"] = "unfinished"
                 base = member_path(boundary, n, a_s)
@@ -258,10 +259,10 @@ def collect(table, window):
                         record["t_reached"] = float(f["t"][-1])
                         record["t_planned"] = float(json_config(f)["run"]["t_final"])
             rows.append(record)
-    return rows
+    return rows, late_frames
 
 
-def draw(table, rows, suffix=""):
+def draw(table, rows, late_frames, suffix=""):
     cases = list(table)
     fig, ax = plt.subplots(figsize=(7, 0.9 + 0.7 * len(cases)), dpi=130)
     for y, (boundary, n) in enumerate(cases):
@@ -298,16 +299,15 @@ def draw(table, rows, suffix=""):
         for x in range(cols):
             axes[y, x].set_axis_off()
         for x, a_s in enumerate(table[(boundary, n)]):
-            _, pos = load_member(boundary, n, a_s)
-            if pos is None:
+            if (boundary, n, a_s) not in late_frames:
                 continue
+            late = late_frames[(boundary, n, a_s)]
             (rec,) = [
                 r
                 for r in rows
                 if (r["boundary"], r["n_beads"], r["activity_number"]) == (boundary, n, a_s)
             ]
             state, mode = rec["state"], rec["dominant_mode"]
-            late = pos[int(np.floor((1 - rec["window_fraction"]) * (pos.shape[0] - 1))) :]
             # tethered: about the fixed pivot; free: about the centre of mass of each frame,
             # in the plane that fits these shapes best
             ref = late[:, :1] if boundary != "free" else late.mean(axis=1, keepdims=True)
@@ -368,7 +368,7 @@ def main():
             else:
                 for a_s, t_final in zip(activities, t_finals, strict=True):
                     run_member(boundary, n, a_s, t_final, args)
-    rows = collect(table, args.window)
+    rows, late_frames = collect(table, args.window)
     for r in rows:
         print(
             f"{r['boundary']:9s} N = {r['n_beads']:4d} A_s = {r['activity_number']:7.1f}: "
@@ -382,7 +382,7 @@ def main():
         )
     suffix = "_quick" if args.quick else ""
     (OUT / f"fig3_states{suffix}.json").write_text(json.dumps(rows, indent=1))
-    draw(table, rows, suffix)
+    draw(table, rows, late_frames, suffix)
     print(
         f"{len(rows)} members; wrote {OUT}/fig3_states{suffix}.json, "
         f"fig3_state_diagram{suffix}.png, fig3_conformations{suffix}.png"
