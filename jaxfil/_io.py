@@ -301,17 +301,10 @@ def build(config: dict, positions: bool = True):
 
     init = config["initial"]
     n, b0 = fil_cfg["n_beads"], fil_cfg["bond_length"]
-    if not positions:
-        if "suspension" in config:
-            from ._suspension import Suspension
-
-            sus_cfg = config["suspension"]
-            return Suspension(
-                fil, sus_cfg["n_filaments"], block_size=sus_cfg.get("block_size")
-            ), None
-        return fil, None
     if "suspension" in config:
-        return _build_suspension(config, fil)
+        return _build_suspension(config, fil, positions)
+    if not positions:
+        return fil, None
     if init.get("positions_file"):
         try:
             r0 = np.load(init["positions_file"])
@@ -335,7 +328,7 @@ def build(config: dict, positions: bool = True):
     return fil, r0
 
 
-def _build_suspension(config, fil):
+def _build_suspension(config, fil, positions):
     import jax.numpy as jnp
 
     from ._suspension import Suspension, lattice_suspension
@@ -343,6 +336,8 @@ def _build_suspension(config, fil):
     sus_cfg, init = config["suspension"], config["initial"]
     m, n = sus_cfg["n_filaments"], fil.n_beads
     sus = Suspension(fil, m, block_size=sus_cfg.get("block_size"))
+    if not positions:
+        return sus, None
     if init.get("positions_file"):
         try:
             r0 = np.load(init["positions_file"])
