@@ -29,7 +29,7 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               chunks (>= 1: the run is written to disk chunk by chunk), seed (noise), dt (Brownian),
               root_find_kappa (in (0, 1), default 0.01) and root_find_max_steps (>= 1, default
               10): the implicit solvers' chord-Newton stopping rule (diffrax VeryChord); 0.5 and
-              30 take ~2.5x fewer steps on fast-deforming states
+              30 took 2.2-2.5x fewer steps on beating and curling states
   [output]    path (.h5, relative to the working directory), picture (true | false),
               movie (true | false)
   [suspension] (optional) n_filaments (>= 1) free copies of [filament] in one fluid, all

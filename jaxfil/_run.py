@@ -145,8 +145,8 @@ def _record_state(path, fil, log):
         v = bead_velocities(fil, positions)
         c = classify(t, positions, v, boundary=fil.boundary)
         state, summary = c.as_dict(), c.summary()
-        # the mean power over the classified window (the last half of the frames)
-        start = int(np.floor(0.5 * (t.size - 1)))
+        # the mean power over the classified window
+        start = int(np.searchsorted(t, c.window[0]))
         power = dissipated_power(fil, positions[start:], v[start:])
         state["mean_power"] = float(np.mean(power.total))
         state["mean_power_forces"] = float(np.mean(power.forces))
