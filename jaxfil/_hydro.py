@@ -309,6 +309,11 @@ def _pair_flow_from_quadrupole(x, q, a):
 DEFAULT_BLOCK_SIZE = 256
 #: With `block_size=None`, pair sums with more targets than this are blocked automatically.
 AUTO_BLOCK_THRESHOLD = 256
+#: With `block_size=None`, the two hot sums (`velocity_from_forces`, `velocity_from_stresslets`)
+#: with more targets than this, and at most `AUTO_BLOCK_THRESHOLD`, are evaluated as one block in
+#: the moment form: measured faster than the direct form from about 100 beads (2x at N = 128 in
+#: a filament's velocity, `experiments/bench_kernels.py`), slower below.
+MOMENT_FORM_THRESHOLD = 96
 
 
 def _direct_pair_sum(kernel, target_index, targets, sources, values, exclude_self):
@@ -487,12 +492,17 @@ def pair_sum(
     - `block_size`: target rows per block; see `resolve_block_size` (`None`: automatic).
     - `block_kernel`: optional `block_kernel(index (B,), y (B, 3), sources, values) -> (B, 3)`,
       a faster formulation of one block of the same sum (`index` are the target indices, for
-      `exclude_self`); by default each block is the direct form of `kernel`.
+      `exclude_self`); by default each block is the direct form of `kernel`. With
+      `block_size=None` and more than `MOMENT_FORM_THRESHOLD` targets, it also replaces the
+      direct form below `AUTO_BLOCK_THRESHOLD` (as one block).
 
     **Returns:** `(P, 3)`.
     """
     n_targets = targets.shape[0]
     block = resolve_block_size(block_size, n_targets)
+    if block is None and block_size is None and block_kernel is not None:
+        if n_targets > MOMENT_FORM_THRESHOLD:
+            block = n_targets  # one block in the faster formulation
     target_index = jnp.arange(n_targets)
     if block is None:
         return _direct_pair_sum(kernel, target_index, targets, sources, values, exclude_self)
@@ -557,11 +567,12 @@ def velocity_from_forces(
     - `eta`: fluid viscosity (force time / length^2), > 0.
     - `faxen`: keep the Faxen corrections. `False` gives the Oseen tensor for $m\ne n$ (the
       model of Jayaraman et al. 2012; not positive definite for close beads).
-    - `block_size`: `None` (default) evaluates all pairs at once up to `AUTO_BLOCK_THRESHOLD`
-      beads and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of
-      that many rows; `0` forces the direct form. Blocks use a faster "moment" formulation
-      (every reduction over sources is a matrix product) with memory $O(\text{block}\times N)$,
-      also under `jax.grad`; results agree with the direct form to round-off.
+    - `block_size`: `None` (default) evaluates all pairs at once, in the direct form up to
+      `MOMENT_FORM_THRESHOLD` (96) beads and as one block up to `AUTO_BLOCK_THRESHOLD` (256),
+      and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of that
+      many rows; `0` forces the direct form. Blocks use a faster "moment" formulation (every
+      reduction over sources is a matrix product) with memory $O(\text{block}\times N)$, also
+      under `jax.grad`; results agree with the direct form to round-off.
 
     **Returns:** velocities `(N, 3)` (length / time).
     """
@@ -655,11 +666,12 @@ def velocity_from_stresslets(
     - `s`: symmetric traceless velocity-gradient coefficients `(N, 3, 3)` (1 / time).
     - `a`: bead radius (length).
     - `faxen`: keep the Faxen corrections (`False`: Jayaraman et al. 2012).
-    - `block_size`: `None` (default) evaluates all pairs at once up to `AUTO_BLOCK_THRESHOLD`
-      beads and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of
-      that many rows; `0` forces the direct form. Blocks use a faster "moment" formulation
-      (every reduction over sources is a matrix product) with memory $O(\text{block}\times N)$,
-      also under `jax.grad`; results agree with the direct form to round-off.
+    - `block_size`: `None` (default) evaluates all pairs at once, in the direct form up to
+      `MOMENT_FORM_THRESHOLD` (96) beads and as one block up to `AUTO_BLOCK_THRESHOLD` (256),
+      and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of that
+      many rows; `0` forces the direct form. Blocks use a faster "moment" formulation (every
+      reduction over sources is a matrix product) with memory $O(\text{block}\times N)$, also
+      under `jax.grad`; results agree with the direct form to round-off.
 
     **Returns:** velocities `(N, 3)` (length / time).
     """

@@ -95,6 +95,21 @@ def test_default_is_direct_at_small_n_and_blocked_above_threshold(rng):
         jaxfil.velocity_from_forces(r, F, A, ETA),
         jaxfil.velocity_from_forces(r, F, A, ETA, block_size=0),
     )
+    # above MOMENT_FORM_THRESHOLD the velocity sums are one block in the moment form
+    n = _hydro.MOMENT_FORM_THRESHOLD + 1
+    r, F, s = _inputs(rng, n)
+    np.testing.assert_array_equal(
+        jaxfil.velocity_from_forces(r, F, A, ETA),
+        jaxfil.velocity_from_forces(r, F, A, ETA, block_size=n),
+    )
+    np.testing.assert_array_equal(
+        jaxfil.velocity_from_stresslets(r, s, A),
+        jaxfil.velocity_from_stresslets(r, s, A, block_size=n),
+    )
+    _close(
+        jaxfil.velocity_from_forces(r, F, A, ETA),
+        jaxfil.velocity_from_forces(r, F, A, ETA, block_size=0),
+    )
 
 
 def test_gradients_through_blocked_path_equal_direct(rng):
