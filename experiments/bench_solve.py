@@ -18,6 +18,10 @@ configurations (to 1e-10 relative; it raises otherwise). PyStokes 2.3.2's `propu
 has the opposite sign to jaxfil's stresslet velocity and takes `V^(2s) = a s`, so the user's
 right-hand side passes `S = -a s`. Also times one right-hand side and one Jacobian of each,
 reports the difference between the two final states, and the spread of repeated timings.
+(c) measures the solver's own cost: the same compiled `Kvaerno5` solve (controller, tolerances,
+saves) of the linearisation of the model at its straight stationary state, `dR/dt = J R`,
+whose right-hand side is one matrix-vector product; its time per step times jaxfil's steps
+bounds the ratio that any faster model evaluation could reach.
 Without PyStokes only the jaxfil part runs. Single process, CPU, float64.
 
 PyStokes' kernels are OpenMP `prange` loops. In a process that also runs XLA, OpenMP's threads
@@ -33,11 +37,14 @@ import json
 import os
 import time
 
+import diffrax
+import equinox as eqx
 import jax
 import numpy as np
 from scipy.integrate import solve_ivp
 
 import jaxfil
+from jaxfil._integrate import _solve_ode
 
 pystokes = None  # imported in `load_pystokes`, after OMP_NUM_THREADS is set
 
@@ -50,6 +57,15 @@ CHECK_RTOL = 1e-10
 
 # ----------------------------------------------------------------------------------------------
 # (a) The PyStokes user's right-hand side: NumPy forces, tangents, stresslets; PyStokes kernels.
+
+
+class _Linear(eqx.Module):
+    """dR/dt = A R (flattened): a model whose right-hand side and Jacobian cost ~nothing."""
+
+    matrix: jax.Array
+
+    def vector_field(self, t, y, args):
+        return (self.matrix @ y.reshape(-1)).reshape(y.shape)
 
 
 def numpy_forces(R):
@@ -276,6 +292,35 @@ def main():
     out["jaxfil_stats"] = dict(traj.stats)
     r_jax = np.asarray(traj.positions[-1])
 
+    # ---- (c) the solver's own cost: the same compiled solve (Kvaerno5, PID, saves) of the
+    # linearisation at the straight stationary state, whose right-hand side is one 3N x 3N
+    # matrix-vector product and whose Jacobian is that matrix: jaxfil with a free model
+    straight = jaxfil.straight_stationary_state(fil).positions
+    lin = _Linear(jax.numpy.asarray(fil.velocity_jacobian(straight).reshape(3 * n, 3 * n)))
+
+    def floor_solve():
+        sol = _solve_ode(
+            lin,
+            r0 - straight,
+            jax.numpy.asarray(ts),
+            RTOL,
+            ATOL,
+            diffrax.Kvaerno5(),
+            100_000,
+            False,
+            True,
+            diffrax.RecursiveCheckpointAdjoint(),
+        )
+        return jax.block_until_ready(sol)
+
+    floor_solve()
+    t_floor = timings(floor_solve, max(3, args.repeats))
+    floor_steps = int(floor_solve().stats["num_steps"])
+    out["floor_solve_s"] = float(t_floor.min())
+    out["floor_num_steps"] = floor_steps
+    out["floor_ms_per_step"] = 1e3 * out["floor_solve_s"] / floor_steps
+    out["jaxfil_ms_per_step"] = 1e3 * out["jaxfil_solve_s"] / int(traj.stats["num_steps"])
+
     # ---- (a) PyStokes + SciPy BDF solve
     if rhs is not None:
         t_sp, sol = [], None
@@ -320,8 +365,19 @@ def main():
         f"    jaxfil compile: {out['jaxfil_compile_s']:.2f} s "
         f"(first call {out['jaxfil_first_call_s']:.2f} s)"
     )
+    print(
+        f"{'(c) the same solve of the linear':34s} {out['floor_solve_s']:>10.3f} "
+        f"{'':>22s}  num_steps {floor_steps}: the solver's own cost "
+        f"{out['floor_ms_per_step']:.3f} ms/step (jaxfil: {out['jaxfil_ms_per_step']:.3f})"
+    )
+    print(f"{'    problem at the straight shape':34s}")
     if rhs is not None:
         print(f"    ratio scipy / jaxfil (run time): {out['ratio_scipy_over_jaxfil']:.1f}x")
+        bound = out["scipy_solve_s"] / (out["floor_ms_per_step"] * 1e-3 * st["num_steps"])
+        out["ratio_bound_free_model"] = bound
+        print(
+            f"    bound with a free model (jaxfil's steps at the solver's own cost): {bound:.1f}x"
+        )
         print(
             f"    final states: max |R_scipy - R_jaxfil| = {out['final_state_maxdiff']:.2e}, "
             f"{out['final_state_maxdiff_over_displacement']:.2e} of the max displacement"
