@@ -19,6 +19,13 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import lineax as lx
+import optimistix as optx
+
+try:  # the state `diffrax.VeryChord.init` builds; without it the plain VeryChord is used
+    from diffrax._root_finder._verychord import _VeryChordState
+except ImportError:  # pragma: no cover - another diffrax layout
+    _VeryChordState = None
 
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
@@ -64,6 +71,81 @@ def _progress(progress):
     return diffrax.TqdmProgressMeter() if progress else diffrax.NoProgressMeter()
 
 
+class _VeryChordNoPlaceholderJacobian(diffrax.VeryChord):
+    """`diffrax.VeryChord` that does not materialise the Jacobian of ESDIRK's placeholder.
+
+    At the start of every step of an ESDIRK method (`Kvaerno3/4/5`) diffrax initialises the
+    stage loop's Newton matrix through `init` with the implicit diagonal set to zero, "the
+    identity": that matrix is never used for a solve (the first stage is explicit and the
+    second computes its own), yet `VeryChord.init` builds it by differentiating the vector
+    field, times zero: one full Jacobian of the filament per step, about a third of a step's
+    cost. Here `init` makes the matrix under `lax.cond` on that diagonal (diffrax passes
+    `(stage_index, diagonal, ...)` as the root find's `args` so that root finders can do
+    this), the identity when it is zero, and otherwise `JacobianLinearOperator.as_matrix()`,
+    the same matrix `VeryChord` factorises. Same iterates and results as `VeryChord`.
+    """
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        if "init_state" in options or not _placeholder_layout(y, args):
+            return super().init(fn, y, args, options, f_struct, aux_struct, tags)
+
+        def full():
+            op = lx.JacobianLinearOperator(lambda z, a: fn(z, a)[0], y, args, tags=tags)
+            return op.as_matrix()
+
+        def identity():
+            return jnp.eye(y.size, dtype=y.dtype)
+
+        matrix = jax.lax.cond(args[1] == 0, identity, full).reshape(y.shape + y.shape)
+        jac = lx.PyTreeLinearOperator(matrix, jax.ShapeDtypeStruct(y.shape, y.dtype), tags=tags)
+        lu_state = self.linear_solver.init(jac, options={})
+        dynamic, static = eqx.partition(lu_state, eqx.is_array)
+        lu_state = eqx.combine(jax.lax.stop_gradient(dynamic), static)
+        return _VeryChordState(
+            linear_state=(jac, lu_state),
+            diff=jnp.full(y.shape, jnp.inf, y.dtype),
+            diffsize=jnp.array(jnp.inf, dtype=y.dtype),
+            diffsize_prev=jnp.array(1.0, dtype=y.dtype),
+            result=optx.RESULTS.successful,
+            step=jnp.array(0),
+        )
+
+
+def _placeholder_layout(y, args):
+    """Whether a root find is diffrax's Runge-Kutta stage relation on one real array."""
+    return (
+        _VeryChordState is not None
+        and isinstance(y, jax.Array)
+        and jnp.issubdtype(y.dtype, jnp.floating)
+        and isinstance(args, tuple)
+        and len(args) == 8
+        and jnp.ndim(args[1]) == 0
+    )
+
+
+def _without_placeholder_jacobian(solver):
+    """`solver` with its root finder swapped for `_VeryChordNoPlaceholderJacobian` when it is
+    exactly a `diffrax.VeryChord` (the default of diffrax's implicit solvers); otherwise
+    `solver` unchanged."""
+    root_finder = getattr(solver, "root_finder", None)
+    if type(root_finder) is not diffrax.VeryChord or _VeryChordState is None:
+        return solver
+    new = _VeryChordNoPlaceholderJacobian(
+        rtol=jnp.inf,
+        atol=jnp.inf,
+        norm=optx.max_norm,
+        kappa=root_finder.kappa,
+        linear_solver=root_finder.linear_solver,
+    )
+    new = eqx.tree_at(
+        lambda r: (r.rtol, r.atol, r.norm),
+        new,
+        (root_finder.rtol, root_finder.atol, root_finder.norm),
+        is_leaf=lambda x: x is None,
+    )
+    return eqx.tree_at(lambda s: s.root_finder, solver, new)
+
+
 @eqx.filter_jit
 def _solve_ode(system, y0, ts, rtol, atol, solver, max_steps, progress, throw, adjoint):
     """The deterministic solve of any model with a diffrax `vector_field(t, y, args)` (a
@@ -72,7 +154,7 @@ def _solve_ode(system, y0, ts, rtol, atol, solver, max_steps, progress, throw, a
     controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
     return diffrax.diffeqsolve(
         term,
-        solver,
+        _without_placeholder_jacobian(solver),
         t0=ts[0],
         t1=ts[-1],
         dt0=None,

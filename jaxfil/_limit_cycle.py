@@ -39,6 +39,7 @@ from jax.flatten_util import ravel_pytree
 
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
+from ._integrate import _without_placeholder_jacobian
 from ._model import ActiveFilament
 from ._validation import check_positive, is_concrete
 
@@ -97,7 +98,7 @@ def _flow(filament, x0, period, rtol, atol, max_steps, solver):
 
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(field),
-        solver,
+        _without_placeholder_jacobian(solver),
         t0=0.0,
         t1=1.0,
         dt0=None,

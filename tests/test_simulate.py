@@ -97,3 +97,67 @@ def test_simulate_argument_errors(kwargs, name):
     t_final = args.pop("t_final")
     with pytest.raises(ValueError, match=f"`{name}`"):
         jaxfil.simulate(fil, jaxfil.straight(4), t_final, **args)
+
+
+@jax.custom_jvp
+def _counted_matvec(matrix, y):
+    return (matrix @ y.reshape(-1)).reshape(y.shape)
+
+
+@_counted_matvec.defjvp
+def _counted_matvec_jvp(primals, tangents):
+    matrix, y = primals
+    _, ty = tangents
+    # runs once per linearisation of the vector field (i.e. per Jacobian materialised)
+    jax.debug.callback(lambda: _JACOBIANS.append(1))
+    return _counted_matvec(matrix, y), _counted_matvec(matrix, ty)
+
+
+_JACOBIANS = []
+
+
+class _Linear(eqx.Module):
+    matrix: jax.Array
+
+    def vector_field(self, t, y, args):
+        return _counted_matvec(self.matrix, y)
+
+
+@pytest.mark.parametrize("solver", [diffrax.Kvaerno5(), diffrax.Kvaerno3()], ids=["k5", "k3"])
+def test_esdirk_steps_materialise_one_jacobian_not_two(solver):
+    """diffrax's ESDIRK placeholder Newton matrix is not built (`_integrate`'s VeryChord):
+    one Jacobian per step instead of two, with bit-for-bit the same solve."""
+    from jaxfil._integrate import _solve_ode
+
+    rng = np.random.default_rng(0)
+    q, _ = np.linalg.qr(rng.standard_normal((12, 12)))
+    system = _Linear(jnp.asarray(q @ np.diag(-np.logspace(-3, 1, 12)) @ q.T))
+    y0 = jnp.asarray(rng.standard_normal((4, 3)))
+    ts = jnp.linspace(0.0, 50.0, 6)
+    adjoint = diffrax.RecursiveCheckpointAdjoint()
+    runs = {}
+    for swap in (True, False):
+        _JACOBIANS.clear()
+        if swap:
+            sol = _solve_ode(system, y0, ts, 1e-8, 1e-8, solver, 10_000, False, True, adjoint)
+        else:  # the same solve through diffrax directly
+            sol = diffrax.diffeqsolve(
+                diffrax.ODETerm(system.vector_field),
+                solver,
+                t0=ts[0],
+                t1=ts[-1],
+                dt0=None,
+                y0=y0,
+                saveat=diffrax.SaveAt(ts=ts),
+                stepsize_controller=diffrax.PIDController(
+                    rtol=1e-8, atol=1e-8, pcoeff=0.3, icoeff=0.4
+                ),
+                max_steps=10_000,
+            )
+        jax.block_until_ready(sol.ys)
+        runs[swap] = (sol.ys, int(sol.stats["num_steps"]), len(_JACOBIANS))
+    (ys, steps, jacobians), (ys_plain, steps_plain, jacobians_plain) = runs[True], runs[False]
+    np.testing.assert_array_equal(ys, ys_plain)
+    assert steps == steps_plain > 10
+    assert jacobians == steps
+    assert jacobians_plain == 2 * steps
