@@ -366,11 +366,10 @@ def main():
         f"(first call {out['jaxfil_first_call_s']:.2f} s)"
     )
     print(
-        f"{'(c) the same solve of the linear':34s} {out['floor_solve_s']:>10.3f} "
+        f"{'(c) the same, linearised model':34s} {out['floor_solve_s']:>10.3f} "
         f"{'':>22s}  num_steps {floor_steps}: the solver's own cost "
         f"{out['floor_ms_per_step']:.3f} ms/step (jaxfil: {out['jaxfil_ms_per_step']:.3f})"
     )
-    print(f"{'    problem at the straight shape':34s}")
     if rhs is not None:
         print(f"    ratio scipy / jaxfil (run time): {out['ratio_scipy_over_jaxfil']:.1f}x")
         bound = out["scipy_solve_s"] / (out["floor_ms_per_step"] * 1e-3 * st["num_steps"])
