@@ -86,8 +86,14 @@ def _wca_block(index, y, positions, strength, sigma, chain_length):
 
     Closed form, one `(B, N)` array per quantity: $U_{nm} = 4\epsilon(s^2 - s) + \epsilon$,
     $s = (\sigma^2/r^2)^3$, and $\mathbf{F}_n = \sum_m c_{nm}(\mathbf{R}_n - \mathbf{R}_m)$
-    with $c = -u'(r)/r = 24\epsilon(2s^2 - s)/r^2$, inside the cut-off only.
+    with $c = -u'(r)/r = 24\epsilon(2s^2 - s)/r^2$, inside the cut-off only. The force's
+    reduction is one matrix product, $\mathbf{F}_n = \mathbf{y}_n\sum_m c_{nm} -
+    \sum_m c_{nm}\mathbf{R}_m$, in coordinates relative to the block's centroid ($c$ vanishes
+    beyond the cut-off, so only partners within the block's reach enter the difference).
     """
+    centre = jax.lax.stop_gradient(jnp.mean(y, axis=0, keepdims=True))  # result independent of it
+    y = y - centre
+    positions = positions - centre
     dx = y[:, 0:1] - positions[None, :, 0]
     dy = y[:, 1:2] - positions[None, :, 1]
     dz = y[:, 2:3] - positions[None, :, 2]
@@ -99,10 +105,8 @@ def _wca_block(index, y, positions, strength, sigma, chain_length):
     inv6 = (sigma**2 / r2s) ** 3
     u = jnp.where(active, 4.0 * strength * (inv6 * inv6 - inv6) + strength, 0.0)
     c = jnp.where(active, 24.0 * strength * (2.0 * inv6 * inv6 - inv6) / r2s, 0.0)
-    f = jnp.stack(
-        [jnp.sum(c * dx, axis=1), jnp.sum(c * dy, axis=1), jnp.sum(c * dz, axis=1)], axis=1
-    )
-    return jnp.sum(u, axis=1), f
+    moments = c @ jnp.concatenate([jnp.ones_like(positions[:, :1]), positions], axis=1)  # (B, 4)
+    return jnp.sum(u, axis=1), y * moments[:, :1] - moments[:, 1:]
 
 
 def _wca_rows(positions, strength, sigma, chain_length, block_size):
