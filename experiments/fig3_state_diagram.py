@@ -101,7 +101,8 @@ def config(boundary, n, a_s, t_final, args):
     }
 
 
-def json_config(f):
+def stored_config(f):
+    """The configuration a run file stores (TOML text in its attributes), as a dict."""
     import tomllib
 
     return tomllib.loads(f.attrs["config"])
@@ -257,7 +258,7 @@ def collect(table, window):
                 if base.exists():
                     with h5py.File(base, "r") as f:
                         record["t_reached"] = float(f["t"][-1])
-                        record["t_planned"] = float(json_config(f)["run"]["t_final"])
+                        record["t_planned"] = float(stored_config(f)["run"]["t_final"])
             rows.append(record)
     return rows, late_frames
 

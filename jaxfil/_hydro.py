@@ -666,12 +666,7 @@ def velocity_from_stresslets(
     - `s`: symmetric traceless velocity-gradient coefficients `(N, 3, 3)` (1 / time).
     - `a`: bead radius (length).
     - `faxen`: keep the Faxen corrections (`False`: Jayaraman et al. 2012).
-    - `block_size`: `None` (default) evaluates all pairs at once, in the direct form up to
-      `MOMENT_FORM_THRESHOLD` (96) beads and as one block up to `AUTO_BLOCK_THRESHOLD` (256),
-      and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of that
-      many rows; `0` forces the direct form. Blocks use a faster "moment" formulation (every
-      reduction over sources is a matrix product) with memory $O(\text{block}\times N)$, also
-      under `jax.grad`; results agree with the direct form to round-off.
+    - `block_size`: as in `velocity_from_forces`.
 
     **Returns:** velocities `(N, 3)` (length / time).
     """

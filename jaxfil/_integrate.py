@@ -114,8 +114,7 @@ class _VeryChordNoPlaceholderJacobian(diffrax.VeryChord):
 def _placeholder_layout(y, args):
     """Whether a root find is diffrax's Runge-Kutta stage relation on one real array."""
     return (
-        _VeryChordState is not None
-        and isinstance(y, jax.Array)
+        isinstance(y, jax.Array)
         and jnp.issubdtype(y.dtype, jnp.floating)
         and isinstance(args, tuple)
         and len(args) == 8

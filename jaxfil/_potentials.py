@@ -10,6 +10,7 @@ import jax.numpy as jnp
 
 from ._custom_types import Positions, Scalar, Vectors
 from ._geometry import bonds, safe_norm, safe_normalize
+from ._hydro import _weighted_separations, resolve_block_size
 
 __all__ = [
     "bond_energy",
@@ -105,14 +106,11 @@ def _wca_block(index, y, positions, strength, sigma, chain_length):
     inv6 = (sigma**2 / r2s) ** 3
     u = jnp.where(active, 4.0 * strength * (inv6 * inv6 - inv6) + strength, 0.0)
     c = jnp.where(active, 24.0 * strength * (2.0 * inv6 * inv6 - inv6) / r2s, 0.0)
-    moments = c @ jnp.concatenate([jnp.ones_like(positions[:, :1]), positions], axis=1)  # (B, 4)
-    return jnp.sum(u, axis=1), y * moments[:, :1] - moments[:, 1:]
+    return jnp.sum(u, axis=1), _weighted_separations(c, y, positions)
 
 
 def _wca_rows(positions, strength, sigma, chain_length, block_size):
     """Per-bead energies `(N,)` and forces `(N, 3)`, directly or in blocks of rows."""
-    from ._hydro import resolve_block_size
-
     n = positions.shape[0]
     block = resolve_block_size(block_size, n)
     if block is None or block == n:
