@@ -64,6 +64,37 @@ def tangents(positions: Positions) -> Vectors:
     return safe_normalize(d)
 
 
+def _tangent_jacobian(positions: Positions):
+    r"""`tangents` and their exact Jacobian in factored form.
+
+    $\mathbf{t}_m = \mathbf{d}_m/|\mathbf{d}_m|$ with $\mathbf{d}_m$ the chord of `tangents`,
+    so $\partial\mathbf{t}_m/\partial\mathbf{R}_p = Q_m\,E_{mp}$ with
+    $Q_m = (\mathbf{I} - \mathbf{t}_m\mathbf{t}_m)/|\mathbf{d}_m|$ and $E_{mp} = \pm 1$ for
+    the two beads of the chord (0 elsewhere).
+
+    **Returns:** `(t, q, e)`: tangents `(N, 3)`, `q` `(3, 3, N)` (components leading),
+    `e` `(N, N)` (a constant of `N`).
+    """
+    n = positions.shape[0]
+    d = jnp.concatenate(
+        [
+            positions[1:2] - positions[0:1],
+            positions[2:] - positions[:-2],
+            positions[-1:] - positions[-2:-1],
+        ]
+    )
+    length = safe_norm(d)
+    inv = jnp.where(length > 0.0, 1.0 / jnp.where(length > 0.0, length, 1.0), 0.0)
+    t = d * inv[:, None]
+    tt = t.T[:, None] * t.T[None, :]
+    q = (jnp.eye(3, dtype=positions.dtype)[:, :, None] - tt) * inv[None, None]
+    e = np.zeros((n, n))
+    rows = np.arange(1, n - 1)
+    e[rows, rows + 1], e[rows, rows - 1] = 1.0, -1.0
+    e[0, 1], e[0, 0], e[n - 1, n - 1], e[n - 1, n - 2] = 1.0, -1.0, 1.0, -1.0
+    return t, q, jnp.asarray(e, dtype=positions.dtype)
+
+
 def curvature_vectors(positions: Positions) -> Vectors:
     r"""Discrete curvature vectors $\varkappa_n\hat{\mathbf{n}}_n$, shape `(N, 3)` (1 / length).
 

@@ -59,13 +59,17 @@ STRESSLET_PREFACTOR = 7.0 / 6.0
 
 
 def _split(x):
-    """Return `(r, xh, nonzero)` for a separation `x`, safe (finite, finite grads) at `x = 0`."""
-    r2 = jnp.sum(x * x)
+    """Return `(r, xh, nonzero)` for a separation `x`, safe (finite, finite grads) at `x = 0`.
+
+    The Cartesian component is the leading axis of `x`; any trailing axes are a batch of pairs
+    (the closed-form pair Jacobians use `(3, N, M)`: pair axes last, which XLA vectorises).
+    """
+    r2 = jnp.sum(x * x, axis=0)
     nonzero = r2 > 0.0
     r2_safe = jnp.where(nonzero, r2, 1.0)
     r = jnp.where(nonzero, jnp.sqrt(r2_safe), 0.0)
     e1 = jnp.zeros_like(x).at[0].set(1.0)
-    xh = jnp.where(nonzero, x, e1) / jnp.sqrt(r2_safe)
+    xh = jnp.where(nonzero[None], x, e1) / jnp.sqrt(r2_safe)[None]
     return r, xh, nonzero
 
 
@@ -206,6 +210,10 @@ def _pair_velocity_from_quadrupole(x, q, a):
 
 # ----------------------------------------------------------------------------------------------
 # Closed-form pair Jacobians (for `jaxfil._jacobian.pair_sum_jacobian`): `(dK/dx, dK/dw)`.
+# Components lead and pairs trail: `x` `(3, *B)`, the source value `(3, *B)` or `(3, 3, *B)`
+# (broadcastable), results `(3, 3, *B)` and `(3, *w, *B)`. With `B = ()` this is one pair; with
+# `B = (N, M)` a whole pair table, whose minor axis is the bead index rather than a Cartesian 3,
+# which XLA:CPU vectorises (3-4x faster than `vmap` over pairs of the one-pair form).
 
 
 def _radial(coefficients, r):
@@ -213,44 +221,93 @@ def _radial(coefficients, r):
     return jax.jvp(coefficients, (r,), (jnp.ones_like(r),))
 
 
+def _eye3(x):
+    """The 3x3 identity shaped `(3, 3, 1, ..., 1)` to broadcast against `x` `(3, *B)`."""
+    return jnp.eye(3, dtype=x.dtype).reshape((3, 3) + (1,) * (x.ndim - 1))
+
+
+def _lead(v, k):
+    """`v` with `k` leading unit axes (explicit broadcasting of per-pair scalars)."""
+    return jnp.asarray(v)[(None,) * k]
+
+
 def _isotropic_pair_jacobians(x, w, coefficients):
-    r"""For $K = A(r)\,w + B(r)\,\hat{x}(\hat{x}\cdot w)$: $\partial K/\partial x$ (3, 3) and
-    $\partial K/\partial w$ (3, 3) in closed form."""
+    r"""For $K = A(r)\,w + B(r)\,\hat{x}(\hat{x}\cdot w)$: $\partial K/\partial x$ and
+    $\partial K/\partial w$, each `(3, 3, *B)`, in closed form."""
     r, xh, nonzero = _split(x)
     (A, B), (dA, dB) = _radial(coefficients, r)
     r_safe = jnp.where(nonzero, r, 1.0)
-    xw = jnp.dot(xh, w)
-    eye = jnp.eye(3, dtype=x.dtype)
-    proj = eye - jnp.outer(xh, xh)
+    xw = jnp.sum(xh * w, axis=0)
+    eye = _eye3(x)
+    xx = xh[:, None] * xh[None, :]
     g = (
-        dA * jnp.outer(w, xh)
-        + dB * xw * jnp.outer(xh, xh)
-        + (B / r_safe) * (xw * proj + jnp.outer(xh, w - xw * xh))
+        _lead(dA, 2) * (w[:, None] * xh[None, :])
+        + _lead(dB * xw, 2) * xx
+        + _lead(B / r_safe, 2)
+        * (_lead(xw, 2) * (eye - xx) + xh[:, None] * (w - _lead(xw, 1) * xh)[None, :])
     )
-    return g, A * eye + B * jnp.outer(xh, xh)
+    return g, _lead(A, 2) * eye + _lead(B, 2) * xx
 
 
 def _stresslet_pair_jacobians(x, s, a, faxen=True):
     r"""For $K = \rho(r)\,\sigma\,\hat{x} + \tau(r)\,u$ with $\sigma = \hat{x}\cdot s\cdot
-    \hat{x}$, $u = s\cdot\hat{x}$: $\partial K/\partial x$ (3, 3) and $\partial K/\partial s$
-    (3, 3, 3) in closed form."""
+    \hat{x}$, $u = s\cdot\hat{x}$: $\partial K/\partial x$ `(3, 3, *B)` and $\partial K/\partial s$
+    `(3, 3, 3, *B)` in closed form."""
     r, xh, nonzero = _split(x)
     (rho, tau), (drho, dtau) = _radial(lambda rr: _stresslet_coefficients(rr, a, faxen), r)
     r_safe = jnp.where(nonzero, r, 1.0)
-    u = s @ xh
-    sigma = jnp.dot(xh, u)
-    eye = jnp.eye(3, dtype=x.dtype)
-    proj = eye - jnp.outer(xh, xh)
+    u = jnp.sum(s * xh[None, :], axis=1)
+    sigma = jnp.sum(xh * u, axis=0)
+    eye = _eye3(x)
+    xx = xh[:, None] * xh[None, :]
+    ux = u[:, None] * xh[None, :]
     g = (
-        drho * sigma * jnp.outer(xh, xh)
-        + (rho / r_safe) * (2.0 * jnp.outer(xh, u - sigma * xh) + sigma * proj)
-        + dtau * jnp.outer(u, xh)
-        + (tau / r_safe) * (s - jnp.outer(u, xh))
+        _lead(drho * sigma, 2) * xx
+        + _lead(rho / r_safe, 2)
+        * (2.0 * xh[:, None] * (u - _lead(sigma, 1) * xh)[None, :] + _lead(sigma, 2) * (eye - xx))
+        + _lead(dtau, 2) * ux
+        + _lead(tau / r_safe, 2) * (s - ux)
     )
-    k_w = rho * xh[:, None, None] * xh[None, :, None] * xh[None, None, :] + tau * (
+    k_w = _lead(rho, 3) * (xh[:, None, None] * xx[None]) + _lead(tau, 3) * (
         eye[:, :, None] * xh[None, None, :]
     )
     return g, k_w
+
+
+def _stresslet_tangent_pair_jacobians(x, t, s0, a, faxen=True):
+    r"""For the stresslet kernel $K$ of a source with $s = s_0(\mathbf{t}\mathbf{t} -
+    \mathbf{I}/3)$: $\partial K/\partial x$ and $\partial K/\partial\mathbf{t}$, each
+    `(3, 3, *B)`, in closed form (components leading; `t` `(3, *B)`, `s0` `(*B)`, broadcastable).
+
+    With $c = \hat{x}\cdot\mathbf{t}$: $\partial K_i/\partial t_a = s_0[2\rho c\,\hat{x}_i
+    \hat{x}_a + \tau c\,\delta_{ia} + \tau t_i\hat{x}_a]$ (the isotropic part of $s$ adds
+    nothing: $\rho\,\hat{x}\cdot\mathbf{I}\cdot\hat{x}\,\hat{x} + \tau\hat{x}$ does not depend
+    on $\mathbf{t}$).
+    """
+    r, xh, nonzero = _split(x)
+    (rho, tau), (drho, dtau) = _radial(lambda rr: _stresslet_coefficients(rr, a, faxen), r)
+    r_safe = jnp.where(nonzero, r, 1.0)
+    c = jnp.sum(xh * t, axis=0)
+    eye = _eye3(x)
+    xx = xh[:, None] * xh[None, :]
+    # s . xh = s0 (c t - xh / 3); sigma = xh . s . xh = s0 (c^2 - 1/3)
+    u = _lead(s0, 1) * (_lead(c, 1) * t - xh / 3.0)
+    sigma = s0 * (c * c - 1.0 / 3.0)
+    ux = u[:, None] * xh[None, :]
+    s = _lead(s0, 2) * (t[:, None] * t[None, :] - eye / 3.0)
+    g = (
+        _lead(drho * sigma, 2) * xx
+        + _lead(rho / r_safe, 2)
+        * (2.0 * xh[:, None] * (u - _lead(sigma, 1) * xh)[None, :] + _lead(sigma, 2) * (eye - xx))
+        + _lead(dtau, 2) * ux
+        + _lead(tau / r_safe, 2) * (s - ux)
+    )
+    k_t = _lead(s0, 2) * (
+        _lead(2.0 * rho * c, 2) * xx
+        + _lead(tau * c, 2) * eye
+        + _lead(tau, 2) * (t[:, None] * xh[None, :])
+    )
+    return g, k_t
 
 
 def _force_pair_jacobians(x, f, a, eta, faxen=True):

@@ -68,53 +68,60 @@ def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None, pair_j
     - `d_values`: $\partial w/\partial\mathbf{R}$, shape `values.shape + (N, 3)`.
     - `self_map`: the linear self term $S$ applied along the leading axes of `d_values`
       (e.g. `lambda w: w / (6 pi eta a)`), or `None`.
-    - `pair_jacobians`: optional `(x, w) -> (dK/dx (3, 3), dK/dw (3, *w.shape))` in closed
-      form; by default both come from `jax.jacfwd` of `kernel`.
+    - `pair_jacobians`: optional closed form `(x, w) -> (dK/dx, dK/dw)` evaluated on the whole
+      pair table at once, components leading and pairs trailing: `x` `(3, N, N)` (the separations
+      $\mathbf{R}_n - \mathbf{R}_m$ at `[:, n, m]`), `w` `w.shape[1:] + (1, N)`, returning
+      `(3, 3, N, N)` and `(3, *w.shape[1:], N, N)` (see `jaxfil._hydro`). By default both come
+      from `jax.jacfwd` of `kernel`, one pair at a time.
     """
     n = positions.shape[0]
-    idx = jnp.arange(n)
+    off = ~jnp.eye(n, dtype=bool)
+    if pair_jacobians is None:
+        idx = jnp.arange(n)
 
-    def pair_terms(i, m):
-        x = positions[i] - positions[m]
-        w = values[m]
-        if pair_jacobians is None:
-            g = jax.jacfwd(kernel, argnums=0)(x, w)  # (3, 3): d K / d x
-            k_w = jax.jacfwd(kernel, argnums=1)(x, w)  # (3, *w.shape): K is linear in w
-        else:
-            g, k_w = pair_jacobians(x, w)
-        off = i != m
-        return jnp.where(off, g, 0.0), jnp.where(off, k_w, 0.0)
+        def pair_terms(i, m):
+            x = positions[i] - positions[m]
+            g = jax.jacfwd(kernel, argnums=0)(x, values[m])  # (3, 3): d K / d x
+            k_w = jax.jacfwd(kernel, argnums=1)(x, values[m])  # (3, *w.shape): K linear in w
+            return g, k_w
 
-    g, k_w = jax.vmap(lambda i: jax.vmap(lambda m: pair_terms(i, m))(idx))(idx)
-    # geometric part: the kernel moves with both beads of the pair
+        g, k_w = jax.vmap(lambda i: jax.vmap(lambda m: pair_terms(i, m))(idx))(idx)
+        g = jnp.moveaxis(g, (0, 1), (-2, -1))
+        k_w = jnp.moveaxis(k_w, (0, 1), (-2, -1))
+    else:
+        x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, N_n, N_m)
+        g, k_w = pair_jacobians(x, jnp.moveaxis(values, 0, -1)[..., None, :])
+    # materialise the pair table once: otherwise XLA fuses (and recomputes) it into each consumer
+    g, k_w = jax.lax.optimization_barrier((g, k_w))
+    g = jnp.where(off[None, None], g, 0.0)  # (3_i, 3_j, N_n, N_m)
+    k_w = jnp.where(off.reshape((1,) * (k_w.ndim - 2) + (n, n)), k_w, 0.0)  # (3_i, *W, N_n, N_m)
+    # geometric part, the kernel moving with both beads of the pair:
+    # geo[i, j, n, p] = delta_np sum_m g[i, j, n, m] - g[i, j, n, p]
     eye_n = jnp.eye(n, dtype=positions.dtype)
-    geo = eye_n[:, None, :, None] * jnp.sum(g, axis=1)[:, :, None, :] - jnp.transpose(
-        g, (0, 2, 1, 3)
-    )
+    geo = eye_n[None, None] * jnp.sum(g, axis=-1, keepdims=True) - g
     # source part: sum over sources m and their value components
-    k_flat = k_w.reshape(n, n, 3, -1)  # (N_n, N_m, 3, W)
-    d_flat = d_values.reshape(n, -1, n, 3)  # (N_m, W, N_p, 3)
-    src = jnp.einsum("nmiw,mwpj->nipj", k_flat, d_flat)
+    k_flat = k_w.reshape(3, -1, n, n)  # (3_i, W, N_n, N_m)
+    d_flat = d_values.reshape(n, -1, n, 3)  # (N_m, W, N_p, 3_j)
+    src = jnp.einsum("iwnm,mwpj->nipj", k_flat, d_flat)
     if self_map is not None:
         src = src + self_map(d_values).reshape(n, 3, n, 3)
-    return geo + src
+    return jnp.transpose(geo, (2, 0, 3, 1)) + src
 
 
 def pair_potential_force_jacobian(pair_hessian, positions, mask):
-    r"""Exact Jacobian `(N, 3, N, 3)` of the forces $-\nabla U$ of a pair potential
-    $U = \sum_{n<m,\ \mathrm{mask}} u(\mathbf{R}_n - \mathbf{R}_m)$.
+    r"""Exact Jacobian of the forces $-\nabla U$ of a pair potential
+    $U = \sum_{n<m,\ \mathrm{mask}} u(\mathbf{R}_n - \mathbf{R}_m)$, components leading:
+    `(3, 3, N, N)` with `[i, j, n, p]` $= \partial F_{n,i}/\partial R_{p,j}$.
 
-    **Arguments:** `pair_hessian(x) -> (3, 3)`, the Hessian of $u$ (e.g.
-    `jax.hessian(u)`); `positions` `(N, 3)`; `mask` `(N, N)` boolean, symmetric, false on the
-    diagonal: the pairs that interact.
+    **Arguments:** `pair_hessian(x)`, the Hessian of $u$ on the whole pair table, components
+    leading: `x` `(3, N, N)` -> `(3, 3, N, N)` (e.g. `jaxfil._potentials.wca_pair_hessian`);
+    `positions` `(N, 3)`; `mask` `(N, N)` boolean, symmetric, false on the diagonal: the pairs
+    that interact.
     """
     n = positions.shape[0]
-    x = positions[:, None, :] - positions[None, :, :]
-    safe = jnp.where(mask[..., None], x, 1.0)
-    h = jax.vmap(jax.vmap(pair_hessian))(safe)  # (N, N, 3, 3)
-    h = jnp.where(mask[..., None, None], h, 0.0)
+    x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, N, N)
+    h = pair_hessian(jnp.where(mask[None], x, 1.0))
+    h = jnp.where(mask[None, None], h, 0.0)  # (3, 3, N, N)
     eye_n = jnp.eye(n, dtype=positions.dtype)
     # F_n = -sum_m u'(x_nm): dF_n/dR_n = -sum_m H_nm, dF_n/dR_m = +H_nm
-    return -eye_n[:, None, :, None] * jnp.sum(h, axis=1)[:, :, None, :] + jnp.transpose(
-        h, (0, 2, 1, 3)
-    )
+    return h - eye_n[None, None] * jnp.sum(h, axis=-1, keepdims=True)

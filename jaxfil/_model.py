@@ -22,12 +22,13 @@ import numpy as np
 
 from . import _hydro as hydro
 from ._custom_types import Points, Positions, ScalarOrProfile, Tensors, Vectors
-from ._geometry import bond_lengths, check_filament_positions, tangents
+from ._geometry import _tangent_jacobian, bond_lengths, check_filament_positions, tangents
 from ._jacobian import banded_jacobian, pair_potential_force_jacobian, pair_sum_jacobian
 from ._potentials import (
     bending_energy,
     bond_energy,
     clamp_energy,
+    local_energy_hessian,
     self_avoidance_energy,
     self_avoidance_forces,
     wca_pair_hessian,
@@ -289,9 +290,14 @@ class ActiveFilament(eqx.Module):
         )
         return self._local_forces(positions) + wca
 
-    def _force_jacobian(self, positions):
-        """Exact `(N, 3, N, 3)` Jacobian of `forces`: banded local part plus WCA pairs."""
-        local = banded_jacobian(self._local_forces, positions, 2)
+    def _force_jacobian_soa(self, positions):
+        """Exact Jacobian of `forces` in closed form, components leading: `(3, 3, N, N)` with
+        `[i, j, m, p]` = dF_{m,i}/dR_{p,j} (bonds, bending, clamp, alpha t, WCA pairs)."""
+        clamp = self.clamp_direction if self.boundary == "clamped" else None
+        hessian = local_energy_hessian(
+            positions, self.spring_constant, self.bond_length, self.bending_rigidity, clamp
+        )
+        _, q, e = _tangent_jacobian(positions)
         n = self.n_beads
         i = jnp.arange(n)
         pairs = jnp.abs(i[:, None] - i[None, :]) >= 2
@@ -300,7 +306,12 @@ class ActiveFilament(eqx.Module):
             positions,
             pairs,
         )
-        return local + wca
+        return wca - hessian + self.tangential_force * (q[..., None] * e[None, None])
+
+    def _force_jacobian(self, positions):
+        """Exact `(N, 3, N, 3)` Jacobian of `forces`."""
+        soa = jax.lax.optimization_barrier(self._force_jacobian_soa(positions))
+        return jnp.transpose(soa, (2, 0, 3, 1))
 
     def stresslets(self, positions: Positions) -> Tensors:
         r"""Active stresslets $\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$,
@@ -370,51 +381,80 @@ class ActiveFilament(eqx.Module):
         """
         return _velocity(self, positions)
 
-    def _channels(self, positions):
-        """The pair-sum channels of the unconstrained velocity: `(kernel, w, dw/dR, self_map)`."""
+    def _pair_jacobian_full(self, positions):
+        r"""The Jacobian `(N, 3, N, 3)` of the unconstrained velocity with full hydrodynamics.
+
+        With $\mathbf{x}_{nm} = \mathbf{R}_n - \mathbf{R}_m$ and the closed-form pair
+        derivatives of `jaxfil._hydro` evaluated on the whole pair table at once (components
+        leading, so that XLA vectorises over pairs):
+
+        - geometric part: each pair kernel moves with both of its beads,
+          $\sum_{m\ne n} \partial_{\mathbf{x}}\mathbf{K}_{nm}(\delta_{np} - \delta_{mp})$;
+        - forces: the mobility matrix times the force Jacobian (`_force_jacobian_soa`), one
+          $3N \times 3N$ product;
+        - stresslets $s_0(\mathbf{t}\mathbf{t} - \mathbf{I}/3)$: through the tangents,
+          $\sum_m \partial\mathbf{K}_{nm}/\partial\mathbf{t}_m\,Q_m E_{mp}$
+          (`_tangent_jacobian`), a product with the constant two-band matrix $E$.
+        """
+        n = self.n_beads
         a, eta = self.bead_radius, self.viscosity
         drag = 6.0 * jnp.pi * eta * a
-        channels = []
-        force_kernel = functools.partial(
-            hydro._pair_velocity_from_force, a=a, eta=eta, faxen=self.faxen
-        )
-        force_jac = functools.partial(hydro._force_pair_jacobians, a=a, eta=eta, faxen=self.faxen)
+        dtype = positions.dtype
+        x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, N_n, N_m)
+        off = ~jnp.eye(n, dtype=bool)[None, None]
         f = self._forces_impl(positions)
-        channels.append(
-            (force_kernel, f, self._force_jacobian(positions), lambda w: w / drag, force_jac)
+        g_f, mu = hydro._force_pair_jacobians(x, f.T[:, None, :], a, eta, faxen=self.faxen)
+        t, q, e = _tangent_jacobian(positions)
+        s0 = jnp.broadcast_to(self.stresslet, (n,))
+        g_s, k_t = hydro._stresslet_tangent_pair_jacobians(
+            x, t.T[:, None, :], s0[None, :], a, faxen=self.faxen
         )
-        if self.hydrodynamics == "full":
-            s_kernel = functools.partial(hydro._pair_velocity_from_stresslet, a=a, faxen=self.faxen)
-            s_jac = functools.partial(hydro._stresslet_pair_jacobians, a=a, faxen=self.faxen)
-            ds = banded_jacobian(self.stresslets, positions, 1)
-            channels.append((s_kernel, self._stresslets_impl(positions), ds, None, s_jac))
+        g = jnp.where(off, g_f + g_s, 0.0)  # (3_i, 3_j, N_n, N_m)
+        mu = jnp.where(off, mu, 0.0)
+        k_t = jnp.where(off, k_t, 0.0)
+        geo = jnp.eye(n, dtype=dtype)[None, None] * jnp.sum(g, axis=-1, keepdims=True) - g
+        # stresslet sources: sum_m k_t[i, a, n, m] q[a, j, m] e[m, p]
+        w = jnp.sum(k_t[:, :, None] * q[None, :, :, None, :], axis=1)  # (3_i, 3_j, N_n, N_m)
+        src_s = (w.reshape(9 * n, n) @ e).reshape(3, 3, n, n)
+        # force sources: (mobility matrix) @ (force Jacobian)
+        # transposes act on materialised arrays: XLA:CPU fused into a transposing loop
+        # recomputes its producers element by element, several times slower
+        mu, geo_src = jax.lax.optimization_barrier((mu, geo + src_s))
+        mobility = (
+            jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * n, 3 * n)
+            + jnp.eye(3 * n, dtype=dtype) / drag
+        )
+        src_f = mobility @ self._force_jacobian(positions).reshape(3 * n, 3 * n)
+        jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f.reshape(n, 3, n, 3)
         if self.motile:
             q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
             q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
             dq = banded_jacobian(self.swimming_velocities, positions, 1)
-            channels.append((q_kernel, self.swimming_velocities(positions), dq, lambda w: w, q_jac))
-        return channels
+            jac = jac + pair_sum_jacobian(
+                q_kernel, positions, self.swimming_velocities(positions), dq, lambda w: w, q_jac
+            )
+        return jac
 
     def velocity_jacobian(self, positions: Positions) -> jax.Array:
         r"""The exact Jacobian $\partial\dot{\mathbf{R}}_n/\partial\mathbf{R}_p$ of
         `velocity`, shape `(N, 3, N, 3)`, boundary constraint included.
 
-        Built from the structure of the model (see `jaxfil._jacobian`): one pass over the pairs
-        for the geometric derivative of each kernel, coloured forward-mode passes for the
-        banded Jacobians of forces and stresslets, and dense products with the pair tensors.
+        Built from the structure of the model (see `_pair_jacobian_full` and
+        `jaxfil._jacobian`): closed-form pair derivatives on the pair table, the closed-form
+        Hessian of the chain energy, the factored tangent Jacobian and two dense products.
         Equal to `jax.jacfwd` of the plain velocity to round-off (tested), and much cheaper.
         """
         return _compiled(ActiveFilament._velocity_jacobian_impl, self, positions)
 
     def _velocity_jacobian_impl(self, positions: Positions) -> jax.Array:
         n = self.n_beads
-        jac = jnp.zeros((n, 3, n, 3), positions.dtype)
-        for kernel, w, dw, self_map, pair_jacobians in self._channels(positions):
-            if self.hydrodynamics == "local":
-                lifted = self_map(dw) if self_map is not None else 0.0
-                jac = jac + jnp.reshape(lifted, (n, 3, n, 3))
-            else:
-                jac = jac + pair_sum_jacobian(kernel, positions, w, dw, self_map, pair_jacobians)
+        if self.hydrodynamics == "local":
+            drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
+            jac = self._force_jacobian(positions) / drag
+            if self.motile:
+                jac = jac + banded_jacobian(self.swimming_velocities, positions, 1)
+        else:
+            jac = self._pair_jacobian_full(positions)
         if self.boundary == "free":
             return jac
         a, eta = self.bead_radius, self.viscosity
@@ -427,7 +467,7 @@ class ActiveFilament(eqx.Module):
             pair_jac = functools.partial(
                 hydro._force_pair_jacobians, a=a, eta=eta, faxen=self.faxen
             )
-            g, mu = jax.vmap(lambda xx: pair_jac(xx, f_c))(x)  # (N, 3, 3) each
+            g, mu = (jnp.moveaxis(t, -1, 0) for t in pair_jac(x.T, f_c[:, None]))  # (N, 3, 3)
             column = jnp.einsum("nik,kpj->nipj", mu, d_fc)
             e0 = jnp.zeros((n,), positions.dtype).at[0].set(1.0)
             eye_n = jnp.eye(n, dtype=positions.dtype)

@@ -14,6 +14,7 @@ from ._hydro import _weighted_separations, resolve_block_size
 
 __all__ = [
     "bond_energy",
+    "local_energy_hessian",
     "bending_energy",
     "clamp_energy",
     "self_avoidance_energy",
@@ -64,6 +65,75 @@ def clamp_energy(
     """
     b1 = safe_normalize(positions[1] - positions[0])
     return bending_rigidity * (1.0 - jnp.dot(clamp_direction, b1))
+
+
+def _unit_pair_hessians(u, v, lu, lv):
+    r"""Second derivatives of $c = \hat{u}\cdot\hat{v}$ for unit vectors `u`, `v` `(3, *B)` of
+    lengths `lu`, `lv` `(*B)`: `(d2c/du du, d2c/dv dv, d2c/du dv)`, each `(3, 3, *B)`."""
+    c = jnp.sum(u * v, axis=0)
+    eye = jnp.eye(3, dtype=u.dtype).reshape((3, 3) + (1,) * (u.ndim - 1))
+    uv = u[:, None] * v[None, :]
+    vu = v[:, None] * u[None, :]
+    uu = u[:, None] * u[None, :]
+    vv = v[:, None] * v[None, :]
+    c2 = c[None, None]
+    huu = -(uv + vu - 3.0 * c2 * uu + c2 * eye) / (lu * lu)[None, None]
+    hvv = -(uv + vu - 3.0 * c2 * vv + c2 * eye) / (lv * lv)[None, None]
+    huv = (eye - uu - vv + c2 * uv) / (lu * lv)[None, None]
+    return huu, hvv, huv
+
+
+def _bond_difference_transpose(x, axis):
+    """`D^T x` along `axis` for the bond map `b_n = R_{n+1} - R_n`: `(D^T x)_p = x_{p-1} - x_p`."""
+    pad = [(0, 0)] * x.ndim
+    pad[axis] = (1, 1)
+    xp = jnp.pad(x, pad)
+    m = xp.shape[axis]
+    return jax.lax.slice_in_dim(xp, 0, m - 1, axis=axis) - jax.lax.slice_in_dim(xp, 1, m, axis=axis)
+
+
+def local_energy_hessian(
+    positions: Positions,
+    spring_constant: Scalar,
+    bond_length: Scalar,
+    bending_rigidity: Scalar,
+    clamp_direction: jax.Array | None = None,
+) -> jax.Array:
+    r"""Exact Hessian of `bond_energy + bending_energy` (+ `clamp_energy` when
+    `clamp_direction` is given) in closed form, components leading: `(3, 3, N, N)` with
+    `[i, j, n, p]` $= \partial^2 U/\partial R_{n,i}\partial R_{p,j}$.
+
+    The energy depends on the bonds only; its bond Hessian is block tridiagonal (stretch on the
+    diagonal, each bending angle coupling two neighbouring bonds) and maps to the beads as
+    $D^T H_b D$.
+
+    **Arguments:** as `bond_energy`, `bending_energy` and `clamp_energy`.
+    """
+    b = bonds(positions)
+    length = safe_norm(b)  # (M,)
+    bt = (b / length[:, None]).T  # (3, M)
+    eye = jnp.eye(3, dtype=positions.dtype)[:, :, None]
+    bb = bt[:, None] * bt[None, :]
+    diag = spring_constant * (bb + (1.0 - bond_length / length)[None, None] * (eye - bb))
+    # bending angle at each interior bead, between bonds u = b_{j-1} and v = b_j
+    huu, hvv, huv = _unit_pair_hessians(bt[:, :-1], bt[:, 1:], length[:-1], length[1:])
+    kb = bending_rigidity
+    diag = diag - kb * (
+        jnp.pad(huu, ((0, 0), (0, 0), (0, 1))) + jnp.pad(hvv, ((0, 0), (0, 0), (1, 0)))
+    )
+    if clamp_direction is not None:
+        d = jnp.asarray(clamp_direction, positions.dtype)[:, None]
+        _, h_clamp, _ = _unit_pair_hessians(
+            d, bt[:, :1], jnp.ones((1,), positions.dtype), length[:1]
+        )
+        diag = diag.at[:, :, 0].add(-kb * h_clamp[:, :, 0])
+    off = -kb * jnp.pad(huv, ((0, 0), (0, 0), (0, 1)))  # block (j, j + 1), zero for the last
+    m = b.shape[0]
+    eye_m = jnp.eye(m, dtype=positions.dtype)
+    sup = jnp.eye(m, k=1, dtype=positions.dtype)
+    upper = off[..., :, None] * sup[None, None]
+    h_b = diag[..., :, None] * eye_m[None, None] + upper + jnp.transpose(upper, (1, 0, 3, 2))
+    return _bond_difference_transpose(_bond_difference_transpose(h_b, 2), 3)
 
 
 def _interacting(index, n_beads, chain_length):
@@ -204,9 +274,13 @@ def wca_pair_energy(x, strength: Scalar, sigma: Scalar) -> jax.Array:
 
 
 def wca_pair_hessian(x, strength: Scalar, sigma: Scalar) -> jax.Array:
-    r"""Closed-form Hessian `(3, 3)` of `wca_pair_energy` at separation `x`:
-    $u''(r)\hat{x}\hat{x} + (u'(r)/r)(I - \hat{x}\hat{x})$ inside the cut-off, zero beyond."""
-    r2 = jnp.sum(x * x)
+    r"""Closed-form Hessian of `wca_pair_energy` at separation `x`:
+    $u''(r)\hat{x}\hat{x} + (u'(r)/r)(I - \hat{x}\hat{x})$ inside the cut-off, zero beyond.
+
+    `x` is `(3,)` for one pair, or `(3, *B)` (components leading) for a batch of pairs; the result
+    is `(3, 3, *B)`.
+    """
+    r2 = jnp.sum(x * x, axis=0)
     cutoff2 = 2.0 ** (1.0 / 3.0) * sigma**2
     active = r2 < cutoff2
     r2_safe = jnp.where(active, r2, cutoff2)
@@ -214,9 +288,10 @@ def wca_pair_hessian(x, strength: Scalar, sigma: Scalar) -> jax.Array:
     # r u'(r) = 4 eps (-12 s^12/r^12 + 6 s^6/r^6); r^2 u''(r) = 4 eps (156 s^12/r^12 - 42 s^6/r^6)
     du_over_r = 4.0 * strength * (-12.0 * inv6 * inv6 + 6.0 * inv6) / r2_safe
     d2u = 4.0 * strength * (156.0 * inv6 * inv6 - 42.0 * inv6) / r2_safe
-    xx = jnp.outer(x, x) / r2_safe
-    h = d2u * xx + du_over_r * (jnp.eye(3, dtype=x.dtype) - xx)
-    return jnp.where(active, h, 0.0)
+    xx = x[:, None] * x[None, :] / r2_safe[None, None]
+    eye = jnp.eye(3, dtype=x.dtype).reshape((3, 3) + (1,) * (x.ndim - 1))
+    h = d2u[None, None] * xx + du_over_r[None, None] * (eye - xx)
+    return jnp.where(active[None, None], h, 0.0)
 
 
 def potential_forces(energy, positions: Positions) -> Vectors:

@@ -330,3 +330,47 @@ def test_active_regularisation_is_continuous_at_contact(rng):
 def test_bad_arguments_raise_value_error_naming_them(call):
     with pytest.raises(ValueError, match=r"`(r|F|s|a|eta|points)`"):
         call()
+
+
+@pytest.mark.parametrize("faxen", [True, False])
+def test_closed_form_pair_jacobians_on_a_pair_table(faxen):
+    """The components-leading closed forms on a whole `(3, N, N)` table equal `jax.jacfwd` of
+    the one-pair kernels, pair by pair, at separations inside and outside contact (and 0)."""
+    from jaxfil import _hydro as hydro
+
+    rng = np.random.default_rng(11)
+    n, a, eta = 6, 1.0, 1.0 / 6.0
+    r = jnp.asarray(rng.uniform(-3.0, 3.0, (n, 3)))  # many pairs closer than 2a
+    x = r.T[:, :, None] - r.T[:, None, :]
+    f = jnp.asarray(rng.standard_normal((n, 3)))
+    t = jnp.asarray(rng.standard_normal((n, 3)))
+    t = t / jnp.linalg.norm(t, axis=1, keepdims=True)
+    s0 = jnp.asarray(rng.uniform(-1.0, 1.0, n))
+    g_f, mu = hydro._force_pair_jacobians(x, f.T[:, None, :], a, eta, faxen=faxen)
+    g_s, k_t = hydro._stresslet_tangent_pair_jacobians(x, t.T[:, None, :], s0[None], a, faxen)
+
+    def k_force(xx, ff):
+        return hydro._pair_velocity_from_force(xx, ff, a, eta, faxen=faxen)
+
+    def k_stress(xx, tt, ss):
+        return hydro._pair_velocity_from_stresslet(
+            xx, ss * (jnp.outer(tt, tt) - jnp.eye(3) / 3.0), a, faxen=faxen
+        )
+
+    pairs = jnp.asarray([(i, m) for i in range(n) for m in range(n) if i != m])
+
+    @jax.jit
+    def reference(i, m):
+        xx = r[i] - r[m]
+        return (
+            jax.jacfwd(k_force)(xx, f[m]),
+            jax.jacfwd(k_force, 1)(xx, f[m]),
+            jax.jacfwd(k_stress)(xx, t[m], s0[m]),
+            jax.jacfwd(k_stress, 1)(xx, t[m], s0[m]),
+        )
+
+    want = jax.vmap(reference)(pairs[:, 0], pairs[:, 1])
+    got = [q[..., pairs[:, 0], pairs[:, 1]] for q in (g_f, mu, g_s, k_t)]
+    assert float(jnp.min(jnp.linalg.norm(x[:, pairs[:, 0], pairs[:, 1]], axis=0))) < 2 * a
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_allclose(jnp.moveaxis(g, -1, 0), w, rtol=0, atol=1e-13 * np.abs(w).max())

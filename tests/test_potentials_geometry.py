@@ -177,3 +177,29 @@ def test_closed_form_wca_hessian_equals_autodiff():
         h = jaxfil._potentials.wca_pair_hessian(x, 1.3, 2.0)
         want = jax.hessian(lambda y: jaxfil._potentials.wca_pair_energy(y, 1.3, 2.0))(x)
         np.testing.assert_allclose(h, want, rtol=1e-12, atol=1e-12 * np.abs(want).max() + 1e-300)
+
+
+@pytest.mark.parametrize("clamped", [False, True])
+def test_closed_form_chain_hessian_equals_autodiff(clamped):
+    # bonds stretched and compressed, angles up to ~90 degrees: every term of the closed form
+    r = jaxfil.straight(8, perturbation=1.2, seed=3)
+    k, b0, kbar = 2.5, 4.0, 0.7
+    d = jnp.array([0.6, 0.8, 0.0])
+
+    def energy(x):
+        u = jaxfil._potentials.bond_energy(x, k, b0) + jaxfil._potentials.bending_energy(x, kbar)
+        return u + (jaxfil._potentials.clamp_energy(x, kbar, d) if clamped else 0.0)
+
+    want = jax.jit(jax.hessian(energy))(r)  # (N, 3, N, 3)
+    got = jaxfil._potentials.local_energy_hessian(r, k, b0, kbar, d if clamped else None)
+    got = jnp.transpose(got, (2, 0, 3, 1))
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-13 * np.abs(want).max())
+
+
+def test_factored_tangent_jacobian_equals_autodiff():
+    r = jaxfil.straight(7, perturbation=1.0, seed=4)
+    t, q, e = jaxfil._geometry._tangent_jacobian(r)
+    np.testing.assert_allclose(t, jaxfil.tangents(r), rtol=0, atol=1e-15)
+    want = jax.jacfwd(jaxfil.tangents)(r)  # (N, 3, N, 3)
+    got = jnp.einsum("ijm,mp->mipj", q, e)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
