@@ -6,8 +6,8 @@ for t_final = 2e5, ~10^4 implicit steps (`traj.stats["num_steps"]` is printed). 
 scalar of the trajectory (sum over saved frames of the squared transverse coordinates plus
 the final x coordinates); its gradient with respect to (s0, kbar) is taken by reverse mode with
 
-- the default adjoint (`diffrax.RecursiveCheckpointAdjoint()`, checkpoints chosen from
-  `max_steps`), and
+- the default adjoint of `simulate` (`diffrax.RecursiveCheckpointAdjoint(checkpoints=C)`, C one
+  per step up to 1024: `jaxfil._integrate.default_checkpoints`), and
 - `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` for a few C;
 
 and by forward mode (`jax.jacfwd` with `diffrax.ForwardMode()`: one tangent per parameter,

@@ -395,8 +395,8 @@ def fit(
       `covariance` and `hessian` are then NaN).
     - `hessian_step`: relative step of the finite-difference Hessian.
     - `gradient`: `"reverse"` (`jax.value_and_grad`: any number of parameters; solves inside
-      `residuals` use a reverse-mode adjoint such as the default
-      `diffrax.RecursiveCheckpointAdjoint()`) or `"forward"` (`jax.jacfwd`: one tangent per
+      `residuals` use a reverse-mode adjoint such as `simulate`'s default
+      `diffrax.RecursiveCheckpointAdjoint`) or `"forward"` (`jax.jacfwd`: one tangent per
       parameter, cheaper for a few parameters and with memory independent of the number of
       steps; solves inside `residuals` must then use `adjoint=diffrax.ForwardMode()`, and
       `hessian="autodiff"` is forward-over-forward).

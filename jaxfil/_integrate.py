@@ -230,9 +230,30 @@ def _finish(sol, ts, t_final, traced):
     return Trajectory(t=sol.ts, positions=sol.ys, stats=stats, result=sol.result)
 
 
-def _check_adjoint(adjoint):
+#: memory the default reverse-mode adjoint may spend on checkpoints (bytes, estimated as eight
+#: state-sized arrays per checkpoint), and the most checkpoints it takes
+CHECKPOINT_BUDGET_BYTES = 2**25
+MAX_DEFAULT_CHECKPOINTS = 1024
+
+
+def default_checkpoints(max_steps: int, n_values: int) -> int:
+    """Checkpoints of the default `RecursiveCheckpointAdjoint`: one per step up to
+    `MAX_DEFAULT_CHECKPOINTS` (no recomputation on solves that short), fewer when the state of
+    `n_values` numbers would make them cost more than `CHECKPOINT_BUDGET_BYTES`.
+
+    diffrax's own default, O(log max_steps) checkpoints, recomputes each step ~log times: the
+    gradient of a 484-step solve took 8.1x the forward solve with it and 6.0x with 1024
+    (`experiments/bench_gradient.py`); more checkpoints than steps only add cost.
+    """
+    by_memory = CHECKPOINT_BUDGET_BYTES // (64 * max(int(n_values), 1))
+    return int(max(1, min(int(max_steps), MAX_DEFAULT_CHECKPOINTS, max(16, by_memory))))
+
+
+def _check_adjoint(adjoint, max_steps, n_values):
     if adjoint is None:
-        return diffrax.RecursiveCheckpointAdjoint()
+        return diffrax.RecursiveCheckpointAdjoint(
+            checkpoints=default_checkpoints(max_steps, n_values)
+        )
     if not isinstance(adjoint, diffrax.AbstractAdjoint):
         raise ValueError(
             "`adjoint` must be a diffrax adjoint (e.g. `diffrax.RecursiveCheckpointAdjoint("
@@ -285,7 +306,7 @@ def brownian_dynamics(
     """
     check_positive("t_final", t_final)
     check_positive("temperature", temperature)
-    adjoint = _check_adjoint(adjoint)
+    _check_adjoint(adjoint, 1, 1)
     check_positive("dt", dt)
     if not is_concrete((t_final, dt)):
         raise ValueError("`t_final` and `dt` of a Brownian run must be concrete (not traced).")
@@ -293,6 +314,7 @@ def brownian_dynamics(
     n_steps = max(1, int(math.ceil(float(t_final) / float(dt) - 1e-9)))
     solver = diffrax.Euler() if solver is None else solver
     y0 = jnp.asarray(positions0, jnp.float64)
+    adjoint = _check_adjoint(adjoint, n_steps + 1, y0.size)
     key = _as_key(key)
     traced = not is_concrete((drift, noise_factor, y0, temperature, key))
     sol = _solve_sde(
@@ -343,10 +365,11 @@ def simulate(
     - `max_steps`: step limit of deterministic solves.
     - `t0`: start time (save times run from `t0` to `t0 + t_final`).
     - `adjoint`: how derivatives are taken through the solve. Default
-      `diffrax.RecursiveCheckpointAdjoint()`: reverse mode (`jax.grad`), exact gradients of the
-      discretised solve, with memory $O(\sqrt{\text{steps}})$ checkpoints chosen from
-      `max_steps`; `RecursiveCheckpointAdjoint(checkpoints=C)` bounds memory at `C` saved states
-      (more recomputation). `diffrax.ForwardMode()` for forward mode (`jax.jvp`, `jax.jacfwd`:
+      `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` with `C` from
+      `jaxfil._integrate.default_checkpoints` (one a step up to 1024, fewer for large N): reverse mode (`jax.grad`), exact
+      gradients of the discretised solve, memory bounded by `C` saved states, no recomputation
+      on solves of at most `C` steps; pass another `C` to trade memory for recomputation.
+      `diffrax.ForwardMode()` for forward mode (`jax.jvp`, `jax.jacfwd`:
       cheaper when there are fewer parameters than outputs, as in Gauss-Newton fits and
       monodromy matrices). `diffrax.BacksolveAdjoint()` (continuous adjoint) is accepted for
       deterministic runs, but its gradients are those of the continuous problem, accurate only
@@ -362,7 +385,7 @@ def simulate(
     check_positive("temperature", temperature, allow_zero=True)
     if int(max_steps) != max_steps or max_steps < 1:
         raise ValueError(f"`max_steps` must be an integer >= 1; got {max_steps!r}.")
-    adjoint = _check_adjoint(adjoint)
+    adjoint = _check_adjoint(adjoint, max_steps, 3 * filament.n_beads)
     ts = _save_times(t_final, n_saves, t0)
     y0 = jnp.asarray(positions0, jnp.float64)
     brownian = not (is_concrete(temperature) and float(temperature) == 0.0)

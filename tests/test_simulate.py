@@ -161,3 +161,15 @@ def test_esdirk_steps_materialise_one_jacobian_not_two(solver):
     assert steps == steps_plain > 10
     assert jacobians == steps
     assert jacobians_plain == 2 * steps
+
+
+def test_default_adjoint_checkpoints_every_step_within_a_memory_budget():
+    from jaxfil._integrate import MAX_DEFAULT_CHECKPOINTS, default_checkpoints
+
+    assert default_checkpoints(300, 3 * 12) == 300  # short solves: no recomputation
+    assert default_checkpoints(100_000, 3 * 12) == MAX_DEFAULT_CHECKPOINTS
+    # a large state: fewer checkpoints, bounded bytes (and never fewer than 16)
+    n_values = 3 * 4096
+    assert 16 <= default_checkpoints(100_000, n_values) < MAX_DEFAULT_CHECKPOINTS
+    assert default_checkpoints(100_000, n_values) * 64 * n_values <= 2**25
+    assert default_checkpoints(100_000, 3 * 10**6) == 16
