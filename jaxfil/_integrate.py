@@ -368,7 +368,8 @@ def simulate(
       `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` with `C` from
       `jaxfil._integrate.default_checkpoints` (one a step up to 1024, fewer for large N):
       reverse mode (`jax.grad`), exact gradients of the discretised solve, memory bounded by
-      `C` saved states, no recomputation on solves of at most `C` steps; pass another `C` to trade memory for recomputation.
+      `C` saved states, no recomputation on solves of at most `C` steps; pass another `C` to
+      trade memory for recomputation.
       `diffrax.ForwardMode()` for forward mode (`jax.jvp`, `jax.jacfwd`:
       cheaper when there are fewer parameters than outputs, as in Gauss-Newton fits and
       monodromy matrices). `diffrax.BacksolveAdjoint()` (continuous adjoint) is accepted for
