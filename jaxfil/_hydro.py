@@ -249,31 +249,6 @@ def _isotropic_pair_jacobians(x, w, coefficients):
     return g, _lead(A, 2) * eye + _lead(B, 2) * xx
 
 
-def _stresslet_pair_jacobians(x, s, a, faxen=True):
-    r"""For $K = \rho(r)\,\sigma\,\hat{x} + \tau(r)\,u$ with $\sigma = \hat{x}\cdot s\cdot
-    \hat{x}$, $u = s\cdot\hat{x}$: $\partial K/\partial x$ `(3, 3, *B)` and $\partial K/\partial s$
-    `(3, 3, 3, *B)` in closed form."""
-    r, xh, nonzero = _split(x)
-    (rho, tau), (drho, dtau) = _radial(lambda rr: _stresslet_coefficients(rr, a, faxen), r)
-    r_safe = jnp.where(nonzero, r, 1.0)
-    u = jnp.sum(s * xh[None, :], axis=1)
-    sigma = jnp.sum(xh * u, axis=0)
-    eye = _eye3(x)
-    xx = xh[:, None] * xh[None, :]
-    ux = u[:, None] * xh[None, :]
-    g = (
-        _lead(drho * sigma, 2) * xx
-        + _lead(rho / r_safe, 2)
-        * (2.0 * xh[:, None] * (u - _lead(sigma, 1) * xh)[None, :] + _lead(sigma, 2) * (eye - xx))
-        + _lead(dtau, 2) * ux
-        + _lead(tau / r_safe, 2) * (s - ux)
-    )
-    k_w = _lead(rho, 3) * (xh[:, None, None] * xx[None]) + _lead(tau, 3) * (
-        eye[:, :, None] * xh[None, None, :]
-    )
-    return g, k_w
-
-
 def _stresslet_tangent_pair_jacobians(x, t, s0, a, faxen=True):
     r"""For the stresslet kernel $K$ of a source with $s = s_0(\mathbf{t}\mathbf{t} -
     \mathbf{I}/3)$: $\partial K/\partial x$ and $\partial K/\partial\mathbf{t}$, each
