@@ -316,6 +316,10 @@ def _objective_value_and_grad_forward(residuals, params, args):
     return value, unravel(grad)
 
 
+#: relative size below which a predicted decrease of the loss counts as noise (`fit`)
+NOISE_FLOOR = 1e-8
+
+
 def _wolfe_step(value_and_grad, x, value, grad, direction, c1=1e-4, c2=0.9, max_trials=40):
     """A step length meeting the weak Wolfe conditions, by bracketing and bisection."""
     slope = float(jnp.vdot(grad, direction))
@@ -402,7 +406,10 @@ def fit(
       `hessian="autodiff"` is forward-over-forward).
     - `progress`: print the loss at each step.
 
-    **Returns:** a `FitResult`. `converged` is False when `max_steps` ran out first; the
+    **Returns:** a `FitResult`. `converged` is True when the gradient or loss test was met, or
+    when L-BFGS's line search found no decrease although the step predicted one of at most
+    `NOISE_FLOOR` (1e-8) times the loss (the minimum to the loss's working precision); it is
+    False when `max_steps` ran out first or the search failed otherwise; the
     estimate is still returned (nothing computed is thrown away).
 
     **Raises:** `ValueError` for bad arguments, or if the Hessian at the estimate is not
@@ -487,7 +494,13 @@ def fit(
             value_new, grad_new = value_and_grad(x_new)
         n_steps += 1
         if lbfgs and not value_new < value:
-            break  # the line search found no decrease: at the minimum to working precision
+            # The line search found no decrease. Converged if the step's predicted decrease is
+            # below the loss's own noise (a loss through adaptive solves is smooth only to about
+            # the solver tolerance); otherwise the search failed.
+            slope = float(jnp.vdot(grad, updates))
+            predicted = -slope if slope < 0 else float(jnp.vdot(grad, grad))
+            converged = predicted <= NOISE_FLOOR * max(abs(value), 1e-300)
+            break
         change = abs(value - value_new)
         x, value, grad = x_new, value_new, grad_new
         history.append(value)

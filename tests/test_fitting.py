@@ -302,3 +302,22 @@ def test_design_fits_with_a_valley_of_solutions_skip_the_uncertainty():
     assert np.all(np.isnan(res.std)) and np.isnan(res.covariance).all()
     with pytest.raises(ValueError, match="hessian=None"):
         jaxfil.fit(lambda p: jnp.atleast_1d(p[0] + p[1] - 1.0), jnp.zeros(2), noise_std=1.0)
+
+
+def test_fit_at_the_noise_floor_of_the_loss_reports_convergence():
+    """A loss smooth only to ~1e-9 relative (as through adaptive solves): with the gradient and
+    loss tests disabled, L-BFGS stops when its line search finds no decrease, and that is the
+    minimum to working precision, reported as converged."""
+    data = jnp.asarray(np.random.default_rng(3).normal(0.0, 0.1, 50))
+
+    def residuals(p):
+        x = p["x"]
+        jitter = jax.lax.stop_gradient(1e-9 * jnp.sin(1e9 * x))  # round-off-like, no gradient
+        return 3.0 * (x - 2.0) + data * (1.0 + x**2) * 0.1 + jitter
+
+    res = jaxfil.fit(residuals, {"x": jnp.asarray(0.5)}, gtol=0.0, ftol=0.0, hessian=None)
+    assert res.converged and res.n_steps < 100
+    # the minimiser of the smooth part, on a grid of spacing 2e-3
+    xs = np.linspace(1.9, 2.1, 101)
+    smooth = [float(jnp.sum((3.0 * (x - 2.0) + data * (1.0 + x**2) * 0.1) ** 2)) for x in xs]
+    assert abs(float(res.params["x"]) - xs[int(np.argmin(smooth))]) < 3e-3
