@@ -54,14 +54,19 @@ def tangents(positions: Positions) -> Vectors:
     Interior beads: $\mathbf{t}_n = (\mathbf{R}_{n+1} - \mathbf{R}_{n-1}) / |\cdot|$; end beads:
     the direction of the end bond (the choice of PyFilaments, fixed by CONVENTIONS).
     """
-    d = jnp.concatenate(
+    return safe_normalize(_tangent_chords(positions))
+
+
+def _tangent_chords(positions):
+    """The chords `(N, 3)` whose directions are the `tangents`: end bonds at the ends,
+    $\mathbf{R}_{n+1} - \mathbf{R}_{n-1}$ inside."""
+    return jnp.concatenate(
         [
             positions[1:2] - positions[0:1],
             positions[2:] - positions[:-2],
             positions[-1:] - positions[-2:-1],
         ]
     )
-    return safe_normalize(d)
 
 
 def _tangent_jacobian(positions: Positions):
@@ -76,13 +81,7 @@ def _tangent_jacobian(positions: Positions):
     `e` `(N, N)` (a constant of `N`).
     """
     n = positions.shape[0]
-    d = jnp.concatenate(
-        [
-            positions[1:2] - positions[0:1],
-            positions[2:] - positions[:-2],
-            positions[-1:] - positions[-2:-1],
-        ]
-    )
+    d = _tangent_chords(positions)
     length = safe_norm(d)
     inv = jnp.where(length > 0.0, 1.0 / jnp.where(length > 0.0, length, 1.0), 0.0)
     t = d * inv[:, None]

@@ -306,7 +306,6 @@ def brownian_dynamics(
     """
     check_positive("t_final", t_final)
     check_positive("temperature", temperature)
-    _check_adjoint(adjoint, 1, 1)
     check_positive("dt", dt)
     if not is_concrete((t_final, dt)):
         raise ValueError("`t_final` and `dt` of a Brownian run must be concrete (not traced).")

@@ -10,49 +10,14 @@ much cheaper:
   (\delta_{np}-\delta_{mp}) + \sum_m \mathbf{K}_{w,nm}\,\partial w_m/\partial\mathbf{R}_p$:
   one pass over the pairs plus one dense matrix product;
 - the source values (forces of bonded potentials, tangents, stresslets) depend only on a few
-  neighbouring beads, so their Jacobians are banded and come from a handful of coloured
-  forward-mode passes (`banded_jacobian`).
+  neighbouring beads; their Jacobians come in closed form
+  (`jaxfil._potentials.local_energy_hessian`, `jaxfil._geometry._tangent_jacobian`).
 """
 
 import jax
 import jax.numpy as jnp
 
-__all__ = ["banded_jacobian", "pair_sum_jacobian", "pair_potential_force_jacobian"]
-
-
-def banded_jacobian(fn, positions, halfwidth: int):
-    r"""Exact Jacobian of a chain-local function by coloured forward-mode differentiation.
-
-    `fn(positions)` returns an array whose leading axis is the bead index, with row `n`
-    depending only on beads `n - halfwidth ... n + halfwidth`. Beads of equal index modulo
-    `2 * halfwidth + 1` never share an output row, so one JVP per colour and component
-    ($3(2w+1)$ JVPs instead of $3N$) recovers every entry.
-
-    **Arguments:** `fn`; `positions` `(N, 3)`; `halfwidth` $w \ge 0$.
-
-    **Returns:** the Jacobian, shape `fn(positions).shape + (N, 3)`.
-    """
-    n = positions.shape[0]
-    n_colours = min(2 * halfwidth + 1, n)
-    colour = jnp.arange(n) % n_colours
-    seeds = (colour[None, :, None] == jnp.arange(n_colours)[:, None, None]).astype(positions.dtype)
-    # seeds[c, p, 0] = 1 where bead p has colour c; one tangent per (colour, component)
-    tangents = seeds[:, None, :, :] * jnp.eye(3, dtype=positions.dtype)[None, :, None, :]
-    tangents = tangents.reshape(n_colours * 3, n, 3)
-
-    def jvp(t):
-        return jax.jvp(fn, (positions,), (t,))[1]
-
-    compressed = jax.vmap(jvp)(tangents).reshape(n_colours, 3, *jax.eval_shape(fn, positions).shape)
-    out_rank = compressed.ndim - 2
-    rows = jnp.arange(n)
-    # output row n, input bead p: nonzero only for |n - p| <= halfwidth, read from colour p
-    p = jnp.arange(n)
-    value = compressed[colour[p]]  # (N_p, 3_j, N_n, ...)
-    band = jnp.abs(rows[:, None] - p[None, :]) <= halfwidth  # (N_n, N_p)
-    value = jnp.moveaxis(value, (0, 1), (-2, -1))  # (N_n, ..., N_p, 3_j)
-    mask = band.reshape(n, *([1] * (out_rank - 1)), n, 1)
-    return jnp.where(mask, value, 0.0)
+__all__ = ["pair_sum_jacobian", "pair_potential_force_jacobian"]
 
 
 def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None, pair_jacobians=None):
@@ -91,8 +56,6 @@ def pair_sum_jacobian(kernel, positions, values, d_values, self_map=None, pair_j
     else:
         x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, N_n, N_m)
         g, k_w = pair_jacobians(x, jnp.moveaxis(values, 0, -1)[..., None, :])
-    # materialise the pair table once: otherwise XLA fuses (and recomputes) it into each consumer
-    g, k_w = jax.lax.optimization_barrier((g, k_w))
     g = jnp.where(off[None, None], g, 0.0)  # (3_i, 3_j, N_n, N_m)
     k_w = jnp.where(off.reshape((1,) * (k_w.ndim - 2) + (n, n)), k_w, 0.0)  # (3_i, *W, N_n, N_m)
     # geometric part, the kernel moving with both beads of the pair:

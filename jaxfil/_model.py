@@ -23,7 +23,7 @@ import numpy as np
 from . import _hydro as hydro
 from ._custom_types import Points, Positions, ScalarOrProfile, Tensors, Vectors
 from ._geometry import _tangent_jacobian, bond_lengths, check_filament_positions, tangents
-from ._jacobian import banded_jacobian, pair_potential_force_jacobian, pair_sum_jacobian
+from ._jacobian import pair_potential_force_jacobian, pair_sum_jacobian
 from ._potentials import (
     bending_energy,
     bond_energy,
@@ -429,11 +429,20 @@ class ActiveFilament(eqx.Module):
         if self.motile:
             q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
             q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
-            dq = banded_jacobian(self.swimming_velocities, positions, 1)
             jac = jac + pair_sum_jacobian(
-                q_kernel, positions, self.swimming_velocities(positions), dq, lambda w: w, q_jac
+                q_kernel,
+                positions,
+                self.self_propulsion * t,
+                self._swimming_jacobian(q, e),
+                lambda w: w,
+                q_jac,
             )
         return jac
+
+    def _swimming_jacobian(self, q, e):
+        """Jacobian `(N, 3, N, 3)` of `swimming_velocities` $v_s\mathbf{t}_n$ from the factored
+        tangent Jacobian `(q, e)` of `_tangent_jacobian`."""
+        return self.self_propulsion * jnp.einsum("ijm,mp->mipj", q, e)
 
     def velocity_jacobian(self, positions: Positions) -> jax.Array:
         r"""The exact Jacobian $\partial\dot{\mathbf{R}}_n/\partial\mathbf{R}_p$ of
@@ -452,7 +461,8 @@ class ActiveFilament(eqx.Module):
             drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
             jac = self._force_jacobian(positions) / drag
             if self.motile:
-                jac = jac + banded_jacobian(self.swimming_velocities, positions, 1)
+                _, q, e = _tangent_jacobian(positions)
+                jac = jac + self._swimming_jacobian(q, e)
         else:
             jac = self._pair_jacobian_full(positions)
         if self.boundary == "free":

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 
 from ._custom_types import Positions, Scalar, Vectors
 from ._geometry import bonds, safe_norm, safe_normalize
-from ._hydro import _weighted_separations, resolve_block_size
+from ._hydro import _eye3, _weighted_separations, resolve_block_size
 
 __all__ = [
     "bond_energy",
@@ -71,7 +71,7 @@ def _unit_pair_hessians(u, v, lu, lv):
     r"""Second derivatives of $c = \hat{u}\cdot\hat{v}$ for unit vectors `u`, `v` `(3, *B)` of
     lengths `lu`, `lv` `(*B)`: `(d2c/du du, d2c/dv dv, d2c/du dv)`, each `(3, 3, *B)`."""
     c = jnp.sum(u * v, axis=0)
-    eye = jnp.eye(3, dtype=u.dtype).reshape((3, 3) + (1,) * (u.ndim - 1))
+    eye = _eye3(u)
     uv = u[:, None] * v[None, :]
     vu = v[:, None] * u[None, :]
     uu = u[:, None] * u[None, :]
@@ -289,7 +289,7 @@ def wca_pair_hessian(x, strength: Scalar, sigma: Scalar) -> jax.Array:
     du_over_r = 4.0 * strength * (-12.0 * inv6 * inv6 + 6.0 * inv6) / r2_safe
     d2u = 4.0 * strength * (156.0 * inv6 * inv6 - 42.0 * inv6) / r2_safe
     xx = x[:, None] * x[None, :] / r2_safe[None, None]
-    eye = jnp.eye(3, dtype=x.dtype).reshape((3, 3) + (1,) * (x.ndim - 1))
+    eye = _eye3(x)
     h = d2u[None, None] * xx + du_over_r[None, None] * (eye - xx)
     return jnp.where(active[None, None], h, 0.0)
 
