@@ -7,14 +7,19 @@ scalar of the trajectory (sum over saved frames of the squared transverse coordi
 the final x coordinates); its gradient with respect to (s0, kbar) is taken by reverse mode with
 
 - the default adjoint of `simulate` (`diffrax.RecursiveCheckpointAdjoint(checkpoints=C)`, C one
-  per step up to 1024: `jaxfil._integrate.default_checkpoints`), and
+  per step up to 1024: `jaxfil._integrate.default_checkpoints`) and the default solver, whose
+  stage loop is a bounded scan under a transformation (`jaxfil._integrate.default_solver`);
 - `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` for a few C;
+- the default adjoint with `solver=diffrax.Kvaerno5()`, diffrax's checkpointed stage loop (each
+  step's stages run twice in the reverse pass);
 
 and by forward mode (`jax.jacfwd` with `diffrax.ForwardMode()`: one tangent per parameter,
 memory independent of the number of steps), the cheaper route for a few parameters.
 
-In one process: compile time (first call minus the best later call) and run time (best of
-`--repeats`) of the forward loss and of each gradient, and the ratio gradient / forward.
+In one process, runs alternating between the variants: compile time (first call minus the best
+later call) and run time (best of `--repeats`) of each, and the ratio to the forward solve. The
+baseline forward solve is the fastest one, `solver=diffrax.Kvaerno5()` (the stage loop `simulate`
+uses for untraced calls); the forward solve with the default solver under `jit` is shown too.
 
 Memory: for several step budgets (`max_steps`, with t_final scaled so that the solve uses most
 of it), XLA's temporary allocation of the compiled gradient
@@ -47,30 +52,43 @@ def make_problem(n_beads):
     return fil, r0
 
 
-def loss_fn(fil, r0, t_final, max_steps, adjoint):
+def loss_fn(fil, r0, t_final, max_steps, adjoint, solver=None):
     def loss(theta):
         f = jaxfil.with_parameters(
             fil, stresslet=jnp.exp(theta[0]), bending_rigidity=jnp.exp(theta[1])
         )
         traj = jaxfil.simulate(
-            f, r0, t_final, n_saves=21, rtol=RTOL, atol=ATOL, max_steps=max_steps, adjoint=adjoint
+            f,
+            r0,
+            t_final,
+            n_saves=21,
+            rtol=RTOL,
+            atol=ATOL,
+            max_steps=max_steps,
+            adjoint=adjoint,
+            solver=solver,
         )
         return jnp.sum(traj.positions[..., 1:] ** 2) * 1e-3 + jnp.sum(traj.positions[-1, :, 0])
 
     return loss
 
 
-def timed(fn, arg, repeats):
-    t = time.perf_counter()
-    jax.block_until_ready(fn(arg))
-    first = time.perf_counter() - t
-    runs = []
-    for _ in range(repeats):
+def timed_alternating(fns, arg, repeats):
+    """Compile time (first call minus the best later call) and best run time of each function,
+    the runs alternating between the functions so that a drift of the host's speed hits all
+    of them alike."""
+    first = {}
+    for name, fn in fns.items():
         t = time.perf_counter()
         jax.block_until_ready(fn(arg))
-        runs.append(time.perf_counter() - t)
-    best = min(runs)
-    return first - best, best
+        first[name] = time.perf_counter() - t
+    best = dict.fromkeys(fns, float("inf"))
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t = time.perf_counter()
+            jax.block_until_ready(fn(arg))
+            best[name] = min(best[name], time.perf_counter() - t)
+    return {name: (first[name] - best[name], best[name]) for name in fns}
 
 
 def temp_bytes(fn, arg):
@@ -104,35 +122,47 @@ def main(argv=None):
         flush=True,
     )
 
-    rows = []
-    fwd = jax.jit(loss_fn(fil, r0, t_final, max_steps, None))
-    c_fwd, r_fwd = timed(fwd, theta, args.repeats)
-    rows.append({"what": "forward loss", "compile_s": c_fwd, "run_s": r_fwd, "ratio": 1.0})
-    adjoints = [("grad, default adjoint", None)] + [
-        (f"grad, checkpoints={c}", diffrax.RecursiveCheckpointAdjoint(checkpoints=c))
-        for c in args.checkpoints
-    ]
-    grads = {}
-    for name, adj in adjoints:
-        g = jax.jit(jax.grad(loss_fn(fil, r0, t_final, max_steps, adj)))
-        c, r = timed(g, theta, args.repeats)
-        grads[name] = np.asarray(g(theta))
-        rows.append({"what": name, "compile_s": c, "run_s": r, "ratio": r / r_fwd})
+    # The baseline is the fastest forward solve: Kvaerno5 with diffrax's checkpointed stage
+    # loop, which `simulate` uses for untraced calls. Under `jit` with a reverse-mode adjoint
+    # the default stage loop is a bounded scan (`jaxfil._integrate.default_solver`), a little
+    # slower forward and much cheaper to differentiate; both forward solves are timed.
+    fast = diffrax.Kvaerno5()
+    fns = {
+        "forward loss": jax.jit(loss_fn(fil, r0, t_final, max_steps, None, fast)),
+        "forward, default solver": jax.jit(loss_fn(fil, r0, t_final, max_steps, None)),
+        "grad, default adjoint": jax.jit(jax.grad(loss_fn(fil, r0, t_final, max_steps, None))),
+    }
+    for c in args.checkpoints:
+        adj = diffrax.RecursiveCheckpointAdjoint(checkpoints=c)
+        fns[f"grad, checkpoints={c}"] = jax.jit(jax.grad(loss_fn(fil, r0, t_final, max_steps, adj)))
+    # diffrax's checkpointed stage loop differentiated (the default before `default_solver`)
+    fns["grad, checkpointed stages"] = jax.jit(
+        jax.grad(loss_fn(fil, r0, t_final, max_steps, None, fast))
+    )
     # forward mode: one tangent per parameter (two here), memory independent of the step count
-    g = jax.jit(jax.jacfwd(loss_fn(fil, r0, t_final, max_steps, diffrax.ForwardMode())))
-    c, r = timed(g, theta, args.repeats)
-    grads["jacfwd, ForwardMode"] = np.asarray(g(theta))
-    rows.append({"what": "jacfwd, ForwardMode", "compile_s": c, "run_s": r, "ratio": r / r_fwd})
+    fns["jacfwd, ForwardMode"] = jax.jit(
+        jax.jacfwd(loss_fn(fil, r0, t_final, max_steps, diffrax.ForwardMode()))
+    )
+    times = timed_alternating(fns, theta, args.repeats)
+    r_fwd = times["forward loss"][1]
+    rows = [
+        {"what": name, "compile_s": c, "run_s": r, "ratio": r / r_fwd}
+        for name, (c, r) in times.items()
+    ]
+    grads = {
+        name: np.asarray(fn(theta)) for name, fn in fns.items() if not name.startswith("forward")
+    }
     ref = grads["grad, default adjoint"]
-    for row in rows[1:]:
-        row["max_rel_diff_vs_default"] = float(
-            np.max(np.abs(grads[row["what"]] - ref) / np.abs(ref))
-        )
-    print(f"\n{'':26s} {'compile s':>10s} {'run s':>9s} {'run / forward':>14s} {'grad diff':>10s}")
+    for row in rows:
+        if row["what"] in grads:
+            row["max_rel_diff_vs_default"] = float(
+                np.max(np.abs(grads[row["what"]] - ref) / np.abs(ref))
+            )
+    print(f"\n{'':28s} {'compile s':>10s} {'run s':>9s} {'run / forward':>14s} {'grad diff':>10s}")
     for row in rows:
         diff = row.get("max_rel_diff_vs_default")
         print(
-            f"{row['what']:26s} {row['compile_s']:10.1f} {row['run_s']:9.3f} {row['ratio']:14.2f} "
+            f"{row['what']:28s} {row['compile_s']:10.1f} {row['run_s']:9.3f} {row['ratio']:14.2f} "
             + (f"{diff:10.1e}" if diff is not None else "")
         )
 

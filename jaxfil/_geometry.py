@@ -58,7 +58,7 @@ def tangents(positions: Positions) -> Vectors:
 
 
 def _tangent_chords(positions):
-    """The chords `(N, 3)` whose directions are the `tangents`: end bonds at the ends,
+    r"""The chords `(N, 3)` whose directions are the `tangents`: end bonds at the ends,
     $\mathbf{R}_{n+1} - \mathbf{R}_{n-1}$ inside."""
     return jnp.concatenate(
         [

@@ -249,6 +249,24 @@ def default_checkpoints(max_steps: int, n_values: int) -> int:
     return int(max(1, min(int(max_steps), MAX_DEFAULT_CHECKPOINTS, max(16, by_memory))))
 
 
+def default_solver(traced: bool, adjoint: diffrax.AbstractAdjoint) -> diffrax.AbstractSolver:
+    """The default deterministic solver: `diffrax.Kvaerno5`, with its stage loop as a bounded
+    scan (`scan_kind="bounded"`) when the solve is traced and differentiated in reverse mode.
+
+    diffrax's default stage loop is a checkpointed while loop: in reverse mode each step's
+    vector-Jacobian product then runs the step's seven stages twice (once to fill the stage
+    checkpoints, once more inside each stage's own VJP, chord-Newton iterations included). A
+    bounded scan is linearised once instead: the gradient of the 484-step benchmark solve took
+    8.0x the forward solve with the checkpointed loop and 5.2x with the scan
+    (`experiments/bench_gradient.py`). The scan costs 10-20 % more in a plain forward solve, so
+    untraced calls (which no transformation can differentiate) and other adjoints keep the
+    checkpointed loop; pass `solver=` to choose.
+    """
+    if traced and isinstance(adjoint, diffrax.RecursiveCheckpointAdjoint):
+        return diffrax.Kvaerno5(scan_kind="bounded")
+    return diffrax.Kvaerno5()
+
+
 def _check_adjoint(adjoint, max_steps, n_values):
     if adjoint is None:
         return diffrax.RecursiveCheckpointAdjoint(
@@ -355,7 +373,9 @@ def simulate(
     - `t_final`: duration (time), > 0.
     - `n_saves`: number of equally spaced save times, including both ends, >= 2.
     - `rtol`, `atol`: tolerances of the PID step-size controller (deterministic runs), > 0.
-    - `solver`: a diffrax solver; default `Kvaerno5()` (deterministic), `Euler()` (Brownian).
+    - `solver`: a diffrax solver; default `Kvaerno5()` (deterministic; under a transformation
+      with a reverse-mode adjoint its stage loop is a bounded scan, see `default_solver`),
+      `Euler()` (Brownian).
     - `temperature`: $k_BT$ (energy), >= 0.
     - `key`: `jax.random` key or int seed; required when `temperature > 0`.
     - `dt`: Brownian step (time); default $0.02\cdot 6\pi\eta a/k$, a fiftieth of the bond
@@ -391,7 +411,7 @@ def simulate(
     brownian = not (is_concrete(temperature) and float(temperature) == 0.0)
     if not brownian:
         traced = not is_concrete((filament, y0, t_final))
-        solver = diffrax.Kvaerno5() if solver is None else solver
+        solver = default_solver(traced, adjoint) if solver is None else solver
         sol = _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
         return _finish(sol, ts, t_final, traced)
 

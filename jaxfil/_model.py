@@ -440,7 +440,7 @@ class ActiveFilament(eqx.Module):
         return jac
 
     def _swimming_jacobian(self, q, e):
-        """Jacobian `(N, 3, N, 3)` of `swimming_velocities` $v_s\mathbf{t}_n$ from the factored
+        r"""Jacobian `(N, 3, N, 3)` of `swimming_velocities` $v_s\mathbf{t}_n$ from the factored
         tangent Jacobian `(q, e)` of `_tangent_jacobian`."""
         return self.self_propulsion * jnp.einsum("ijm,mp->mipj", q, e)
 

@@ -173,3 +173,55 @@ def test_default_adjoint_checkpoints_every_step_within_a_memory_budget():
     assert 16 <= default_checkpoints(100_000, n_values) < MAX_DEFAULT_CHECKPOINTS
     assert default_checkpoints(100_000, n_values) * 64 * n_values <= 2**25
     assert default_checkpoints(100_000, 3 * 10**6) == 16
+
+
+_EVALUATIONS = []
+
+
+class _Cubic(eqx.Module):
+    """A stiff nonlinear system, `dy/dt = A y - y^3`, that counts its evaluations."""
+
+    matrix: jax.Array
+
+    def vector_field(self, t, y, args):
+        jax.debug.callback(lambda: _EVALUATIONS.append(1))
+        return (self.matrix @ y.reshape(-1)).reshape(y.shape) - y**3
+
+
+def test_reverse_mode_runs_each_implicit_stage_once_more_not_twice():
+    """Under `jax.grad` the default solver's stage loop is a bounded scan (`default_solver`):
+    the reverse pass re-runs each step's stages once, linearised, where diffrax's default
+    checkpointed stage loop runs them twice (to fill its stage checkpoints, then again inside
+    each stage's own VJP). So the gradient evaluates the vector field exactly one forward
+    solve's worth fewer times, and is the same gradient."""
+    from jaxfil._integrate import _solve_ode, default_solver
+
+    rng = np.random.default_rng(1)
+    q, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+    matrix = jnp.asarray(q @ np.diag(-np.logspace(-2, 1, 6)) @ q.T)
+    y0 = jnp.asarray(rng.standard_normal((2, 3)))
+    ts = jnp.linspace(0.0, 20.0, 4)
+    adjoint = diffrax.RecursiveCheckpointAdjoint(checkpoints=1000)
+    bounded = default_solver(True, adjoint)
+    assert bounded.scan_kind == "bounded"
+    assert default_solver(False, adjoint).scan_kind is None  # untraced: fastest forward
+    assert default_solver(True, diffrax.ForwardMode()).scan_kind is None
+
+    def loss(m, solver):
+        sol = _solve_ode(_Cubic(m), y0, ts, 1e-8, 1e-8, solver, 1000, False, True, adjoint)
+        return jnp.sum(sol.ys**2), sol.stats["num_steps"]
+
+    counts, grads = {}, {}
+    _EVALUATIONS.clear()
+    _, steps = jax.block_until_ready(jax.jit(loss, static_argnums=1)(matrix, bounded))
+    jax.effects_barrier()
+    counts["forward"] = len(_EVALUATIONS)
+    for name, solver in (("bounded", bounded), ("checkpointed", diffrax.Kvaerno5())):
+        _EVALUATIONS.clear()
+        grad = jax.jit(jax.grad(lambda m: loss(m, solver)[0]))(matrix)
+        grads[name] = jax.block_until_ready(grad)
+        jax.effects_barrier()
+        counts[name] = len(_EVALUATIONS)
+    assert int(steps) > 10
+    assert counts["checkpointed"] - counts["bounded"] == counts["forward"]
+    np.testing.assert_allclose(grads["bounded"], grads["checkpointed"], rtol=1e-10, atol=1e-12)
