@@ -249,7 +249,7 @@ def default_checkpoints(max_steps: int, n_values: int) -> int:
     return int(max(1, min(int(max_steps), MAX_DEFAULT_CHECKPOINTS, max(16, by_memory))))
 
 
-def default_solver(traced: bool, adjoint: diffrax.AbstractAdjoint) -> diffrax.AbstractSolver:
+def default_solver(traced: bool, adjoint: diffrax.AbstractAdjoint | None) -> diffrax.AbstractSolver:
     """The default deterministic solver: `diffrax.Kvaerno5`, with its stage loop as a bounded
     scan (`scan_kind="bounded"`) when the solve is traced and differentiated in reverse mode.
 
@@ -257,10 +257,13 @@ def default_solver(traced: bool, adjoint: diffrax.AbstractAdjoint) -> diffrax.Ab
     vector-Jacobian product then runs the step's seven stages twice (once to fill the stage
     checkpoints, once more inside each stage's own VJP, chord-Newton iterations included). A
     bounded scan is linearised once instead: the gradient of the 484-step benchmark solve took
-    8.0x the forward solve with the checkpointed loop and 5.2x with the scan
-    (`experiments/bench_gradient.py`). The scan costs 10-20 % more in a plain forward solve, so
-    untraced calls (which no transformation can differentiate) and other adjoints keep the
-    checkpointed loop; pass `solver=` to choose.
+    7.3x the fastest forward solve with the checkpointed loop and 5.2x with the scan
+    (`experiments/bench_gradient.py`, same process). In a plain forward solve the scan measured
+    0-18 % slower in same-process probes, so untraced calls (which no transformation can
+    differentiate) and other adjoints keep the checkpointed loop; pass `solver=` to choose.
+
+    **Arguments:** `traced`, whether the solve's inputs are traced (under `jit`, `grad`,
+    `vmap`); `adjoint`, the solve's adjoint (`None` or any diffrax adjoint).
     """
     if traced and isinstance(adjoint, diffrax.RecursiveCheckpointAdjoint):
         return diffrax.Kvaerno5(scan_kind="bounded")
