@@ -263,7 +263,8 @@ def default_solver(traced: bool, adjoint: diffrax.AbstractAdjoint | None) -> dif
     differentiate) and other adjoints keep the checkpointed loop; pass `solver=` to choose.
 
     **Arguments:** `traced`, whether the solve's inputs are traced (under `jit`, `grad`,
-    `vmap`); `adjoint`, the solve's adjoint (`None` or any diffrax adjoint).
+    `vmap`); `adjoint`, the resolved adjoint of the solve (a diffrax adjoint; `None` counts as
+    no reverse-mode adjoint, unlike `simulate(adjoint=None)`, which means the default one).
     """
     if traced and isinstance(adjoint, diffrax.RecursiveCheckpointAdjoint):
         return diffrax.Kvaerno5(scan_kind="bounded")
