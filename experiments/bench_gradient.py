@@ -7,19 +7,20 @@ scalar of the trajectory (sum over saved frames of the squared transverse coordi
 the final x coordinates); its gradient with respect to (s0, kbar) is taken by reverse mode with
 
 - the default adjoint of `simulate` (`diffrax.RecursiveCheckpointAdjoint(checkpoints=C)`, C one
-  per step up to 1024: `jaxfil._integrate.default_checkpoints`) and the default solver, whose
-  stage loop is a bounded scan under a transformation (`jaxfil._integrate.default_solver`);
+  per step up to 1024: `jaxfil._integrate.default_checkpoints`) and the default solver,
+  diffrax's `Kvaerno5` whose steps are differentiated by the batched stage-Jacobian tangent
+  rule (`jaxfil._stage_tangents`);
 - `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` for a few C;
-- the default adjoint with `solver=diffrax.Kvaerno5()`, diffrax's checkpointed stage loop (each
-  step's stages run twice in the reverse pass);
+- the default adjoint with `solver=diffrax.Kvaerno5(scan_kind="bounded")`: diffrax's own
+  differentiation of the step, stage by stage through optimistix's implicit-function adjoint
+  (the stage loop as a scan, diffrax's cheapest variant of that route);
 
 and by forward mode (`jax.jacfwd` with `diffrax.ForwardMode()`: one tangent per parameter,
-memory independent of the number of steps), the cheaper route for a few parameters.
+memory independent of the number of steps), with the default solver and with diffrax's route.
 
 In one process, runs alternating between the variants: compile time (first call minus the best
-later call) and run time (best of `--repeats`) of each, and the ratio to the forward solve. The
-baseline forward solve is the fastest one, `solver=diffrax.Kvaerno5()` (the stage loop `simulate`
-uses for untraced calls); the forward solve with the default solver under `jit` is shown too.
+later call) and run time (best of `--repeats`) of each, and the ratio to the forward solve with
+the default solver (the same forward solve as `diffrax.Kvaerno5()`'s, timed too).
 
 Memory: for several step budgets (`max_steps`, with t_final scaled so that the solve uses most
 of it), XLA's temporary allocation of the compiled gradient
@@ -122,26 +123,30 @@ def main(argv=None):
         flush=True,
     )
 
-    # The baseline is the fastest forward solve: Kvaerno5 with diffrax's checkpointed stage
-    # loop, which `simulate` uses for untraced calls. Under `jit` with a reverse-mode adjoint
-    # the default stage loop is a bounded scan (`jaxfil._integrate.default_solver`), a little
-    # slower forward and much cheaper to differentiate; both forward solves are timed.
-    fast = diffrax.Kvaerno5()
+    # The baseline is the forward solve with the default solver; the same solve with diffrax's
+    # plain `Kvaerno5()` is timed too (the tangent rule changes nothing in a forward solve).
+    # "diffrax stages": the step differentiated by diffrax itself, stage by stage.
+    stagewise = diffrax.Kvaerno5(scan_kind="bounded")
     fns = {
-        "forward loss": jax.jit(loss_fn(fil, r0, t_final, max_steps, None, fast)),
-        "forward, default solver": jax.jit(loss_fn(fil, r0, t_final, max_steps, None)),
+        "forward loss": jax.jit(loss_fn(fil, r0, t_final, max_steps, None)),
+        "forward, diffrax Kvaerno5": jax.jit(
+            loss_fn(fil, r0, t_final, max_steps, None, diffrax.Kvaerno5())
+        ),
         "grad, default adjoint": jax.jit(jax.grad(loss_fn(fil, r0, t_final, max_steps, None))),
     }
     for c in args.checkpoints:
         adj = diffrax.RecursiveCheckpointAdjoint(checkpoints=c)
         fns[f"grad, checkpoints={c}"] = jax.jit(jax.grad(loss_fn(fil, r0, t_final, max_steps, adj)))
-    # diffrax's checkpointed stage loop differentiated (the default before `default_solver`)
-    fns["grad, checkpointed stages"] = jax.jit(
-        jax.grad(loss_fn(fil, r0, t_final, max_steps, None, fast))
+    fns["grad, diffrax stages"] = jax.jit(
+        jax.grad(loss_fn(fil, r0, t_final, max_steps, None, stagewise))
     )
     # forward mode: one tangent per parameter (two here), memory independent of the step count
+    forward_mode = diffrax.ForwardMode()
     fns["jacfwd, ForwardMode"] = jax.jit(
-        jax.jacfwd(loss_fn(fil, r0, t_final, max_steps, diffrax.ForwardMode()))
+        jax.jacfwd(loss_fn(fil, r0, t_final, max_steps, forward_mode))
+    )
+    fns["jacfwd, diffrax stages"] = jax.jit(
+        jax.jacfwd(loss_fn(fil, r0, t_final, max_steps, forward_mode, stagewise))
     )
     times = timed_alternating(fns, theta, args.repeats)
     r_fwd = times["forward loss"][1]

@@ -17,9 +17,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from ._integrate import SolveError, Trajectory, default_solver, simulate
+from ._integrate import SolveError, Trajectory, simulate
 from ._model import ActiveFilament
-from ._validation import is_concrete
 
 __all__ = ["simulate_ensemble", "stack_filaments"]
 
@@ -184,10 +183,6 @@ def simulate_ensemble(
                 ),
                 (dynamic, y0, keys),
             )
-    if not brownian and simulate_kwargs.get("solver") is None and is_concrete((dynamic, y0)):
-        # the members are traced inside `vmap`, but concrete inputs mean that nothing can
-        # differentiate the ensemble: the stage loop of the fastest forward solve
-        simulate_kwargs["solver"] = default_solver(False, None)
     options = tuple(sorted(simulate_kwargs.items()))
     t, positions, stats, result = _run_batch(
         static, float(t_final), options, devices, dynamic, y0, keys

@@ -2,8 +2,9 @@ r"""Time integration with diffrax: stiff deterministic solves and Brownian (Ito)
 
 The straight-filament dynamics is stiff (spring modes relax at rates ~1, the activity-driven
 instability grows at rates ~1e-5 at the paper's parameters), so deterministic runs default to the
-implicit, L-stable `diffrax.Kvaerno5` with a PID step-size controller. Brownian runs integrate the
-Ito SDE of paper Eq. (17),
+implicit, L-stable `diffrax.Kvaerno5` with a PID step-size controller (differentiated through an
+exact tangent rule batched over each step's stages, `jaxfil._stage_tangents`). Brownian runs
+integrate the Ito SDE of paper Eq. (17),
 
 $$d\mathbf{R} = \left[\mathbf{V}(\mathbf{R}) + k_BT\,\nabla\cdot\mathbf{D}\right]dt
   + \sqrt{2k_BT}\,\mathbf{B}(\mathbf{R})\,d\mathbf{W},\qquad \mathbf{B}\mathbf{B}^T = \mathbf{D},$$
@@ -30,6 +31,7 @@ except ImportError:  # pragma: no cover - another diffrax layout
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
 from ._model import ActiveFilament
+from ._stage_tangents import StageTangentKvaerno5
 from ._validation import check_positive, is_concrete
 
 __all__ = ["Trajectory", "simulate", "brownian_dynamics", "SolveError"]
@@ -249,26 +251,19 @@ def default_checkpoints(max_steps: int, n_values: int) -> int:
     return int(max(1, min(int(max_steps), MAX_DEFAULT_CHECKPOINTS, max(16, by_memory))))
 
 
-def default_solver(traced: bool, adjoint: diffrax.AbstractAdjoint | None) -> diffrax.AbstractSolver:
-    """The default deterministic solver: `diffrax.Kvaerno5`, with its stage loop as a bounded
-    scan (`scan_kind="bounded"`) when the solve is traced and differentiated in reverse mode.
+def default_solver() -> diffrax.AbstractSolver:
+    """The default deterministic solver: `jaxfil._stage_tangents.StageTangentKvaerno5`,
+    diffrax's `Kvaerno5` (same steps and results) differentiated by an exact tangent rule built
+    from the stage Jacobians, batched over the stages.
 
-    diffrax's default stage loop is a checkpointed while loop: in reverse mode each step's
-    vector-Jacobian product then runs the step's seven stages twice (once to fill the stage
-    checkpoints, once more inside each stage's own VJP, chord-Newton iterations included). A
-    bounded scan is linearised once instead: the gradient of the 484-step benchmark solve took
-    7.3x the fastest forward solve with the checkpointed loop and 5.2x with the scan
-    (`experiments/bench_gradient.py`, same process). In a plain forward solve the scan measured
-    0-18 % slower in same-process probes, so untraced calls (which no transformation can
-    differentiate) and other adjoints keep the checkpointed loop; pass `solver=` to choose.
-
-    **Arguments:** `traced`, whether the solve's inputs are traced (under `jit`, `grad`,
-    `vmap`); `adjoint`, the resolved adjoint of the solve (a diffrax adjoint; `None` counts as
-    no reverse-mode adjoint, unlike `simulate(adjoint=None)`, which means the default one).
+    diffrax differentiates each implicit stage's root find on its own (optimistix's
+    implicit-function adjoint, one stage after another inside the stage loop); the rule
+    linearises the step at its computed stages in one batched pass. Same derivative (agreement
+    to round-off, tested); the gradient of the 484-step benchmark solve took 4.0x the forward
+    solve with it and 5.1x with diffrax's route (`experiments/bench_gradient.py`, same
+    process). The forward solve is diffrax's, unchanged.
     """
-    if traced and isinstance(adjoint, diffrax.RecursiveCheckpointAdjoint):
-        return diffrax.Kvaerno5(scan_kind="bounded")
-    return diffrax.Kvaerno5()
+    return StageTangentKvaerno5()
 
 
 def _check_adjoint(adjoint, max_steps, n_values):
@@ -377,9 +372,8 @@ def simulate(
     - `t_final`: duration (time), > 0.
     - `n_saves`: number of equally spaced save times, including both ends, >= 2.
     - `rtol`, `atol`: tolerances of the PID step-size controller (deterministic runs), > 0.
-    - `solver`: a diffrax solver; default `Kvaerno5()` (deterministic; under a transformation
-      with a reverse-mode adjoint its stage loop is a bounded scan, see `default_solver`),
-      `Euler()` (Brownian).
+    - `solver`: a diffrax solver; default diffrax's `Kvaerno5` with an exact, batched tangent
+      rule for its steps (deterministic; see `default_solver`), `Euler()` (Brownian).
     - `temperature`: $k_BT$ (energy), >= 0.
     - `key`: `jax.random` key or int seed; required when `temperature > 0`.
     - `dt`: Brownian step (time); default $0.02\cdot 6\pi\eta a/k$, a fiftieth of the bond
@@ -415,7 +409,7 @@ def simulate(
     brownian = not (is_concrete(temperature) and float(temperature) == 0.0)
     if not brownian:
         traced = not is_concrete((filament, y0, t_final))
-        solver = default_solver(traced, adjoint) if solver is None else solver
+        solver = default_solver() if solver is None else solver
         sol = _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
         return _finish(sol, ts, t_final, traced)
 

@@ -40,6 +40,7 @@ from jax.flatten_util import ravel_pytree
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
 from ._integrate import _without_placeholder_jacobian
+from ._stage_tangents import StageTangentKvaerno5
 from ._model import ActiveFilament
 from ._validation import check_positive, is_concrete
 
@@ -90,14 +91,26 @@ def _rate(system, y):
     return system(y)
 
 
+class _ScaledField(eqx.Module):
+    """The vector field in scaled time s = t / T, `T * dy/dt`, with its Jacobian (the stage
+    Jacobians of `StageTangentKvaerno5`): structured for a filament, `jax.jacfwd` otherwise."""
+
+    system: eqx.Module
+    period: jax.Array
+
+    def vector_field(self, s, y, args):
+        return self.period * _rate(self.system, y)
+
+    def vector_field_jacobian(self, s, y, args):
+        if isinstance(self.system, ActiveFilament):
+            return self.period * self.system._velocity_jacobian_impl(y)
+        return self.period * jax.jacfwd(self.system)(y)
+
+
 def _flow(filament, x0, period, rtol, atol, max_steps, solver):
     """phi_T(x0): the solve in scaled time s = t / T, so that T enters as a parameter."""
-
-    def field(s, y, args):
-        return period * _rate(filament, y)
-
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(field),
+        diffrax.ODETerm(_ScaledField(filament, period).vector_field),
         _without_placeholder_jacobian(solver),
         t0=0.0,
         t1=1.0,
@@ -203,7 +216,8 @@ def limit_cycle(
     - `max_iterations`: Newton iterations, >= 1.
     - `rtol`, `atol`: tolerances of each solve over a period (tighter than `tol`).
     - `max_steps`: step limit of each solve.
-    - `solver`: default `diffrax.Kvaerno5()`.
+    - `solver`: default `jaxfil._stage_tangents.StageTangentKvaerno5()` (diffrax's `Kvaerno5`
+      with an exact, batched tangent rule for its steps: the monodromy matrix's 3N tangents).
     - `rcond`: relative cut-off of the least-squares solves (singular values below
       `rcond` times the largest are the symmetry directions).
 
@@ -225,7 +239,7 @@ def limit_cycle(
     check_positive("rcond", rcond)
     if int(max_iterations) != max_iterations or max_iterations < 1:
         raise ValueError(f"`max_iterations` must be an integer >= 1; got {max_iterations!r}.")
-    solver = diffrax.Kvaerno5() if solver is None else solver
+    solver = StageTangentKvaerno5() if solver is None else solver
     opts = (rtol, atol, int(max_steps), solver, tol, int(max_iterations), rcond)
     x_guess = jnp.asarray(positions_guess, jnp.float64)
     t_guess = jnp.asarray(period_guess, jnp.float64)

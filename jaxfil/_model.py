@@ -535,6 +535,13 @@ class ActiveFilament(eqx.Module):
         del t, args
         return self.velocity_unchecked(y)
 
+    def vector_field_jacobian(self, t, y, args=None) -> jax.Array:
+        """`velocity_jacobian` `(N, 3, N, 3)` without the run-time checks, with the signature
+        of `vector_field`: the stage Jacobians of `simulate`'s default solver
+        (`jaxfil._stage_tangents`)."""
+        del t, args
+        return self._velocity_jacobian_impl(y)
+
     # ------------------------------------------------------------------------------------------
     # Brownian motion.
 

@@ -1,0 +1,214 @@
+"""The default solver's tangent rule (`jaxfil._stage_tangents`): the same derivative of a
+Kvaerno5 step as diffrax's own stage-by-stage differentiation, in forward and reverse mode,
+for the filament (structured stage Jacobians) and for a generic vector field (`jax.jacfwd`)."""
+
+import diffrax
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from diffrax._term import WrapTerm
+
+import jaxfil
+from jaxfil._integrate import _without_placeholder_jacobian, default_solver
+from jaxfil._stage_tangents import StageTangentKvaerno5
+
+# the chord tolerances `simulate`'s controller hands the root finder by default
+_ROOT = diffrax.VeryChord(rtol=1e-6, atol=1e-8, norm=optx.rms_norm)
+# diffrax's own route: its stage loop as a scan, so that `jax.jvp` can go through it
+_REFERENCE = _without_placeholder_jacobian(diffrax.Kvaerno5(root_finder=_ROOT, scan_kind="bounded"))
+_RULE = _without_placeholder_jacobian(StageTangentKvaerno5(root_finder=_ROOT))
+
+
+def _step(solver, vector_field, t0, t1, y0, args, f0, first_step):
+    term = WrapTerm(diffrax.ODETerm(vector_field), 1)
+    state = (jnp.asarray(first_step), f0)
+    y1, y_error, dense, (_, f1), result = solver.step(term, t0, t1, y0, args, state, False)
+    return (y1, y_error, dense["k"], f1), result
+
+
+def _compare_tangents(primals, tangents, vector_field_of, rtol):
+    """Tangents of one step by the rule and by diffrax's own route, on the first step
+    (`first_step=True`: the explicit stage evaluated) and after it (the FSAL stage taken from
+    the state), in one compilation each."""
+    model, t0, t1, y0, args, f0 = primals
+    for first_step in (True, False):
+        _, result = _step(_RULE, vector_field_of(model), t0, t1, y0, args, f0, first_step)
+        # (a failed step is linearised elsewhere on purpose: see test_a_failed_step_...)
+        assert result == diffrax.RESULTS.successful
+    outs = {}
+    for name, solver in (("reference", _REFERENCE), ("rule", _RULE)):
+
+        def fn(model, t0, t1, y0, args, f0, first_step, solver=solver):
+            return _step(solver, vector_field_of(model), t0, t1, y0, args, f0, first_step)[0]
+
+        @eqx.filter_jit
+        def jvp(primals, tangents, first_step, fn=fn):
+            return eqx.filter_jvp(lambda *p: fn(*p, first_step), primals, tangents)
+
+        outs[name] = [jvp(primals, tangents, jnp.asarray(first)) for first in (True, False)]
+    for (p_ref, t_ref), (p_rule, t_rule) in zip(outs["reference"], outs["rule"], strict=True):
+        k_scale = float(jnp.max(jnp.abs(t_ref[2])))
+        for name, a, b in zip(("y1", "y_error", "k", "f1"), t_ref, t_rule, strict=True):
+            assert float(jnp.max(jnp.abs(a))) > 0, name  # a vanishing tangent tests nothing
+            # y_error = sum_j (b_j - b^_j) k_j cancels: its round-off is that of the k tangents
+            scale = k_scale if name == "y_error" else float(jnp.max(jnp.abs(a)))
+            np.testing.assert_allclose(b, a, rtol=0, atol=rtol * scale, err_msg=name)
+        for name, a, b in zip(("y1", "y_error", "k", "f1"), p_ref, p_rule, strict=True):
+            np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-14, err_msg=name)
+
+
+def test_filament_step_tangents_equal_diffrax_stagewise_differentiation():
+    n = 10
+    fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=n, boundary="tethered")
+    fil = jaxfil.with_parameters(fil, stresslet=fil.stresslet * (1.0 + 0.1 * jnp.arange(n) / n))
+    y0 = jaxfil.straight(n, perturbation=0.1, seed=3)
+    f0 = fil.velocity_unchecked(y0)
+    key1, key2 = jax.random.split(jax.random.PRNGKey(0))
+    t_fil = jax.tree_util.tree_map(jnp.zeros_like, fil)
+    t_fil = eqx.tree_at(
+        lambda f: (f.stresslet, f.bending_rigidity, f.spring_constant),
+        t_fil,
+        (jnp.linspace(1.0, -2.0, n), jnp.asarray(30.0), jnp.asarray(-5.0)),
+    )
+    tangents = (
+        t_fil,
+        jnp.asarray(0.3),  # t0
+        jnp.asarray(0.7),  # t1
+        1e-2 * jax.random.normal(key1, y0.shape),
+        None,
+        1e-3 * jax.random.normal(key2, y0.shape),  # the FSAL stage carried in the state
+    )
+    primals = (fil, jnp.asarray(2.0), jnp.asarray(2.5), y0, None, f0)
+    _compare_tangents(primals, tangents, lambda f: f.vector_field, rtol=1e-11)
+
+
+class _Forced(eqx.Module):
+    """A stiff, non-autonomous, nonlinear system without a structured Jacobian:
+    dy/dt = A y - c y^3 + sin(w t) args."""
+
+    matrix: jax.Array
+    c: jax.Array
+
+    def vector_field(self, t, y, args):
+        return (self.matrix @ y) - self.c * y**3 + jnp.sin(args["w"] * t) * args["b"]
+
+
+def test_generic_vector_field_tangents_include_time_and_args():
+    rng = np.random.default_rng(4)
+    q, _ = np.linalg.qr(rng.standard_normal((5, 5)))
+    model = _Forced(jnp.asarray(q @ np.diag(-np.logspace(-1, 2, 5)) @ q.T), jnp.asarray(0.5))
+    args = {"w": jnp.asarray(1.3), "b": jnp.asarray(rng.standard_normal(5))}
+    y0 = jnp.asarray(rng.standard_normal(5))
+    assert not hasattr(model, "vector_field_jacobian")  # the jax.jacfwd route
+    tangents = (
+        _Forced(jnp.asarray(rng.standard_normal((5, 5))), jnp.asarray(0.2)),
+        jnp.asarray(-0.4),
+        jnp.asarray(0.9),
+        jnp.asarray(rng.standard_normal(5)),
+        {"w": jnp.asarray(0.5), "b": jnp.asarray(rng.standard_normal(5))},
+        jnp.asarray(rng.standard_normal(5)),
+    )
+    f0 = model.vector_field(0.1, y0, args)
+    primals = (model, jnp.asarray(0.1), jnp.asarray(0.11), y0, args, f0)
+    _compare_tangents(primals, tangents, lambda m: m.vector_field, rtol=1e-11)
+
+
+def test_a_failed_step_has_finite_derivatives():
+    # a step far too long for the bond modes: the chord iterations diverge, diffrax rejects it
+    # (y_error = inf); its derivatives must stay finite, since the loop discards them by
+    # multiplying with zero, and inf * 0 would poison the whole gradient
+    n = 8
+    fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.3)
+    y0 = jaxfil.straight(n, perturbation=0.1, seed=1)
+    f0 = fil.velocity_unchecked(y0)
+
+    def outputs(fil, y0):
+        t0, t1 = jnp.asarray(0.0), jnp.asarray(60.0)
+        out, result = _step(_RULE, fil.vector_field, t0, t1, y0, None, f0, False)
+        return out, result
+
+    (_, y_error, _, _), result = outputs(fil, y0)
+    assert result != diffrax.RESULTS.successful
+    assert not np.all(np.isfinite(y_error))
+
+    def loss(fil, y0):
+        (y1, _, k, f1), _ = outputs(fil, y0)
+        return jnp.sum(y1) + jnp.sum(k) + jnp.sum(f1)
+
+    g_fil, g_y0 = jax.jit(jax.grad(loss, argnums=(0, 1)))(fil, y0)
+    assert np.all(np.isfinite(g_y0))
+    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(g_fil))
+
+
+def _simulate_loss(theta, fil, r0, solver, adjoint=None, rtol=1e-6):
+    f = jaxfil.with_parameters(fil, stresslet=jnp.exp(theta[0]), bending_rigidity=jnp.exp(theta[1]))
+    traj = jaxfil.simulate(
+        f, r0, 4e3, n_saves=5, solver=solver, adjoint=adjoint, rtol=rtol, atol=1e-2 * rtol
+    )
+    return jnp.sum(traj.positions[..., 1:] ** 2) + jnp.sum(traj.positions[-1, :, 0])
+
+
+def test_gradient_of_a_solve_equals_diffrax_route():
+    assert isinstance(default_solver(), StageTangentKvaerno5)
+    fil = jaxfil.ActiveFilament.from_activity_number(800.0, n_beads=8, boundary="tethered")
+    r0 = jaxfil.straight(8, perturbation=0.05, seed=0)
+    theta = jnp.log(jnp.array([float(fil.stresslet), float(fil.bending_rigidity)]))
+    reference = diffrax.Kvaerno5(scan_kind="bounded")
+    g_ref = jax.jit(jax.grad(lambda th: _simulate_loss(th, fil, r0, reference)))(theta)
+    g_rule = jax.jit(jax.grad(lambda th: _simulate_loss(th, fil, r0, None)))(theta)
+    assert np.all(np.abs(np.asarray(g_ref)) > 1e-3)
+    # the two forward solves differ at round-off (the stage loops are different programs);
+    # forward mode against reverse mode: tests/test_fitting.py
+    np.testing.assert_allclose(g_rule, g_ref, rtol=1e-8)
+
+
+def test_second_derivatives_of_a_solve_match_differences_of_the_first():
+    # the rule is itself differentiable: forward over forward mode (ForwardMode adjoint; the
+    # checkpointed reverse-mode adjoint of diffrax admits no forward mode over it)
+    fil = jaxfil.ActiveFilament.from_activity_number(800.0, n_beads=6, boundary="tethered")
+    r0 = jaxfil.straight(6, perturbation=0.05, seed=0)
+    theta = jnp.log(jnp.array([float(fil.stresslet), float(fil.bending_rigidity)]))
+    fwd = diffrax.ForwardMode()
+    # tight tolerances: the differences of adaptive solves are smooth to about rtol only
+
+    def loss(th):
+        return _simulate_loss(th, fil, r0, None, fwd, rtol=1e-10)
+
+    jac = jax.jit(jax.jacfwd(loss))
+    hessian = jax.jit(jax.jacfwd(jax.jacfwd(loss)))(theta)
+    step = 1e-4
+    fd = np.stack(
+        [(jac(theta + step * e) - jac(theta - step * e)) / (2 * step) for e in jnp.eye(2)],
+        axis=1,
+    )
+    assert np.all(np.isfinite(hessian))
+    assert np.max(np.abs(fd)) > 1e-2
+    np.testing.assert_allclose(hessian, hessian.T, rtol=1e-9)
+    np.testing.assert_allclose(hessian, fd, rtol=1e-5, atol=1e-6 * np.max(np.abs(fd)))
+
+
+def test_tangents_under_vmap_equal_per_member_tangents():
+    n = 6
+    fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.3)
+    y0s = jnp.stack([jaxfil.straight(n, perturbation=0.1, seed=s) for s in range(3)])
+    firsts = jnp.asarray([True, False, False])  # diffrax evaluates f0 for all if any needs it
+
+    def tangent(y0, first, d_y0):
+        def fn(y0):
+            # the FSAL stage as a function of y0 too, so that both of diffrax's branches for
+            # the first stage (evaluate, or take the state's) have the same derivative
+            f0 = fil.velocity_unchecked(y0)
+            t0, t1 = jnp.asarray(0.0), jnp.asarray(0.5)
+            return _step(_RULE, fil.vector_field, t0, t1, y0, None, f0, first)[0][0]
+
+        return jax.jvp(fn, (y0,), (d_y0,))[1]
+
+    d_y0s = jax.random.normal(jax.random.PRNGKey(5), y0s.shape)
+    batched = jax.jit(jax.vmap(tangent))(y0s, firsts, d_y0s)
+    single = jax.jit(tangent)
+    for i in range(3):
+        np.testing.assert_allclose(
+            batched[i], single(y0s[i], firsts[i], d_y0s[i]), rtol=1e-10, atol=1e-12
+        )
