@@ -259,9 +259,9 @@ def default_solver() -> diffrax.AbstractSolver:
     diffrax differentiates each implicit stage's root find on its own (optimistix's
     implicit-function adjoint, one stage after another inside the stage loop); the rule
     linearises the step at its computed stages in one batched pass. Same derivative (agreement
-    to round-off, tested); the gradient of the 484-step benchmark solve took 4.0x the forward
-    solve with it and 5.1x with diffrax's route (`experiments/bench_gradient.py`, same
-    process). The forward solve is diffrax's, unchanged.
+    to round-off, tested); the gradient of the 484-step benchmark solve took 3.7x the forward
+    solve with it and 5.3x with diffrax's route, forward mode 2.8x and 4.0x
+    (`experiments/bench_gradient.py`, same process). The forward solve is diffrax's, unchanged.
     """
     return StageTangentKvaerno5()
 

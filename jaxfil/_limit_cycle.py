@@ -40,8 +40,8 @@ from jax.flatten_util import ravel_pytree
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
 from ._integrate import _without_placeholder_jacobian
-from ._stage_tangents import StageTangentKvaerno5
 from ._model import ActiveFilament
+from ._stage_tangents import StageTangentKvaerno5
 from ._validation import check_positive, is_concrete
 
 __all__ = ["LimitCycle", "limit_cycle"]
