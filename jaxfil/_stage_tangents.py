@@ -24,12 +24,14 @@ linearise at the computed stages), but here the primal step runs unchanged, undi
 and all the stage Jacobians, their factorisations and the parameter derivatives are one
 batched computation over the stages; only the short triangular recursion above is sequential.
 JAX transposes the rule for reverse mode (`jax.grad`, `RecursiveCheckpointAdjoint`) and uses
-it as it is for forward mode (`jax.jvp`, `diffrax.ForwardMode`); it is itself differentiable
-(forward-over-reverse Hessians).
+it as it is for forward mode (`jax.jvp`, `diffrax.ForwardMode`); the rule is itself
+differentiable, so forward over forward mode gives second derivatives of a solve (diffrax's
+checkpointed reverse-mode adjoint admits no forward mode over it).
 
-The stage Jacobians come from the vector field's owner when it defines
-`vector_field_jacobian(t, y, args)` (the filament's structured Jacobian), otherwise from
-`jax.jacfwd` of the vector field.
+The stage Jacobians come from `vector_field_jacobian(t, y, args)` when the vector field is the
+bound method `vector_field` of an object whose own class (not a base class) defines both
+methods, as `ActiveFilament` does with its structured Jacobian; otherwise (a subclass that
+overrides the dynamics, any other callable) from `jax.jacfwd` of the vector field.
 """
 
 import diffrax
@@ -62,7 +64,7 @@ class StageTangentKvaerno5(diffrax.Kvaerno5):
 def _supported(terms, y0, solver_state):
     return (
         isinstance(terms, WrapTerm)
-        and isinstance(terms.term, diffrax.ODETerm)
+        and type(terms.term) is diffrax.ODETerm  # k = h f: subclasses may redefine contr/prod
         and isinstance(y0, jax.Array)
         and jnp.issubdtype(y0.dtype, jnp.floating)
         and isinstance(solver_state, tuple)
@@ -92,8 +94,12 @@ def _tableau_arrays(tableau):
 def _stage_jacobians(terms, ts, zs, args):
     """`(s, n, n)` Jacobians of the vector field at the stage points `zs` `(s, *y.shape)`."""
     n = zs[0].size
-    owner = getattr(terms.term.vector_field, "__self__", None)
-    structured = getattr(owner, "vector_field_jacobian", None)
+    vf = terms.term.vector_field
+    owner = getattr(vf, "__self__", None)
+    own = type(owner).__dict__
+    structured = None
+    if "vector_field_jacobian" in own and getattr(vf, "__func__", None) is own.get("vector_field"):
+        structured = owner.vector_field_jacobian
     if structured is not None:
 
         def jac(t, z):
@@ -123,18 +129,23 @@ def _step_jvp(primals, tangents, *, solver):
         raise NotImplementedError("the tangent rule is written for ESDIRK tableaus")
     dtype = y0.dtype
     n = y0.size
-    t0 = jnp.asarray(t0, dtype)
-    t1 = jnp.asarray(t1, dtype)
-    h, d_h = jax.jvp(terms.contr, (t0, t1), (_zeros_if_none(d_t0, t0), _zeros_if_none(d_t1, t1)))
-    c_arr = jnp.asarray(c, dtype)
-    ts = jnp.where(c_arr == 1, t1, t0 + c_arr * h)
-    d_ts = jnp.where(c_arr == 1, _zeros_if_none(d_t1, t1), _zeros_if_none(d_t0, t0) + c_arr * d_h)
-    # Stage derivatives f_i = k_i / h and stage points z_i = y0 + sum_j a_ij k_j. A failed
-    # step (rejected by the controller, its tangents discarded) is linearised at y0 instead,
-    # so that a diverged root find cannot put non-finite numbers into the transposed pass.
-    ok = diffrax.is_okay(result)
+    t0, t1 = jnp.asarray(t0), jnp.asarray(t1)
+    tdtype = jnp.result_type(t0, t1, float)
+    t0, t1 = t0.astype(tdtype), t1.astype(tdtype)
+    d_t0 = _zeros_if_none(d_t0, t0).astype(tdtype)
+    d_t1 = _zeros_if_none(d_t1, t1).astype(tdtype)
+    # the control h (negative when integrating backwards) and, as diffrax, the stage times
+    # from dt = t1 - t0
+    h, d_h = jax.jvp(terms.contr, (t0, t1), (d_t0, d_t1))
+    h, d_h = jnp.asarray(h, dtype), jnp.asarray(d_h, dtype)
+    c_arr = jnp.asarray(c, tdtype)
+    ts = jnp.where(c_arr == 1, t1, t0 + c_arr * (t1 - t0))
+    d_ts = jnp.where(c_arr == 1, d_t1, d_t0 + c_arr * (d_t1 - d_t0))
+    # Stage points z_i = y0 + sum_j a_ij k_j. A failed step (rejected by the controller, its
+    # tangents discarded) is linearised at y0 instead, so that a diverged root find cannot put
+    # non-finite numbers into the transposed pass.
+    ok = diffrax.is_okay(result) & jnp.all(jnp.isfinite(dense_info["k"]))
     ks = jnp.where(ok, dense_info["k"], 0.0)  # (s, *y.shape)
-    fs = (ks / jnp.where(h == 0, 1.0, h)).reshape(s, n)
     zs = y0[None] + jnp.tensordot(jnp.asarray(a, dtype), ks, axes=1)
 
     # Everything that depends on the primal only, batched over the stages: the Jacobians of
@@ -144,13 +155,16 @@ def _step_jvp(primals, tangents, *, solver):
     gamma = jnp.asarray(np.diag(a)[1:], dtype)[:, None, None]
     lu, piv = jax.vmap(jsl.lu_factor)(jnp.eye(n, dtype=dtype)[None] - h * gamma * jac)
 
-    def f_tangent(t, z, d_t):
+    def f_and_tangent(t, z, d_t):
         return eqx.filter_jvp(
             lambda tt, te, ar: te.vf(tt, z, ar), (t, terms, args), (d_t, d_terms, d_args)
-        )[1]
+        )
 
-    us = jax.vmap(f_tangent)(ts, zs, d_ts)
+    f_at_z, us = jax.vmap(f_and_tangent)(ts, zs, d_ts)
     us = jnp.zeros((s, n), dtype) if us is None else us.reshape(s, n)
+    # stage derivatives f_i = k_i / h; a step of zero length (members of a vmapped solve that
+    # have finished) has z_i = y0 and f_i = f(t0, y0)
+    fs = jnp.where(h == 0, f_at_z, ks / jnp.where(h == 0, 1.0, h)).reshape(s, n)
 
     # The explicit first stage: f(t0, y0) on the first step or after a jump (diffrax's
     # `eval_first_stage`), otherwise the previous step's last stage (FSAL), whose tangent
@@ -171,7 +185,7 @@ def _step_jvp(primals, tangents, *, solver):
         d_z = d_z + h * (jnp.asarray(a[i, :i], dtype) @ jnp.stack(dfs))
         dfs.append(jsl.lu_solve((lu[i - 1], piv[i - 1]), jac[i - 1] @ d_z + us[i]))
     dfs = jnp.stack(dfs)
-    d_ks = d_h * fs + h * dfs
+    d_ks = (d_h * fs + h * dfs).astype(dtype)
     d_y1 = d_y0 + jnp.asarray(b, dtype) @ d_ks
     d_err = jnp.where(ok, jnp.asarray(e, dtype) @ d_ks, 0.0)
     shape = y0.shape

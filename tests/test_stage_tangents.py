@@ -21,27 +21,30 @@ _REFERENCE = _without_placeholder_jacobian(diffrax.Kvaerno5(root_finder=_ROOT, s
 _RULE = _without_placeholder_jacobian(StageTangentKvaerno5(root_finder=_ROOT))
 
 
-def _step(solver, vector_field, t0, t1, y0, args, f0, first_step):
-    term = WrapTerm(diffrax.ODETerm(vector_field), 1)
+def _step(solver, vector_field, t0, t1, y0, args, f0, first_step, direction=1):
+    term = WrapTerm(diffrax.ODETerm(vector_field), direction)
     state = (jnp.asarray(first_step), f0)
     y1, y_error, dense, (_, f1), result = solver.step(term, t0, t1, y0, args, state, False)
     return (y1, y_error, dense["k"], f1), result
 
 
-def _compare_tangents(primals, tangents, vector_field_of, rtol):
+def _compare_tangents(primals, tangents, vector_field_of, rtol, direction=1):
     """Tangents of one step by the rule and by diffrax's own route, on the first step
     (`first_step=True`: the explicit stage evaluated) and after it (the FSAL stage taken from
     the state), in one compilation each."""
     model, t0, t1, y0, args, f0 = primals
     for first_step in (True, False):
-        _, result = _step(_RULE, vector_field_of(model), t0, t1, y0, args, f0, first_step)
+        _, result = _step(
+            _RULE, vector_field_of(model), t0, t1, y0, args, f0, first_step, direction
+        )
         # (a failed step is linearised elsewhere on purpose: see test_a_failed_step_...)
         assert result == diffrax.RESULTS.successful
     outs = {}
     for name, solver in (("reference", _REFERENCE), ("rule", _RULE)):
 
         def fn(model, t0, t1, y0, args, f0, first_step, solver=solver):
-            return _step(solver, vector_field_of(model), t0, t1, y0, args, f0, first_step)[0]
+            vf = vector_field_of(model)
+            return _step(solver, vf, t0, t1, y0, args, f0, first_step, direction)[0]
 
         @eqx.filter_jit
         def jvp(primals, tangents, first_step, fn=fn):
@@ -113,6 +116,32 @@ def test_generic_vector_field_tangents_include_time_and_args():
     f0 = model.vector_field(0.1, y0, args)
     primals = (model, jnp.asarray(0.1), jnp.asarray(0.11), y0, args, f0)
     _compare_tangents(primals, tangents, lambda m: m.vector_field, rtol=1e-11)
+    # integrating backwards: diffrax steps in negated time with the control h = -(t1 - t0);
+    # backwards the decaying modes grow, so a shorter step for the root find to converge
+    primals = (model, jnp.asarray(0.1), jnp.asarray(0.102), y0, args, f0)
+    _compare_tangents(primals, tangents, lambda m: m.vector_field, rtol=1e-11, direction=-1)
+
+
+class _Swept(jaxfil.ActiveFilament):
+    """A filament in a uniform flow: a subclass that changes the dynamics, so the structured
+    Jacobian of its base class no longer applies."""
+
+    def vector_field(self, t, y, args=None):
+        return self.velocity_unchecked(y) + jnp.array([[0.0, 0.01, 0.0]]) * y[:, :1]
+
+
+def test_structured_stage_jacobians_only_for_the_class_that_defines_them():
+    from jaxfil._stage_tangents import _stage_jacobians
+
+    n = 5
+    y = jaxfil.straight(n, perturbation=0.2, seed=0)
+    ts = jnp.zeros(2)
+    zs = jnp.stack([y, y + 0.01])
+    for model in (jaxfil.ActiveFilament(n_beads=n, stresslet=0.3), _Swept(n_beads=n)):
+        term = WrapTerm(diffrax.ODETerm(model.vector_field), 1)
+        jac = _stage_jacobians(term, ts, zs, None)
+        expected = jax.vmap(jax.jacfwd(lambda z, m=model: m.vector_field(0.0, z)))(zs)
+        np.testing.assert_allclose(jac, expected.reshape(jac.shape), rtol=1e-12, atol=1e-14)
 
 
 def test_a_failed_step_has_finite_derivatives():
