@@ -193,18 +193,45 @@ def test_gradient_of_a_solve_equals_diffrax_route():
     np.testing.assert_allclose(g_rule, g_ref, rtol=1e-8)
 
 
+class _Cubic(eqx.Module):
+    """dy/dt = A y - c y^3 with parameters (scale of A, c)."""
+
+    matrix: jax.Array
+    theta: jax.Array
+
+    def vector_field(self, t, y, args):
+        return self.theta[0] * (self.matrix @ y) - self.theta[1] * y**3
+
+
 def test_second_derivatives_of_a_solve_match_differences_of_the_first():
     # the rule is itself differentiable: forward over forward mode (ForwardMode adjoint; the
-    # checkpointed reverse-mode adjoint of diffrax admits no forward mode over it)
-    fil = jaxfil.ActiveFilament.from_activity_number(800.0, n_beads=6, boundary="tethered")
-    r0 = jaxfil.straight(6, perturbation=0.05, seed=0)
-    theta = jnp.log(jnp.array([float(fil.stresslet), float(fil.bending_rigidity)]))
-    fwd = diffrax.ForwardMode()
-    # tight tolerances: the differences of adaptive solves are smooth to about rtol only
+    # checkpointed reverse-mode adjoint of diffrax admits no forward mode over it), through
+    # the solve `simulate` runs, on a stiff cubic system (cheap to compile)
+    from jaxfil._integrate import _solve_ode
 
-    def loss(th):
-        return _simulate_loss(th, fil, r0, None, fwd, rtol=1e-10)
+    rng = np.random.default_rng(1)
+    q, _ = np.linalg.qr(rng.standard_normal((4, 4)))
+    matrix = jnp.asarray(q @ np.diag(-np.logspace(-1, 1.5, 4)) @ q.T)
+    y0 = jnp.asarray(rng.standard_normal(4))
+    ts = jnp.linspace(0.0, 5.0, 4)
 
+    def loss(theta):
+        # tight tolerances: the differences of adaptive solves are smooth to about rtol only
+        sol = _solve_ode(
+            _Cubic(matrix, theta),
+            y0,
+            ts,
+            1e-10,
+            1e-12,
+            default_solver(),
+            10_000,
+            False,
+            True,
+            diffrax.ForwardMode(),
+        )
+        return jnp.sum(sol.ys**2) + jnp.sum(sol.ys[-1])
+
+    theta = jnp.array([1.0, 0.7])
     jac = jax.jit(jax.jacfwd(loss))
     hessian = jax.jit(jax.jacfwd(jax.jacfwd(loss)))(theta)
     step = 1e-4
