@@ -93,7 +93,8 @@ def _rate(system, y):
 
 class _ScaledField(eqx.Module):
     """The vector field in scaled time s = t / T, `T * dy/dt`, with its Jacobian (the stage
-    Jacobians of `StageTangentKvaerno5`): structured for a filament, `jax.jacfwd` otherwise."""
+    Jacobians of `StageTangentKvaerno5`): structured for an `ActiveFilament`, `jax.jacfwd`
+    otherwise."""
 
     system: eqx.Module
     period: jax.Array
@@ -102,9 +103,9 @@ class _ScaledField(eqx.Module):
         return self.period * _rate(self.system, y)
 
     def vector_field_jacobian(self, s, y, args):
-        if isinstance(self.system, ActiveFilament):
+        if type(self.system) is ActiveFilament:  # a subclass may change the dynamics
             return self.period * self.system._velocity_jacobian_impl(y)
-        return self.period * jax.jacfwd(self.system)(y)
+        return jax.jacfwd(lambda z: self.vector_field(s, z, args))(y)
 
 
 def _flow(filament, x0, period, rtol, atol, max_steps, solver):
