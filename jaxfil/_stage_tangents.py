@@ -97,13 +97,10 @@ def _stage_jacobians(terms, ts, zs, args):
     vf = terms.term.vector_field
     owner = getattr(vf, "__self__", None)
     own = type(owner).__dict__
-    structured = None
     if "vector_field_jacobian" in own and getattr(vf, "__func__", None) is own.get("vector_field"):
-        structured = owner.vector_field_jacobian
-    if structured is not None:
 
         def jac(t, z):
-            return structured(t * terms.direction, z, args).reshape(n, n)
+            return owner.vector_field_jacobian(t * terms.direction, z, args).reshape(n, n)
     else:
 
         def jac(t, z):
