@@ -7,7 +7,7 @@ scalar of the trajectory (sum over saved frames of the squared transverse coordi
 the final x coordinates); its gradient with respect to (s0, kbar) is taken by reverse mode with
 
 - the default adjoint of `simulate` (`diffrax.RecursiveCheckpointAdjoint(checkpoints=C)`, C one
-  per step up to 1024: `jaxfil._integrate.default_checkpoints`) and the default solver,
+  per step within a 32 MiB budget: `jaxfil._integrate.default_checkpoints`) and the default solver,
   diffrax's `Kvaerno5` whose steps are differentiated by the batched stage-Jacobian tangent
   rule (`jaxfil._stage_tangents`);
 - `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` for a few C;
@@ -172,7 +172,7 @@ def main(argv=None):
         )
 
     # memory against the step budget: temp allocation of the compiled executables
-    budgets = [100, 300, 1000] if args.quick else [1000, 4000, 16_000]
+    budgets = [100, 300, 1000] if args.quick else [1000, 4000, 16_000, 64_000]
     c_fixed = args.checkpoints[0]
     mem = []
     for steps in budgets:

@@ -232,23 +232,25 @@ def _finish(sol, ts, t_final, traced):
     return Trajectory(t=sol.ts, positions=sol.ys, stats=stats, result=sol.result)
 
 
-#: memory the default reverse-mode adjoint may spend on checkpoints (bytes, estimated as eight
-#: state-sized arrays per checkpoint), and the most checkpoints it takes
+#: memory the default reverse-mode adjoint may spend on checkpoints (bytes, estimated as four
+#: float64 state-sized arrays per checkpoint: XLA measured ~800 B a checkpoint for the 48 values
+#: of N = 16, two such arrays, the state and the FSAL stage)
 CHECKPOINT_BUDGET_BYTES = 2**25
-MAX_DEFAULT_CHECKPOINTS = 1024
 
 
 def default_checkpoints(max_steps: int, n_values: int) -> int:
-    """Checkpoints of the default `RecursiveCheckpointAdjoint`: one per step up to
-    `MAX_DEFAULT_CHECKPOINTS` (no recomputation on solves that short), fewer when the state of
-    `n_values` numbers would make them cost more than `CHECKPOINT_BUDGET_BYTES`.
+    """Checkpoints of the default `RecursiveCheckpointAdjoint`: one per step (no recomputation),
+    fewer when the state of `n_values` numbers would make them cost more than
+    `CHECKPOINT_BUDGET_BYTES` (32 MiB; never fewer than 16).
 
-    diffrax's own default, O(log max_steps) checkpoints, recomputes each step ~log times: the
-    gradient of a 484-step solve took 8.1x the forward solve with it and 6.0x with 1024
-    (`experiments/bench_gradient.py`); more checkpoints than steps only add cost.
+    Recomputation is what makes reverse mode dear: on a 7282-step solve (N = 16) the gradient
+    took 3.7x the forward solve with a checkpoint per step (9.9 MiB of XLA temporaries) and
+    7.0x with 1024 checkpoints (2.3 MiB); diffrax's own default, O(log max_steps) checkpoints,
+    is dearer still (`experiments/bench_gradient.py`). More checkpoints than steps only add
+    memory.
     """
-    by_memory = CHECKPOINT_BUDGET_BYTES // (64 * max(int(n_values), 1))
-    return int(max(1, min(int(max_steps), MAX_DEFAULT_CHECKPOINTS, max(16, by_memory))))
+    by_memory = CHECKPOINT_BUDGET_BYTES // (32 * max(int(n_values), 1))
+    return int(max(1, min(int(max_steps), max(16, by_memory))))
 
 
 def default_solver() -> diffrax.AbstractSolver:
@@ -259,8 +261,8 @@ def default_solver() -> diffrax.AbstractSolver:
     diffrax differentiates each implicit stage's root find on its own (optimistix's
     implicit-function adjoint, one stage after another inside the stage loop); the rule
     linearises the step at its computed stages in one batched pass. Same derivative (agreement
-    to round-off, tested); the gradient of the 484-step benchmark solve took 3.7x the forward
-    solve with it and 5.3x with diffrax's route, forward mode 2.8x and 4.0x
+    to round-off, tested); the gradient of the 7282-step benchmark solve took 4.9x the forward
+    solve with it and 7.3x with diffrax's route, forward mode 4.5x and 7.0x
     (`experiments/bench_gradient.py`, same process). The forward solve is diffrax's, unchanged.
     """
     return StageTangentKvaerno5()
@@ -383,7 +385,7 @@ def simulate(
     - `t0`: start time (save times run from `t0` to `t0 + t_final`).
     - `adjoint`: how derivatives are taken through the solve. Default
       `diffrax.RecursiveCheckpointAdjoint(checkpoints=C)` with `C` from
-      `jaxfil._integrate.default_checkpoints` (one a step up to 1024, fewer for large N):
+      `jaxfil._integrate.default_checkpoints` (one a step within 32 MiB, fewer for large N):
       reverse mode (`jax.grad`), exact gradients of the discretised solve, memory bounded by
       `C` saved states, no recomputation on solves of at most `C` steps; pass another `C` to
       trade memory for recomputation.

@@ -164,12 +164,14 @@ def test_esdirk_steps_materialise_one_jacobian_not_two(solver):
 
 
 def test_default_adjoint_checkpoints_every_step_within_a_memory_budget():
-    from jaxfil._integrate import MAX_DEFAULT_CHECKPOINTS, default_checkpoints
+    from jaxfil._integrate import CHECKPOINT_BUDGET_BYTES, default_checkpoints
 
     assert default_checkpoints(300, 3 * 12) == 300  # short solves: no recomputation
-    assert default_checkpoints(100_000, 3 * 12) == MAX_DEFAULT_CHECKPOINTS
-    # a large state: fewer checkpoints, bounded bytes (and never fewer than 16)
-    n_values = 3 * 4096
-    assert 16 <= default_checkpoints(100_000, n_values) < MAX_DEFAULT_CHECKPOINTS
-    assert default_checkpoints(100_000, n_values) * 64 * n_values <= 2**25
+    assert default_checkpoints(20_000, 3 * 16) == 20_000  # nor ~1e4-step solves of small N
+    # a large state or step budget: fewer checkpoints, bounded bytes (never fewer than 16)
+    for n_values in (3 * 16, 3 * 4096):
+        c = default_checkpoints(10**7, n_values)
+        assert 16 <= c < 10**7
+        assert c * 32 * n_values <= CHECKPOINT_BUDGET_BYTES
+        assert (c + 1) * 32 * n_values > CHECKPOINT_BUDGET_BYTES  # the whole budget is used
     assert default_checkpoints(100_000, 3 * 10**6) == 16
