@@ -97,8 +97,12 @@ def test_checkpointed_reverse_and_forward_mode_adjoints_agree():
         traj = jaxfil.simulate(fil, r0, 200.0, n_saves=3, rtol=1e-8, atol=1e-10, adjoint=adjoint)
         return traj.positions[-1, :, 1] @ w
 
-    reverse = jax.grad(final)(0.3, diffrax.RecursiveCheckpointAdjoint(checkpoints=4))
-    _, forward = jax.jvp(lambda s: final(s, diffrax.ForwardMode()), (0.3,), (1.0,))
+    checkpointed = diffrax.RecursiveCheckpointAdjoint(checkpoints=4)
+    reverse = jax.jit(jax.grad(lambda s: final(s, checkpointed)))(0.3)
+    forward_mode = jax.jit(
+        lambda s: jax.jvp(lambda s: final(s, diffrax.ForwardMode()), (s,), (1.0,))
+    )
+    _, forward = forward_mode(0.3)
     assert abs(float(reverse)) > 1e-2
     np.testing.assert_allclose(forward, reverse, rtol=1e-8)
     with pytest.raises(ValueError, match="`adjoint`"):

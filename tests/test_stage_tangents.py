@@ -33,10 +33,13 @@ def _compare_tangents(primals, tangents, vector_field_of, rtol, direction=1):
     (`first_step=True`: the explicit stage evaluated) and after it (the FSAL stage taken from
     the state), in one compilation each."""
     model, t0, t1, y0, args, f0 = primals
-    for first_step in (True, False):
-        _, result = _step(
+    primal_step = eqx.filter_jit(
+        lambda model, t0, t1, y0, args, f0, first_step: _step(
             _RULE, vector_field_of(model), t0, t1, y0, args, f0, first_step, direction
         )
+    )
+    for first_step in (True, False):
+        _, result = primal_step(model, t0, t1, y0, args, f0, jnp.asarray(first_step))
         # (a failed step is linearised elsewhere on purpose: see test_a_failed_step_...)
         assert result == diffrax.RESULTS.successful
     outs = {}
@@ -138,9 +141,14 @@ def test_structured_stage_jacobians_only_for_the_class_that_defines_them():
     ts = jnp.zeros(2)
     zs = jnp.stack([y, y + 0.01])
     for model in (jaxfil.ActiveFilament(n_beads=n, stresslet=0.3), _Swept(n_beads=n)):
-        term = WrapTerm(diffrax.ODETerm(model.vector_field), 1)
-        jac = _stage_jacobians(term, ts, zs, None)
-        expected = jax.vmap(jax.jacfwd(lambda z, m=model: m.vector_field(0.0, z)))(zs)
+        # (the model a static argument: the bound method's owner is what the choice reads)
+        @jax.jit
+        def both(ts, zs, model=model):
+            term = WrapTerm(diffrax.ODETerm(model.vector_field), 1)
+            expected = jax.vmap(jax.jacfwd(lambda z: model.vector_field(0.0, z)))(zs)
+            return _stage_jacobians(term, ts, zs, None), expected
+
+        jac, expected = both(ts, zs)
         np.testing.assert_allclose(jac, expected.reshape(jac.shape), rtol=1e-12, atol=1e-14)
 
 
@@ -158,15 +166,15 @@ def test_a_failed_step_has_finite_derivatives():
         out, result = _step(_RULE, fil.vector_field, t0, t1, y0, None, f0, False)
         return out, result
 
-    (_, y_error, _, _), result = outputs(fil, y0)
+    def loss(fil, y0):
+        (y1, y_error, k, f1), result = outputs(fil, y0)
+        return jnp.sum(y1) + jnp.sum(k) + jnp.sum(f1), (y_error, result)
+
+    # one compilation for the step and its gradient
+    value_and_grad = jax.jit(jax.value_and_grad(loss, argnums=(0, 1), has_aux=True))
+    (_, (y_error, result)), (g_fil, g_y0) = value_and_grad(fil, y0)
     assert result != diffrax.RESULTS.successful
     assert not np.all(np.isfinite(y_error))
-
-    def loss(fil, y0):
-        (y1, _, k, f1), _ = outputs(fil, y0)
-        return jnp.sum(y1) + jnp.sum(k) + jnp.sum(f1)
-
-    g_fil, g_y0 = jax.jit(jax.grad(loss, argnums=(0, 1)))(fil, y0)
     assert np.all(np.isfinite(g_y0))
     assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree_util.tree_leaves(g_fil))
 
@@ -180,16 +188,18 @@ def _simulate_loss(theta, fil, r0, solver, adjoint=None, rtol=1e-6):
 
 
 def test_gradient_of_a_solve_equals_diffrax_route():
+    # over a whole adaptive solve, in forward mode (reverse mode is JAX's transpose of the
+    # same linear rule; against finite differences: tests/test_fitting.py)
     assert isinstance(default_solver(), StageTangentKvaerno5)
     fil = jaxfil.ActiveFilament.from_activity_number(800.0, n_beads=8, boundary="tethered")
     r0 = jaxfil.straight(8, perturbation=0.05, seed=0)
     theta = jnp.log(jnp.array([float(fil.stresslet), float(fil.bending_rigidity)]))
     reference = diffrax.Kvaerno5(scan_kind="bounded")
-    g_ref = jax.jit(jax.grad(lambda th: _simulate_loss(th, fil, r0, reference)))(theta)
-    g_rule = jax.jit(jax.grad(lambda th: _simulate_loss(th, fil, r0, None)))(theta)
+    mode = diffrax.ForwardMode()
+    g_ref = jax.jit(jax.jacfwd(lambda th: _simulate_loss(th, fil, r0, reference, mode)))(theta)
+    g_rule = jax.jit(jax.jacfwd(lambda th: _simulate_loss(th, fil, r0, None, mode)))(theta)
     assert np.all(np.abs(np.asarray(g_ref)) > 1e-3)
-    # the two forward solves differ at round-off (the stage loops are different programs);
-    # forward mode against reverse mode: tests/test_fitting.py
+    # the two forward solves differ at round-off (the stage loops are different programs)
     np.testing.assert_allclose(g_rule, g_ref, rtol=1e-8)
 
 
@@ -246,25 +256,34 @@ def test_second_derivatives_of_a_solve_match_differences_of_the_first():
 
 
 def test_tangents_under_vmap_equal_per_member_tangents():
-    n = 6
-    fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.3)
-    y0s = jnp.stack([jaxfil.straight(n, perturbation=0.1, seed=s) for s in range(3)])
-    firsts = jnp.asarray([True, False, False])  # diffrax evaluates f0 for all if any needs it
+    # the rule's batching: diffrax evaluates the first stage for every member if any needs it
+    # (`unvmap_any`), and a member may take a step of zero length (finished); on the generic
+    # system (the filament's structured Jacobian under vmap: tests/test_ensemble.py)
+    rng = np.random.default_rng(6)
+    q, _ = np.linalg.qr(rng.standard_normal((5, 5)))
+    model = _Forced(jnp.asarray(q @ np.diag(-np.logspace(-1, 2, 5)) @ q.T), jnp.asarray(0.5))
+    args = {"w": jnp.asarray(1.3), "b": jnp.asarray(rng.standard_normal(5))}
+    y0s = jnp.asarray(rng.standard_normal((3, 5)))
+    firsts = jnp.asarray([True, False, False])
+    t1s = jnp.asarray([0.05, 0.03, 0.0])  # the last member's step has zero length
 
-    def tangent(y0, first, d_y0):
-        def fn(y0):
+    def tangent(y0, first, t1, d_y0, d_c):
+        def fn(y0, c):
             # the FSAL stage as a function of y0 too, so that both of diffrax's branches for
             # the first stage (evaluate, or take the state's) have the same derivative
-            f0 = fil.velocity_unchecked(y0)
-            t0, t1 = jnp.asarray(0.0), jnp.asarray(0.5)
-            return _step(_RULE, fil.vector_field, t0, t1, y0, None, f0, first)[0][0]
+            m = _Forced(model.matrix, c)
+            f0 = m.vector_field(0.0, y0, args)
+            return _step(_RULE, m.vector_field, jnp.asarray(0.0), t1, y0, args, f0, first)[0][0]
 
-        return jax.jvp(fn, (y0,), (d_y0,))[1]
+        return jax.jvp(fn, (y0, model.c), (d_y0, d_c))[1]
 
-    d_y0s = jax.random.normal(jax.random.PRNGKey(5), y0s.shape)
-    batched = jax.jit(jax.vmap(tangent))(y0s, firsts, d_y0s)
+    d_y0s = jnp.asarray(rng.standard_normal((3, 5)))
+    d_cs = jnp.asarray([0.3, -0.2, 0.5])
+    batched = jax.jit(jax.vmap(tangent))(y0s, firsts, t1s, d_y0s, d_cs)
     single = jax.jit(tangent)
     for i in range(3):
-        np.testing.assert_allclose(
-            batched[i], single(y0s[i], firsts[i], d_y0s[i]), rtol=1e-10, atol=1e-12
-        )
+        expected = single(y0s[i], firsts[i], t1s[i], d_y0s[i], d_cs[i])
+        assert float(jnp.max(jnp.abs(expected))) > 0
+        np.testing.assert_allclose(batched[i], expected, rtol=1e-10, atol=1e-12)
+    # a step of zero length changes nothing: y1 = y0, so its tangent is d_y0
+    np.testing.assert_allclose(batched[2], d_y0s[2], rtol=1e-12, atol=1e-14)
