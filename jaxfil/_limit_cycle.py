@@ -39,9 +39,8 @@ from jax.flatten_util import ravel_pytree
 
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
-from ._integrate import _without_placeholder_jacobian
+from ._integrate import _without_placeholder_jacobian, default_solver
 from ._model import ActiveFilament
-from ._stage_tangents import StageTangentKvaerno5
 from ._validation import check_positive, is_concrete
 
 __all__ = ["LimitCycle", "limit_cycle"]
@@ -217,7 +216,7 @@ def limit_cycle(
     - `max_iterations`: Newton iterations, >= 1.
     - `rtol`, `atol`: tolerances of each solve over a period (tighter than `tol`).
     - `max_steps`: step limit of each solve.
-    - `solver`: default `jaxfil._stage_tangents.StageTangentKvaerno5()` (diffrax's `Kvaerno5`
+    - `solver`: default `jaxfil._integrate.default_solver()` (diffrax's `Kvaerno5`
       with an exact, batched tangent rule for its steps: the monodromy matrix's 3N tangents).
     - `rcond`: relative cut-off of the least-squares solves (singular values below
       `rcond` times the largest are the symmetry directions).
@@ -240,7 +239,7 @@ def limit_cycle(
     check_positive("rcond", rcond)
     if int(max_iterations) != max_iterations or max_iterations < 1:
         raise ValueError(f"`max_iterations` must be an integer >= 1; got {max_iterations!r}.")
-    solver = StageTangentKvaerno5() if solver is None else solver
+    solver = default_solver() if solver is None else solver
     opts = (rtol, atol, int(max_steps), solver, tol, int(max_iterations), rcond)
     x_guess = jnp.asarray(positions_guess, jnp.float64)
     t_guess = jnp.asarray(period_guess, jnp.float64)

@@ -101,11 +101,16 @@ class _Forced(eqx.Module):
         return (self.matrix @ y) - self.c * y**3 + jnp.sin(args["w"] * t) * args["b"]
 
 
-def test_generic_vector_field_tangents_include_time_and_args():
-    rng = np.random.default_rng(4)
+def _forced_system(rng):
+    """A `_Forced` system with rates 0.1 to 100 in random directions, and its `args`."""
     q, _ = np.linalg.qr(rng.standard_normal((5, 5)))
     model = _Forced(jnp.asarray(q @ np.diag(-np.logspace(-1, 2, 5)) @ q.T), jnp.asarray(0.5))
-    args = {"w": jnp.asarray(1.3), "b": jnp.asarray(rng.standard_normal(5))}
+    return model, {"w": jnp.asarray(1.3), "b": jnp.asarray(rng.standard_normal(5))}
+
+
+def test_generic_vector_field_tangents_include_time_and_args():
+    rng = np.random.default_rng(4)
+    model, args = _forced_system(rng)
     y0 = jnp.asarray(rng.standard_normal(5))
     assert not hasattr(model, "vector_field_jacobian")  # the jax.jacfwd route
     tangents = (
@@ -260,9 +265,7 @@ def test_tangents_under_vmap_equal_per_member_tangents():
     # (`unvmap_any`), and a member may take a step of zero length (finished); on the generic
     # system (the filament's structured Jacobian under vmap: tests/test_ensemble.py)
     rng = np.random.default_rng(6)
-    q, _ = np.linalg.qr(rng.standard_normal((5, 5)))
-    model = _Forced(jnp.asarray(q @ np.diag(-np.logspace(-1, 2, 5)) @ q.T), jnp.asarray(0.5))
-    args = {"w": jnp.asarray(1.3), "b": jnp.asarray(rng.standard_normal(5))}
+    model, args = _forced_system(rng)
     y0s = jnp.asarray(rng.standard_normal((3, 5)))
     firsts = jnp.asarray([True, False, False])
     t1s = jnp.asarray([0.05, 0.03, 0.0])  # the last member's step has zero length
