@@ -20,6 +20,7 @@ from ._ensemble import (  # noqa: E402
     simulate_ensemble as simulate_ensemble,
     stack_filaments as stack_filaments,
 )
+from ._export import export_run as export_run  # noqa: E402
 from ._fitting import (  # noqa: E402
     PARAMETERS as PARAMETERS,
     FitResult as FitResult,
@@ -49,6 +50,7 @@ from ._geometry import (  # noqa: E402
     straight as straight,
     tangents as tangents,
 )
+from ._h5md import RunFile as RunFile, read_run as read_run  # noqa: E402
 from ._hydro import (  # noqa: E402
     angular_velocity_from_forces as angular_velocity_from_forces,
     angular_velocity_from_stresslets as angular_velocity_from_stresslets,

@@ -16,7 +16,8 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
 
   [filament]  n_beads (>= 3), bead_radius (> 0), bond_length (> 0), spring_constant (> 0),
               bending_rigidity (kbar, > 0), boundary ("free" | "tethered" | "clamped"),
-              self_avoidance_strength (WCA epsilon, >= 0), self_avoidance_range (sigma, > 0),
+              self_avoidance_strength (WCA epsilon, >= 0), self_avoidance_range (sigma, > 0,
+              default 2 bead_radius),
               clamp_direction ([x, y, z])
   [fluid]     viscosity (> 0), temperature (kT, >= 0; > 0 runs Brownian dynamics),
               hydrodynamics ("full" | "local"), faxen (true | false)
@@ -26,12 +27,15 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               scale), seed, radius and pitch (arc, helix); or positions_file (.npy, (N, 3))
   [run]       t_final (> 0), n_saves (>= 2 frames, both ends included), rtol, atol (> 0),
               solver ("kvaerno5" | "kvaerno3" | "tsit5" | "dopri8"; "euler" when Brownian),
-              chunks (>= 1: the run is written to disk chunk by chunk), seed (noise), dt (Brownian),
+              chunks (1 to n_saves - 1, default min(10, n_saves - 1): the run is written to
+              disk chunk by chunk), seed (noise), dt (Brownian, <= the save interval),
               root_find_kappa (in (0, 1), default 0.01) and root_find_max_steps (>= 1, default
               10): the implicit solvers' chord-Newton stopping rule (diffrax VeryChord); 0.5 and
               30 took 2.2-2.5x fewer steps on beating and curling states
   [output]    path (.h5, relative to the working directory), picture (true | false),
-              movie (true | false)
+              movie (true | false), length_unit and time_unit (optional H5MD unit strings,
+              e.g. "um" and "s", written to the file; default: none, the configuration's own
+              units)
   [suspension] (optional) n_filaments (>= 1) free copies of [filament] in one fluid, all
               beads coupled hydrodynamically, WCA between all non-bonded beads; straight
               filaments on a cubic lattice of the given spacing (default: contour length +
@@ -39,8 +43,15 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               per block of the pair sums; 0 = direct). The solver defaults to "tsit5", no
               movie, positions (T, M, N, 3); positions_file then holds (M, N, 3)
 
-Unknown keys and out-of-range values are errors naming the key. The HDF5 file holds /t (T,),
-/positions (T, N, 3) and attributes config (the resolved configuration as TOML text),
+Defaults that depend on other keys follow them unless set: chunks = min(10, n_saves - 1),
+self_avoidance_range = 2 bead_radius, the solver "euler" when temperature > 0 ("tsit5" for a
+suspension), and the Brownian step dt = 0.02 (6 pi eta a / k), rounded down to a whole number of
+steps per save interval (a dt you set must not exceed the save interval t_final / (n_saves - 1)).
+
+Unknown keys and out-of-range values are errors naming the key. The HDF5 file is H5MD 1.1
+(/particles/filament/position/{value,time,step}, read by MDAnalysis; `jaxfil export` writes
+extended XYZ and VTK for OVITO and ParaView) and keeps jaxfil's names as links: /t (T,),
+/positions (T, N, 3); attributes config (the resolved configuration as TOML text),
 jaxfil_version, status, num_steps, wall_time_s, and when complete state (the classified
 long-time state: stationary, translating, rotating, translating and rotating, oscillating,
 aperiodic), state_summary and classification (JSON: the observables behind the call, criteria
@@ -67,6 +78,21 @@ With --json the last line of stdout is one JSON object with keys stresslet_thres
 activity_threshold, unstable_mode ({kind, symmetry, shape}), eigenvalue ({real, imag}), all null
 when no instability is found in the scanned range, plus activity_range, growth_rate (at the
 threshold, or the largest one scanned), derivatives, and the filament's parameters.
+"""
+
+
+EXPORT_DESCRIPTION = """\
+Write a `jaxfil run` trajectory in the formats viewers open.
+
+  xyz  extended XYZ, all frames in one file (OVITO, ASE, VMD): each bead a particle of type X
+       with properties filament and bead (its index along the filament); Time and frame on
+       each frame's comment line; pbc="F F F" (unbounded fluid).
+  vtk  legacy VTK POLYDATA (ParaView, VisIt): each filament a polyline through its beads, point
+       data filament, bead, frame and time. With --per-frame, one file a frame, which ParaView
+       opens as a time series; in one file all frames are overlaid (colour by time).
+
+The run file itself is H5MD 1.1 (/particles/filament/position/value, time, step), which
+MDAnalysis and other H5MD readers open without export.
 """
 
 
@@ -162,7 +188,39 @@ def _parser() -> argparse.ArgumentParser:
     fl.add_argument(
         "--output", "-o", metavar="PNG", help="picture path (default OUT_flow_K.png beside it)"
     )
+    ex = sub.add_parser(
+        "export",
+        help="a run's trajectory for viewers: extended XYZ (OVITO, ASE) or VTK (ParaView)",
+        description=EXPORT_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ex.add_argument("path", metavar="RUN.h5", help="a jaxfil run output file")
+    ex.add_argument("--format", "-f", choices=("xyz", "vtk"), required=True, help="file format")
+    ex.add_argument(
+        "--output", "-o", metavar="PATH", help="output file (default RUN.xyz or RUN.vtk)"
+    )
+    ex.add_argument(
+        "--per-frame", action="store_true", help="one file a frame: STEM_00000.EXT, ..."
+    )
+    ex.add_argument(
+        "--stride", type=int, default=1, metavar="K", help="every K-th frame (default 1)"
+    )
     return parser
+
+
+def _export(args) -> int:
+    from ._export import export_run
+
+    try:
+        written = export_run(
+            args.path, args.format, args.output, per_frame=args.per_frame, stride=args.stride
+        )
+    except ValueError as e:
+        print(f"jaxfil export: error: {e}", file=sys.stderr)
+        return 2
+    where = str(written[0]) if len(written) == 1 else f"{len(written)} files, {written[0]} ..."
+    print(f"jaxfil export: wrote {where}")
+    return 0
 
 
 def _flow(args) -> int:
@@ -288,12 +346,6 @@ def _run(args) -> int:
     except (ValueError, SolveError) as e:
         print(f"jaxfil run: error: {e}", file=sys.stderr)
         return 2
-    import h5py
-
-    with h5py.File(path, "r") as f:
-        summary = f.attrs.get("state_summary")
-    if summary is not None and not args.quiet:
-        print(f"jaxfil run: long-time state: {summary}")
     if not args.quiet:
         names = ", ".join(str(p) for p in [path, *written])
         print(f"jaxfil run: done in {time.perf_counter() - start:.1f} s; wrote {names}")
@@ -444,6 +496,8 @@ def main(argv=None) -> int:
         return _stability(args)
     if args.command == "flow":
         return _flow(args)
+    if args.command == "export":
+        return _export(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
     return 2
 

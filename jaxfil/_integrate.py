@@ -315,7 +315,8 @@ def brownian_dynamics(
     - `t_final`: duration (time), > 0; `t0` the start time.
     - `temperature`: $k_BT$ (energy), > 0.
     - `key`: a `jax.random` key, or an int seed.
-    - `dt`: step size (time), > 0 (rounded down so that a whole number of steps fits).
+    - `dt`: step size (time), > 0; rounded down so that a whole number of steps fits in each
+      save interval `t_final / (n_saves - 1)` (each saved frame is a step of the chain).
     - `n_saves`: equally spaced save times including both ends, >= 2.
     - `solver`: default `diffrax.Euler()` (Euler-Maruyama, converges to the Ito solution).
     - `progress`: show a tqdm progress bar.
@@ -329,7 +330,10 @@ def brownian_dynamics(
     if not is_concrete((t_final, dt)):
         raise ValueError("`t_final` and `dt` of a Brownian run must be concrete (not traced).")
     ts = _save_times(t_final, n_saves, t0)
-    n_steps = max(1, int(math.ceil(float(t_final) / float(dt) - 1e-9)))
+    # a whole number of steps per save interval: every saved frame is a state of the chain
+    # (not an interpolation between two steps)
+    per_save = max(1, int(math.ceil(float(t_final) / (int(n_saves) - 1) / float(dt) - 1e-9)))
+    n_steps = per_save * (int(n_saves) - 1)
     solver = diffrax.Euler() if solver is None else solver
     y0 = jnp.asarray(positions0, jnp.float64)
     adjoint = _check_adjoint(adjoint, n_steps + 1, y0.size)

@@ -3,6 +3,7 @@
 import copy
 import math
 import pathlib
+import re
 import tomllib
 
 import numpy as np
@@ -91,6 +92,8 @@ _SCHEMA = {
         "path": (str, None),
         "picture": (bool, None),
         "movie": (bool, None),
+        "length_unit": (str, ("unit", None)),
+        "time_unit": (str, ("unit", None)),
     },
     # optional: present only when the run is a suspension of many copies of [filament]
     "suspension": {
@@ -100,6 +103,13 @@ _SCHEMA = {
         "block_size": (int, ("min", 0)),
     },
 }
+
+
+#: the unit strings of the H5MD units module: an optional number, then unit factors
+_UNIT = re.compile(
+    r"(?:\d+(?:\.\d+)?(?:[eE][+-]?\d+)? )?[A-Za-z]+(?:[+-][1-9]\d*)?"
+    r"(?: [A-Za-z]+(?:[+-][1-9]\d*)?)*"
+)
 
 
 def _check_value(where, value, kind, constraint):
@@ -133,6 +143,12 @@ def _check_value(where, value, kind, constraint):
         raise ValueError(f"`{where}` must be >= {arg}; got {value!r}.")
     if name == "choice" and value not in arg:
         raise ValueError(f"`{where}` must be one of {list(arg)}; got {value!r}.")
+    if name == "unit" and not _UNIT.fullmatch(value):
+        raise ValueError(
+            f"`{where}` must be an H5MD unit string: unit symbols with optional signed powers, "
+            f'separated by spaces, after at most one number (e.g. "um", "s", "um+2 s-1", '
+            f'"2.5 um"); got {value!r}.'
+        )
     if name == "vector3":
         if len(value) != 3 or not all(isinstance(v, int | float) for v in value):
             raise ValueError(f"`{where}` must be an array of 3 numbers; got {value!r}.")
@@ -168,6 +184,8 @@ def resolve_config(user: dict | None = None) -> dict:
             else:
                 value = _check_value(where, value, kind, constraint)
             config[section][key] = value
+    given = {(section, key) for section, entries in user.items() for key in entries}
+    _derive_defaults(config, given)
     activity = user.get("activity", {})
     if "activity_number" in activity:
         if "stresslet" in activity:
@@ -189,18 +207,52 @@ def resolve_config(user: dict | None = None) -> dict:
                 raise ValueError(f"`initial.{key}` applies to arc and helix shapes only.")
     if "suspension" in config:
         _resolve_suspension(config, user)
+    run = config["run"]
     for key in ("root_find_kappa", "root_find_max_steps"):
-        if key in config["run"] and config["run"]["solver"] not in ("kvaerno5", "kvaerno3"):
+        if key in run and run["solver"] not in ("kvaerno5", "kvaerno3"):
             raise ValueError(
                 f"`run.{key}` applies to the implicit solvers (kvaerno5, kvaerno3) only; "
-                f"the solver is {config['run']['solver']!r}."
+                f"the solver is {run['solver']!r}{_solver_origin(config, given)}."
             )
-    if config["run"]["chunks"] > config["run"]["n_saves"] - 1:
+    if run["chunks"] > run["n_saves"] - 1:
         raise ValueError(
-            f"`run.chunks` must be <= run.n_saves - 1 = {config['run']['n_saves'] - 1}; "
-            f"got {config['run']['chunks']}."
+            f"`run.chunks` must be <= run.n_saves - 1 = {run['n_saves'] - 1} (a chunk holds at "
+            f"least one saved interval); got {run['chunks']}."
         )
+    if "dt" in run:
+        if config["fluid"]["temperature"] == 0:
+            raise ValueError(
+                "`run.dt` is the Brownian step: it applies only when `fluid.temperature` > 0."
+            )
+        interval = run["t_final"] / (run["n_saves"] - 1)
+        if run["dt"] > interval:
+            raise ValueError(
+                f"`run.dt` must be <= the save interval run.t_final / (run.n_saves - 1) = "
+                f"{interval:.6g} (every saved frame is a step of the Euler-Maruyama chain); "
+                f"got {run['dt']!r}."
+            )
     return config
+
+
+def _derive_defaults(config, given):
+    """Defaults that depend on other keys, computed from them unless the user set them."""
+    if ("run", "chunks") not in given:
+        # never more chunks than saved intervals (a chunk holds at least one)
+        config["run"]["chunks"] = min(DEFAULT_CONFIG["run"]["chunks"], config["run"]["n_saves"] - 1)
+    if ("filament", "self_avoidance_range") not in given:
+        # the WCA diameter sigma = 2a, as in `ActiveFilament`
+        config["filament"]["self_avoidance_range"] = 2.0 * config["filament"]["bead_radius"]
+
+
+def _solver_origin(config, given):
+    """Why the solver is what it is, when the user did not choose it (for error messages)."""
+    if ("run", "solver") in given:
+        return ""
+    if config["fluid"]["temperature"] > 0:
+        return " (the default solver when `fluid.temperature` > 0; Brownian runs use euler)"
+    if "suspension" in config:
+        return " (the default solver of a `[suspension]` run; set `run.solver` to change it)"
+    return " (the default)"
 
 
 def _resolve_suspension(config, user):
@@ -350,15 +402,23 @@ def _build_suspension(config, fil, positions):
             )
         return sus, jnp.asarray(r0, jnp.float64)
     clearance = 2.0 ** (1.0 / 6.0) * config["filament"]["self_avoidance_range"]
-    r0 = lattice_suspension(
-        m,
-        n,
-        config["filament"]["bond_length"],
-        spacing=sus_cfg.get("spacing"),
-        seed=sus_cfg["seed"],
-        clearance=clearance,
-        perturbation=init["perturbation"],
-    )
+    try:
+        r0 = lattice_suspension(
+            m,
+            n,
+            config["filament"]["bond_length"],
+            spacing=sus_cfg.get("spacing"),
+            seed=sus_cfg["seed"],
+            clearance=clearance,
+            perturbation=init["perturbation"],
+        )
+    except ValueError as e:
+        default = (n - 1) * config["filament"]["bond_length"] + clearance
+        raise ValueError(
+            f"`suspension.spacing` = {sus_cfg.get('spacing', default):.6g} is too small to place "
+            f"{m} filaments without overlap ({e}); the default, contour length + WCA cut-off = "
+            f"{default:.6g}, fits straight filaments in any orientation."
+        ) from None
     return sus, r0
 
 

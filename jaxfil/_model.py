@@ -52,7 +52,7 @@ def _compiled(method, *args):
 
 @eqx.filter_custom_jvp
 def _velocity(filament, positions):
-    return filament._constrained(positions)[0]
+    return _compiled(ActiveFilament._constrained_velocity, filament, positions)
 
 
 @_velocity.def_jvp
@@ -68,7 +68,7 @@ def _velocity_jvp(primals, tangents):
         out = _velocity(filament, positions)
         tangent = jnp.zeros_like(out)
     if t_positions is not None:
-        jac = filament._velocity_jacobian_impl(positions)
+        jac = _compiled(ActiveFilament._velocity_jacobian_impl, filament, positions)
         tangent = tangent + jnp.einsum("nipj,pj->ni", jac, t_positions)
     return out, tangent
 
@@ -372,6 +372,9 @@ class ActiveFilament(eqx.Module):
         # Bead 1 is pinned exactly (no round-off drift of the pivot).
         return v.at[0].set(0.0), f_c
 
+    def _constrained_velocity(self, positions):
+        return self._constrained(positions)[0]
+
     def velocity_unchecked(self, positions: Positions) -> Vectors:
         """`velocity` without the run-time checks: the vector field used by the integrators.
 
@@ -540,7 +543,7 @@ class ActiveFilament(eqx.Module):
         of `vector_field`: the stage Jacobians of `simulate`'s default solver
         (`jaxfil._stage_tangents`)."""
         del t, args
-        return self._velocity_jacobian_impl(y)
+        return _compiled(ActiveFilament._velocity_jacobian_impl, self, y)
 
     # ------------------------------------------------------------------------------------------
     # Brownian motion.

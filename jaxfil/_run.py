@@ -7,6 +7,7 @@ import h5py
 import jax
 import numpy as np
 
+from ._h5md import append, create
 from ._integrate import simulate
 from ._io import build, chunk_edges, config_to_toml, resolve_config
 from ._suspension import Suspension, simulate_suspension
@@ -43,31 +44,15 @@ def _solver(run_cfg):
 
 def _create(path, config, r0):
     path.parent.mkdir(parents=True, exist_ok=True)
-    with h5py.File(path, "w") as f:
-        f.create_dataset("t", data=np.zeros(1), maxshape=(None,), chunks=True)
-        shape = tuple(r0.shape)  # (N, 3), or (M, N, 3) for a suspension
-        f.create_dataset(
-            "positions", data=np.asarray(r0)[None], maxshape=(None, *shape), chunks=(1, *shape)
-        )
-        f.attrs["config"] = config_to_toml(config)
-        f.attrs["jaxfil_version"] = _version()
-        f.attrs["status"] = "running"
-        f.attrs["num_steps"] = 0
-        f.attrs["wall_time_s"] = 0.0
-
-
-def _append(path, t, positions, steps, wall):
-    # The file is open only while a finished chunk is appended: a run killed while computing
-    # leaves a consistent file holding every chunk completed so far.
-    with h5py.File(path, "a") as f:
-        old = f["t"].shape[0]
-        new = old + len(t)
-        f["t"].resize((new,))
-        f["t"][old:] = t
-        f["positions"].resize((new, *f["positions"].shape[1:]))
-        f["positions"][old:] = positions
-        f.attrs["num_steps"] = int(f.attrs["num_steps"]) + steps
-        f.attrs["wall_time_s"] = float(f.attrs["wall_time_s"]) + wall
+    attrs = {
+        "config": config_to_toml(config),
+        "jaxfil_version": _version(),
+        "status": "running",
+        "num_steps": 0,
+        "wall_time_s": 0.0,
+    }
+    out = config["output"]
+    create(path, r0, attrs, length_unit=out.get("length_unit"), time_unit=out.get("time_unit"))
 
 
 def _integrate(path, config, fil, start_chunk, r_start, *, progress, log):
@@ -112,7 +97,7 @@ def _integrate(path, config, fil, start_chunk, r_start, *, progress, log):
             )
             positions = np.asarray(traj.positions)
             wall = time.perf_counter() - start
-            _append(path, times[i0 + 1 : i1 + 1], positions[1:], traj.stats["num_steps"], wall)
+            append(path, times[i0 + 1 : i1 + 1], positions[1:], traj.stats["num_steps"], wall)
             r = traj.positions[-1]
             if log is not None:
                 log(f"chunk {c + 1}/{chunks} written: t = {times[i1]:.6g}")
@@ -164,8 +149,12 @@ def run(config=None, path=None, *, progress=False, log=None):
 
     Integrates in `run.chunks` chunks; after each, its frames are appended to the HDF5 file at
     `path` (default `output.path`), so an interrupted run keeps every completed chunk and can be
-    continued with `resume`. Datasets: `/t` `(T,)`, `/positions` `(T, N, 3)` (`(T, M, N, 3)`
-    for a `[suspension]` of M filaments); attributes:
+    continued with `resume`. The file is H5MD 1.1 (bead positions in
+    `/particles/filament/position/{value,time,step}`; layout in `jaxfil._h5md`), read by
+    MDAnalysis and other H5MD tools, and by `jaxfil.read_run`; `jaxfil export` writes extended
+    XYZ and VTK. jaxfil's own names stay: `/t` `(T,)` and `/positions` `(T, N, 3)`
+    (`(T, M, N, 3)` for a `[suspension]` of M filaments) are links to the same data. Root
+    attributes:
     `config` (the fully resolved configuration as TOML), `jaxfil_version`, `status`
     (`"running"` or `"complete"`), `num_steps`, `wall_time_s`, and once complete `state` (the
     `jaxfil.classify` label of the long-time state), `state_summary` (one line) and
@@ -208,7 +197,9 @@ def resume(path, *, progress=False, log=None):
     config = resolve_config(tomllib.loads(text))
     if status == "complete":
         if log is not None:
-            log("run already complete; nothing to do")
+            with h5py.File(path, "r") as f:
+                summary = f.attrs.get("state_summary", "not classified")
+            log(f"run already complete; nothing to do. long-time state: {summary}")
         return path, config
     edges = chunk_edges(config["run"]["n_saves"], config["run"]["chunks"])
     if n_done - 1 not in edges:

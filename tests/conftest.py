@@ -1,3 +1,7 @@
+import os
+import shutil
+import tempfile
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -6,7 +10,31 @@ import pytest
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
 
+# JAX's persistent compilation cache, shared by the pytest-xdist workers of this run only.
+# The suite is bound by XLA compilation, and tests in different files and workers compile the
+# same programs (the same solves at the same shapes): with the cache each is compiled once per
+# run. The controlling process (the first to import this file) makes a fresh directory, the
+# workers it starts inherit its path, and it is removed when the run ends, so a run never
+# reuses what an earlier run compiled. `JAXFIL_TEST_COMPILATION_CACHE=off` compiles everything
+# in every process. Set before jaxfil is imported: JAX decides at its first compilation whether
+# the cache is used.
+_CACHE_ENV = "JAXFIL_TEST_COMPILATION_CACHE"
+_CACHE_OWNED = None
+if os.environ.get(_CACHE_ENV, "").lower() != "off":
+    if _CACHE_ENV not in os.environ:
+        _CACHE_OWNED = tempfile.mkdtemp(prefix="jaxfil-test-xla-cache-")
+        os.environ[_CACHE_ENV] = _CACHE_OWNED
+    jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE_ENV])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
 import jaxfil  # noqa: E402,F401  (imports after the config so x64 holds everywhere)
+
+
+def pytest_unconfigure(config):
+    if _CACHE_OWNED is not None:
+        shutil.rmtree(_CACHE_OWNED, ignore_errors=True)
+        os.environ.pop(_CACHE_ENV, None)
 
 
 def random_configuration(rng, n, a, min_sep, box=None):
