@@ -27,6 +27,10 @@ if os.environ.get(_CACHE_ENV, "").lower() != "off":
     jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE_ENV])
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # the same cache for the `jaxfil` processes that tests start (JAX reads these at import)
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ[_CACHE_ENV]
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
+    os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 
 import jaxfil  # noqa: E402,F401  (imports after the config so x64 holds everywhere)
 
@@ -34,7 +38,8 @@ import jaxfil  # noqa: E402,F401  (imports after the config so x64 holds everywh
 def pytest_unconfigure(config):
     if _CACHE_OWNED is not None:
         shutil.rmtree(_CACHE_OWNED, ignore_errors=True)
-        os.environ.pop(_CACHE_ENV, None)
+        for name in (_CACHE_ENV, "JAX_COMPILATION_CACHE_DIR"):
+            os.environ.pop(name, None)
 
 
 def random_configuration(rng, n, a, min_sep, box=None):

@@ -108,6 +108,26 @@ def test_brownian_steps_fit_whole_save_intervals(n_saves, dt, per_save, monkeypa
     np.testing.assert_allclose(seen["ts"], np.linspace(0.0, 10.0, n_saves))
 
 
+def test_picture_and_movie_of_the_smallest_run(tmp_path):
+    """Two frames (n_saves = 2, the least a run saves) of an unperturbed straight filament, all
+    in one line: the picture and the movie are still drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from jaxfil._cli import _outputs
+
+    config = resolve_config({"filament": {"n_beads": 4}, "run": {"n_saves": 2}})
+    path = tmp_path / "tiny.h5"
+    r = np.asarray(jaxfil.straight(4, 4.0))
+    attrs = {"config": jaxfil._io.config_to_toml(config), "jaxfil_version": "0", "status": "x"}
+    _h5md.create(path, r, {**attrs, "num_steps": 0, "wall_time_s": 0.0})
+    _h5md.append(path, np.array([1.0]), r[None] * 1.01, 3, 0.0)
+    written = _outputs(path, config, quiet=True)
+    assert [p.suffix for p in written] == [".png", ".gif"]
+    assert written[0].stat().st_size > 5000
+    assert written[1].read_bytes()[:6] in (b"GIF89a", b"GIF87a")
+
+
 # ----------------------------------------------------------------------------------------------
 # One run through the command line, n_saves = 6 and no `chunks` (the default adapts).
 
