@@ -133,7 +133,10 @@ def _suspension_view(f, value, n_filaments, n_beads):
 
 def append(path, t, positions, steps, wall):
     """Append frames `t` `(K,)`, `positions` `(K, N, 3)` or `(K, M, N, 3)`; add the chunk's solver
-    steps and wall time to `num_steps` and `wall_time_s`."""
+    steps and wall time to `num_steps` and `wall_time_s`.
+
+    The file is open only while a finished chunk is appended: a run killed while computing
+    leaves a consistent file holding every chunk completed so far."""
     positions = np.asarray(positions, np.float64)
     with h5py.File(path, "a") as f:
         old = f["t"].shape[0]

@@ -161,6 +161,12 @@ def _check_value(where, value, kind, constraint):
 def resolve_config(user: dict | None = None) -> dict:
     """Merge a user configuration over `DEFAULT_CONFIG` and validate every key.
 
+    Defaults that depend on other keys are derived from them unless the user set them:
+    `run.chunks = min(10, run.n_saves - 1)`, `filament.self_avoidance_range = 2 bead_radius`,
+    `run.solver = "euler"` when `fluid.temperature > 0` (`"tsit5"` for a suspension). An error
+    that involves such a default says so. The result is a fixed point: resolving it again gives
+    it back.
+
     **Raises:** `ValueError` naming `section.key` for an unknown section or key, a wrong type or
     a value out of range.
     """
