@@ -3,6 +3,7 @@ keys they depend on, through the command line."""
 
 import contextlib
 import io
+import re
 import tomllib
 import warnings
 
@@ -69,18 +70,31 @@ def test_default_self_avoidance_range_is_the_bead_diameter():
         ({"output": {"time_unit": "s-"}}, r"`output.time_unit` must be an H5MD unit string"),
     ],
 )
-def test_errors_about_dependent_keys_say_whether_a_default_is_involved(user, message):
+def test_errors_about_dependent_keys_say_whether_a_default_is_involved(
+    user, message, tmp_path, capsys
+):
     with pytest.raises(ValueError, match=message):
         resolve_config(user)
-
-
-def test_cli_reports_dependent_key_errors_naming_the_key(tmp_path, capsys):
+    # the same through the command line: exit code 2, the message, no file
     cfg = tmp_path / "c.toml"
-    cfg.write_text("[fluid]\ntemperature = 0.1\n[run]\nroot_find_kappa = 0.5\n")
+    cfg.write_text(jaxfil._io.config_to_toml(user))
     assert main(["run", str(cfg), "-o", str(tmp_path / "x.h5")]) == 2
-    err = capsys.readouterr().err
-    assert "jaxfil run: error: `run.root_find_kappa`" in err and "default solver" in err
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("jaxfil run: error: `")
+    assert re.search(message.rstrip("$"), err), err
     assert not (tmp_path / "x.h5").exists()
+
+
+def test_cli_names_a_too_small_suspension_spacing_and_the_default(tmp_path, capsys):
+    cfg = tmp_path / "s.toml"
+    cfg.write_text(
+        "[filament]\nn_beads = 6\n[suspension]\nn_filaments = 8\nspacing = 3.0\n"
+        "[initial]\nperturbation = 0.0\n"
+    )
+    assert main(["run", str(cfg), "-o", str(tmp_path / "s.h5")]) == 2
+    err = capsys.readouterr().err
+    assert "`suspension.spacing` = 3 is too small to place 8 filaments" in err
+    assert "the default, contour length + WCA cut-off = 22.2449" in err
 
 
 class _Recorded(Exception):
