@@ -196,7 +196,7 @@ stresslet = 0.3
 t_final = 400.0
 n_saves = 17
 chunks = 8
-dt = 0.005
+dt = 0.02
 [output]
 movie = false
 picture = false
