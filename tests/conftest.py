@@ -37,7 +37,10 @@ import jaxfil  # noqa: E402,F401  (imports after the config so x64 holds everywh
 
 def pytest_unconfigure(config):
     if _CACHE_OWNED is not None:
-        shutil.rmtree(_CACHE_OWNED, ignore_errors=True)
+        for _ in range(3):  # a process still writing an entry can make one attempt fail
+            shutil.rmtree(_CACHE_OWNED, ignore_errors=True)
+            if not os.path.exists(_CACHE_OWNED):
+                break
         for name in (_CACHE_ENV, "JAX_COMPILATION_CACHE_DIR"):
             os.environ.pop(name, None)
 
