@@ -64,7 +64,7 @@ def _author():
         return "unknown"
 
 
-def group_name(n_filaments):
+def _group_name(n_filaments):
     return "filament" if n_filaments is None else "filaments"
 
 
@@ -93,7 +93,7 @@ def create(path, r0, attrs, *, length_unit=None, time_unit=None):
             units = h5md.create_group("modules/units")
             units.attrs["version"] = np.asarray((1, 0), np.int32)
             units.attrs["system"] = "SI"
-        particles = f.create_group(f"particles/{group_name(n_filaments)}")
+        particles = f.create_group(f"particles/{_group_name(n_filaments)}")
         box = particles.create_group("box")
         box.attrs["dimension"] = np.int32(3)
         box.attrs["boundary"] = ["none"] * 3
@@ -176,7 +176,7 @@ def read_run(path) -> RunFile:
     try:
         with h5py.File(path, "r") as f:
             t, positions = f["t"][...], f["positions"][...]
-            attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
+            attrs = dict(f.attrs)
             text = attrs["config"]
     except (OSError, KeyError) as e:
         raise ValueError(f"{str(path)!r} is not a readable jaxfil run file: {e}") from None
