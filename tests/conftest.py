@@ -34,6 +34,55 @@ if os.environ.get(_CACHE_ENV, "").lower() != "off":
 
 import jaxfil  # noqa: E402,F401  (imports after the config so x64 holds everywhere)
 
+# `JAXFIL_TEST_PROFILE=DIR`: every process of the run appends one JSON line per test to
+# DIR/<pid>.jsonl with the wall time of the test (setup, call and teardown together) and the
+# seconds JAX spent in it tracing, lowering to MLIR and compiling with XLA (or loading from the
+# persistent cache), with the number of XLA compilations and cache hits and the slowest programs.
+# Summarise with `python tests/profile_summary.py DIR`. Off by default; it costs nothing then.
+_PROFILE_DIR = os.environ.get("JAXFIL_TEST_PROFILE")
+_PROFILE = None
+if _PROFILE_DIR:
+    import collections
+    import json
+    import time
+
+    from jax import monitoring
+
+    _PROFILE = collections.defaultdict(float)
+    _PROGRAMS = collections.defaultdict(float)
+    _EVENTS = {
+        "/jax/core/compile/jaxpr_trace_duration": "trace_s",
+        "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+        "/jax/core/compile/backend_compile_duration": "xla_s",
+    }
+
+    def _on_duration(event, duration, fun_name=None, **kwargs):
+        key = _EVENTS.get(event)
+        if key is not None:
+            _PROFILE[key] += duration
+            if key == "xla_s":
+                _PROFILE["n_xla"] += 1
+                _PROGRAMS[str(fun_name)] += duration
+
+    def _on_event(event, **kwargs):
+        if event == "/jax/compilation_cache/cache_hits":
+            _PROFILE["cache_hits"] += 1
+
+    monitoring.register_event_duration_secs_listener(_on_duration)
+    monitoring.register_event_listener(_on_event)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        _PROFILE.clear()
+        _PROGRAMS.clear()
+        t0 = time.perf_counter()
+        yield
+        record = {"test": item.nodeid, "wall_s": time.perf_counter() - t0, **_PROFILE}
+        record["programs"] = sorted(_PROGRAMS.items(), key=lambda kv: -kv[1])[:5]
+        os.makedirs(_PROFILE_DIR, exist_ok=True)
+        with open(os.path.join(_PROFILE_DIR, f"{os.getpid()}.jsonl"), "a") as fh:
+            fh.write(json.dumps(record) + "\n")
+
 
 def pytest_unconfigure(config):
     if _CACHE_OWNED is not None:
