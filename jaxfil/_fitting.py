@@ -321,13 +321,23 @@ NOISE_FLOOR = 1e-8
 
 
 def _wolfe_step(value_and_grad, x, value, grad, direction, c1=1e-4, c2=0.9, max_trials=40):
-    """A step length meeting the weak Wolfe conditions, by bracketing and bisection."""
+    """A step length meeting the weak Wolfe conditions, by bracketing and bisection.
+
+    Bisection stops early where a shorter step cannot show anything: when the step is at the
+    square root of machine precision relative to `x` and the decrease it predicts,
+    $\alpha|g\cdot d|$, is below `NOISE_FLOOR` times the loss. A loss through adaptive solves
+    is smooth only to about the solver tolerance; at its minimum every trial fails, and
+    bisecting on would spend `max_trials` gradients for nothing.
+    """
     slope = float(jnp.vdot(grad, direction))
     if not slope < 0:  # not a descent direction: fall back to steepest descent
         direction = -grad
         slope = float(jnp.vdot(grad, direction))
     lo, hi, alpha = 0.0, math.inf, 1.0
     best = (value, x, grad)
+    noise = NOISE_FLOOR * max(abs(value), 1e-300)
+    tiny = math.sqrt(np.finfo(np.float64).eps) * (1.0 + float(jnp.max(jnp.abs(x))))
+    d_max = float(jnp.max(jnp.abs(direction)))
     for _ in range(max_trials):
         x_try = x + alpha * direction
         try:
@@ -338,6 +348,9 @@ def _wolfe_step(value_and_grad, x, value, grad, direction, c1=1e-4, c2=0.9, max_
             best = (v, x_try, g)
         if v > value + c1 * alpha * slope:
             hi = alpha
+            shorter = 0.5 * (lo + hi)
+            if lo == 0.0 and -shorter * slope <= noise and shorter * d_max <= tiny:
+                break  # a shorter step is below both the loss's noise and the resolution of x
         elif float(jnp.vdot(g, direction)) < c2 * slope:
             lo = alpha
         else:

@@ -206,12 +206,16 @@ def _trajectory_bwd(saved, cotangent):
 
 trajectory.defvjp(_trajectory_fwd, _trajectory_bwd)
 
+# Direct calls go through the callback too: JAX runs callbacks with the CPU as default device,
+# which is part of the tracing context, so a direct call of `trajectory_and_jacobian` would
+# compile a second executable instead of warming the one every loss uses.
+solve_and_jacobian = jax.jit(_callback)
 t = time.perf_counter()
-frames, _ = trajectory_and_jacobian(TRUTH, start)
+frames, _ = solve_and_jacobian(TRUTH, start)
 clean = jnp.concatenate([start[None], frames])  # (N_OBS + 1, N, 3)
 print(f"solve with forward-mode Jacobian compiled and run in {time.perf_counter() - t:.1f} s")
 t = time.perf_counter()
-trajectory_and_jacobian(TRUTH, start)[1].block_until_ready()
+solve_and_jacobian(TRUTH, start)[1].block_until_ready()
 print(f"one solve with its Jacobian: {time.perf_counter() - t:.2f} s")
 
 
@@ -501,7 +505,7 @@ fig, axes = plt.subplots(1, 2, figsize=(9, 4))
 plot_frames(axes[0], drifting, ".-", "observed (drifting frame)", ms=2, lw=0.5)
 axes[0].set_title("what the drifting camera sees")
 axes[0].set_aspect("equal")
-fitted = np.asarray(trajectory_and_jacobian(jnp.asarray(est_inv), start)[0])
+fitted = np.asarray(solve_and_jacobian(jnp.asarray(est_inv), start)[0])
 psi_obs = np.stack([np.linalg.norm(np.diff(np.diff(f, axis=0), axis=0), axis=1) for f in drifting])
 psi_fit = np.stack([np.linalg.norm(np.diff(np.diff(f, axis=0), axis=0), axis=1) for f in fitted])
 axes[1].plot(psi_obs[1:].T, ".", color="C0", ms=3)
