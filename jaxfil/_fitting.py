@@ -321,7 +321,7 @@ NOISE_FLOOR = 1e-8
 
 
 def _wolfe_step(value_and_grad, x, value, grad, direction, c1=1e-4, c2=0.9, max_trials=40):
-    """A step length meeting the weak Wolfe conditions, by bracketing and bisection.
+    r"""A step length meeting the weak Wolfe conditions, by bracketing and bisection.
 
     Bisection stops early where a shorter step cannot show anything: when the step is at the
     square root of machine precision relative to `x` and the decrease it predicts,

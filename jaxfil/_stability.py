@@ -11,6 +11,8 @@ orthonormal basis of $Z^\perp$, $\mathbf{J}$ is block triangular in the basis $[
 eigenvalues of $Q^T\mathbf{J}Q$ are exactly those of $\mathbf{J}$ without the zero modes.
 """
 
+import math
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -462,21 +464,61 @@ def stability_threshold(
 ) -> Threshold:
     r"""Find the activity where the straight filament loses stability.
 
-    Scans `n_scan` activity numbers over `activity_range` (one vmapped call), brackets the first
-    crossing of the largest transverse growth rate through zero, and refines it by bisection
-    with secant steps (Illinois) to relative accuracy `rtol` in $s_0$. The crossing eigenvalue
-    says whether the bifurcation is simple or Hopf; its eigenvector gives the mode shape.
+    Evaluates the largest transverse growth rate at `n_scan` activity numbers evenly spaced
+    over `activity_range`, brackets its first crossing through zero, and refines it by
+    bisection with secant steps (Illinois) to relative accuracy `rtol` in $s_0$. The crossing
+    eigenvalue says whether the bifurcation is simple or Hopf; its eigenvector gives the mode
+    shape; the implicit derivatives come from the gradient of the growth rate there.
 
-    **Raises:** `ValueError` for a bad range; returns `nan` thresholds if none is found.
+    One compiled program (the growth rate at the straight stationary state, its gradient with
+    respect to $(s_0, \bar\kappa, b_0)$ and the transverse spectrum) serves the scan, the
+    refinement and the derivatives: each evaluation costs milliseconds at the paper's sizes,
+    far less than compiling a second, vmapped program for the scan (use `scan` for spectra
+    over many activities at once).
+
+    **Arguments:** `filament` (clamped filaments need `clamp_direction` = (1, 0, 0); its
+    `stresslet` is replaced); `activity_range` `(low, high)` with $0 \le$ low < high;
+    `n_scan` >= 2 scan points; `rtol` > 0; `max_iterations` >= 1 refinement steps.
+
+    **Returns:** a `Threshold` (`nan` thresholds and `kind="none"` if the growth rate does not
+    cross zero in the range).
+
+    **Raises:** `ValueError` for a bad argument; `RuntimeError` if the straight stationary
+    state does not converge at a scanned or refined activity.
     """
     _check_along_x(filament)
     lo_a, hi_a = (float(v) for v in activity_range)
     if not (np.isfinite(lo_a) and np.isfinite(hi_a) and 0 <= lo_a < hi_a):
         raise ValueError(f"`activity_range` must satisfy 0 <= low < high; got {activity_range!r}.")
-    res = scan(filament, np.linspace(lo_a, hi_a, int(n_scan)))
-    g = np.asarray(jnp.max(res.eigenvalues.real, axis=1))
-    crossing = np.nonzero((g[:-1] < 0) & (g[1:] >= 0))[0]
+    if int(n_scan) != n_scan or n_scan < 2:
+        raise ValueError(f"`n_scan` must be an integer >= 2; got {n_scan!r}.")
+    if not (math.isfinite(rtol) and rtol > 0):
+        raise ValueError(f"`rtol` must be finite and > 0; got {rtol!r}.")
+    if int(max_iterations) != max_iterations or max_iterations < 1:
+        raise ValueError(f"`max_iterations` must be an integer >= 1; got {max_iterations!r}.")
     to_a = float(filament.contour_length / filament.kappa)
+    kbar, b0 = float(filament.bending_rigidity), float(filament.bond_length)
+
+    def evaluate(s0):
+        """(growth rate, its gradient in (s0, kbar, b0), eigenvalues, modes) at s0."""
+        (g, (w, modes, ok)), grad = _rate_grad_and_modes(
+            jnp.array([s0, kbar, b0], jnp.float64), filament
+        )
+        if not bool(ok):
+            raise RuntimeError(
+                f"the straight stationary state did not converge at A_s = {s0 * to_a:.6g}; "
+                "narrow `activity_range`."
+            )
+        return float(g), np.asarray(grad), w, modes
+
+    s = np.linspace(lo_a, hi_a, int(n_scan)) / to_a
+    g = []
+    for s0 in s:
+        g.append(evaluate(float(s0))[0])
+        if len(g) >= 2 and g[-2] < 0 <= g[-1]:
+            break  # the first crossing is bracketed
+    g = np.asarray(g)
+    crossing = np.nonzero((g[:-1] < 0) & (g[1:] >= 0))[0]
     if not crossing.size:
         return Threshold(
             stresslet=float("nan"),
@@ -490,16 +532,11 @@ def stability_threshold(
             scanned=(lo_a, hi_a),
         )
     i = int(crossing[0])
-    s = np.asarray(res.stresslets)
-
-    def rate(fil, s0):
-        return float(jnp.max(_modes_at(fil, s0)[0].real))
-
     a, b, ga, gb = float(s[i]), float(s[i + 1]), float(g[i]), float(g[i + 1])
     side = 0
-    for _ in range(max_iterations):
+    for _ in range(int(max_iterations)):
         c = (a * gb - b * ga) / (gb - ga)  # regula falsi, Illinois-modified
-        gc = rate(filament, jnp.asarray(c, jnp.float64))  # traced: no recompiles
+        gc = evaluate(c)[0]
         if gc == 0:
             a = b = c
             break
@@ -516,7 +553,7 @@ def stability_threshold(
         if abs(b - a) <= rtol * abs(c):
             break
     s_c = 0.5 * (a + b)
-    w, modes = _modes_at(filament, jnp.asarray(s_c, jnp.float64))
+    g_c, grad, w, modes = evaluate(s_c)
     lam = complex(w[0])
     mode = np.real(np.asarray(modes[0]))
     mode = mode / np.linalg.norm(mode)
@@ -527,7 +564,6 @@ def stability_threshold(
     else:
         symmetry = "symmetric" if float(np.dot(mode, mode[::-1])) > 0 else "antisymmetric"
     kind = "hopf" if abs(lam.imag) > 1e-8 * max(abs(lam), 1e-300) else "simple"
-    derivatives = _threshold_derivatives(filament, s_c)
     return Threshold(
         stresslet=s_c,
         activity_number=s_c * to_a,
@@ -535,39 +571,41 @@ def stability_threshold(
         kind=kind,
         mode=mode,
         symmetry=symmetry,
-        growth_rate=float(jnp.max(w.real)),
-        derivatives=derivatives,
+        growth_rate=g_c,
+        derivatives=_threshold_derivatives(grad, s_c, kbar, b0, filament.n_beads),
         scanned=(lo_a, hi_a),
     )
 
 
-@eqx.filter_jit
-def _modes_at(filament, s0):
-    fil = _with_stresslet(filament, s0)
-    return transverse_spectrum(fil, straight_stationary_state(fil).positions)
-
-
-def _growth_rate_of(params, filament):
+def _rate_and_modes(params, filament):
+    """Growth rate at (s0, kbar, b0) = `params`, with (eigenvalues, modes, converged) as aux."""
     s0, kbar, b0 = params
     fil = eqx.tree_at(
         lambda f: (f.stresslet, f.bending_rigidity, f.bond_length), filament, (s0, kbar, b0)
     )
-    return growth_rate(fil)
+    st = straight_stationary_state(fil)
+    reduced, basis = _transverse_reduced(fil, st.positions)
+    rate = jnp.max(jnp.linalg.eigvals(reduced).real)
+    # the modes need eigenvectors, which JAX does not differentiate: taken off the tape
+    w, v = jnp.linalg.eig(jax.lax.stop_gradient(reduced))
+    order = jnp.argsort(-w.real)
+    w, v = w[order], v[:, order]
+    modes = (jax.lax.stop_gradient(basis) @ v).T
+    if _pinned(fil):
+        modes = jnp.concatenate([jnp.zeros_like(modes[:, :1]), modes], axis=1)
+    return rate, (w, modes, st.result == optx.RESULTS.successful)
 
 
-_growth_rate_grad = eqx.filter_jit(jax.grad(_growth_rate_of))
+_rate_grad_and_modes = eqx.filter_jit(jax.value_and_grad(_rate_and_modes, has_aux=True))
 
 
-def _threshold_derivatives(filament, s_c):
+def _threshold_derivatives(grad, s_c, kbar, b0, n_beads):
     r"""$dA_c/d\bar\kappa$ and $dA_c/db_0$ by the implicit function theorem on
     $g(s_0, \theta) = 0$: $ds_{0,c}/d\theta = -g_\theta/g_{s_0}$, and $A_c = (N-1)b_0^2 s_{0,c}/
-    \bar\kappa$."""
-
-    kbar, b0 = float(filament.bending_rigidity), float(filament.bond_length)
-    grad = np.asarray(_growth_rate_grad(jnp.array([s_c, kbar, b0]), filament))
+    \bar\kappa$; `grad` is $(g_{s_0}, g_{\bar\kappa}, g_{b_0})$ at the threshold."""
     ds_dkbar = -grad[1] / grad[0]
     ds_db0 = -grad[2] / grad[0]
-    n1 = filament.n_beads - 1
+    n1 = n_beads - 1
     a_c = n1 * b0**2 * s_c / kbar
     return {
         "dA_c/dkbar": n1 * b0**2 * ds_dkbar / kbar - a_c / kbar,

@@ -31,7 +31,8 @@ def main():
     def row(r, name):
         return (
             f"{r.get('wall_s', 0):7.1f} {r.get('trace_s', 0):6.1f} {r.get('lower_s', 0):6.1f} "
-            f"{r.get('xla_s', 0):6.1f} {r.get('n_xla', 0):5.0f} {r.get('cache_hits', 0):4.0f}  {name}"
+            f"{r.get('xla_s', 0):6.1f} {r.get('n_xla', 0):5.0f} "
+            f"{r.get('cache_hits', 0):4.0f}  {name}"
         )
 
     print("\nslowest tests\n" + header)

@@ -156,7 +156,10 @@ def test_threshold_is_a_root_and_its_implicit_derivatives_match_finite_differenc
         values = []
         for sign in (+1, -1):
             p = float(getattr(fil, field)) + sign * h
-            f = eqx.tree_at(lambda f, field=field: getattr(f, field), fil, jnp.asarray(p))
+            # a strong float64 leaf like the filament's own: `rate` is not recompiled
+            f = eqx.tree_at(
+                lambda f, field=field: getattr(f, field), fil, jnp.asarray(p, jnp.float64)
+            )
             s_c = _root(f, th.stresslet)
             values.append(n1 * float(f.bond_length) ** 2 * s_c / float(f.bending_rigidity))
         fd = (values[0] - values[1]) / (2 * h)
