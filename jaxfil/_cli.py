@@ -63,9 +63,9 @@ completed chunk; `jaxfil run --resume OUT.h5` continues it.
 STABILITY_DESCRIPTION = """\
 Find the activity at which the straight stationary filament loses stability (paper Sec. V).
 
-Scans the activity number A_s = L s0 / kappa (kappa = kbar / b0, L = (N - 1) b0) over
---activity-range in one vmapped call, brackets the first zero crossing of the largest
-transverse growth rate, and refines it to relative accuracy 1e-6 (Illinois regula falsi). The
+Evaluates the largest transverse growth rate at --n-scan activity numbers A_s = L s0 / kappa
+(kappa = kbar / b0, L = (N - 1) b0) over --activity-range, brackets its first zero crossing,
+and refines it to relative accuracy 1e-6 (Illinois regula falsi). The
 crossing eigenvalue says whether the bifurcation is simple (real) or Hopf (complex pair); its
 eigenvector is the unstable mode, symmetric or antisymmetric about the centre for a free
 filament. dA_c/dkbar and dA_c/db0 come by implicit differentiation.
