@@ -336,7 +336,12 @@ def transverse_spectrum(filament: ActiveFilament, positions):
     **Returns:** `(eigenvalues (M,), modes (M, N))`, sorted by decreasing real part; `modes`
     are transverse displacements per bead (zero at a pinned bead 1).
     """
-    reduced, basis = _transverse_reduced(filament, positions)
+    return _eigenmodes(filament, *_transverse_reduced(filament, positions))
+
+
+def _eigenmodes(filament, reduced, basis):
+    """Eigenvalues `(M,)` and per-bead modes `(M, N)` of a reduced transverse block, sorted by
+    decreasing real part."""
     w, v = jnp.linalg.eig(reduced)
     order = jnp.argsort(-w.real)
     w, v = w[order], v[:, order]
@@ -587,12 +592,7 @@ def _rate_and_modes(params, filament):
     reduced, basis = _transverse_reduced(fil, st.positions)
     rate = jnp.max(jnp.linalg.eigvals(reduced).real)
     # the modes need eigenvectors, which JAX does not differentiate: taken off the tape
-    w, v = jnp.linalg.eig(jax.lax.stop_gradient(reduced))
-    order = jnp.argsort(-w.real)
-    w, v = w[order], v[:, order]
-    modes = (jax.lax.stop_gradient(basis) @ v).T
-    if _pinned(fil):
-        modes = jnp.concatenate([jnp.zeros_like(modes[:, :1]), modes], axis=1)
+    w, modes = _eigenmodes(fil, *jax.lax.stop_gradient((reduced, basis)))
     return rate, (w, modes, st.result == optx.RESULTS.successful)
 
 
