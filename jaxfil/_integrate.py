@@ -9,8 +9,11 @@ integrate the Ito SDE of paper Eq. (17),
 $$d\mathbf{R} = \left[\mathbf{V}(\mathbf{R}) + k_BT\,\nabla\cdot\mathbf{D}\right]dt
   + \sqrt{2k_BT}\,\mathbf{B}(\mathbf{R})\,d\mathbf{W},\qquad \mathbf{B}\mathbf{B}^T = \mathbf{D},$$
 
-with Euler-Maruyama steps of fixed size on a `diffrax.VirtualBrownianTree` (reproducible from the
-key, and differentiable). $\mathbf{D}$ is the RPY mobility (free filament, $\nabla\cdot\mathbf{D}
+with Euler-Maruyama steps of fixed size. The Wiener increment of step $k$ is drawn from
+`jax.random.fold_in(key, k)` (`_StepBrownianPath`): reproducible from the key, the same for every
+derivative mode, and a few operations a step instead of the descent of a
+`diffrax.VirtualBrownianTree` (kept for `diffrax.BacksolveAdjoint`, whose backward solve evaluates
+the path on other intervals). $\mathbf{D}$ is the RPY mobility (free filament, $\nabla\cdot\mathbf{D}
 = 0$) or its constrained form for a pinned bead (see `ActiveFilament.noise_factor`).
 """
 
@@ -20,6 +23,7 @@ import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import jax.random as jr
 import lineax as lx
 import optimistix as optx
 
@@ -179,6 +183,56 @@ class _FilamentDrift(eqx.Module):
         return self.filament.velocity_unchecked(r) + self.filament.ito_drift(r, self.temperature)
 
 
+class _StepBrownianPath(diffrax.AbstractBrownianPath):
+    r"""Brownian motion for a solve of `n_steps` equal steps on `[t_start, t_end]`: the increment
+    over step $k$ is $\sqrt{\Delta t}\,\boldsymbol{\xi}_k$ with $\boldsymbol{\xi}_k$ standard
+    normal from `jax.random.fold_in(key, k)`.
+
+    The step index is $k = \mathrm{round}((t_0 - t_\mathrm{start})/\Delta t)$, so the increments
+    do not depend on round-off in the step times (unlike `diffrax.UnsafeBrownianPath`, which keys
+    on their bits), and a solve, its derivatives (forward or reverse mode, checkpointed steps
+    recomputed) and every member of a vmapped batch see the same path for the same key. Only
+    whole steps of the grid may be evaluated: the path serves the fixed-step solves of
+    `brownian_dynamics`, and solvers that need no Levy area.
+    """
+
+    shape: jax.ShapeDtypeStruct = eqx.field(static=True)
+    levy_area: type = eqx.field(static=True)
+    t_start: jax.Array
+    step: jax.Array
+    key: jax.Array
+
+    def __init__(self, t_start, t_end, n_steps, shape, key):
+        self.t_start = jnp.asarray(t_start)
+        self.step = (jnp.asarray(t_end) - self.t_start) / n_steps
+        self.shape = shape
+        self.key = key
+        self.levy_area = diffrax.BrownianIncrement
+
+    @property
+    def t0(self):
+        return self.t_start
+
+    @property
+    def t1(self):
+        return jnp.inf
+
+    def evaluate(self, t0, t1=None, left=True, use_levy=False):
+        if t1 is None or use_levy:
+            raise NotImplementedError("the per-step path only gives increments over one step")
+        t0, t1 = jax.lax.stop_gradient((t0, t1))
+        k = jnp.round((t0 - self.t_start) / self.step).astype(jnp.int32)
+        xi = jr.normal(jr.fold_in(self.key, k), self.shape.shape, self.shape.dtype)
+        return xi * jnp.sqrt(t1 - t0).astype(self.shape.dtype)
+
+
+def _brownian_path(ts, n_steps, shape, key, adjoint):
+    if isinstance(adjoint, diffrax.BacksolveAdjoint):
+        dt = (ts[-1] - ts[0]) / n_steps
+        return diffrax.VirtualBrownianTree(ts[0], ts[-1], tol=dt / 2.0, shape=shape, key=key)
+    return _StepBrownianPath(ts[0], ts[-1], n_steps, shape, key)
+
+
 @eqx.filter_jit
 def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progress, throw, adjoint):
     shape = y0.shape
@@ -194,9 +248,7 @@ def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progres
         _, factor_fn = args
         return (amplitude * factor_fn(y)).reshape(*shape, n3)
 
-    brownian = diffrax.VirtualBrownianTree(
-        ts[0], ts[-1], tol=dt / 2.0, shape=jax.ShapeDtypeStruct((n3,), y0.dtype), key=key
-    )
+    brownian = _brownian_path(ts, n_steps, jax.ShapeDtypeStruct((n3,), y0.dtype), key, adjoint)
     terms = diffrax.MultiTerm(
         diffrax.ODETerm(drift_vf), diffrax.ControlTerm(diffusion_vf, brownian)
     )

@@ -592,6 +592,8 @@ class ActiveFilament(eqx.Module):
     def _noise_factor_impl(self, positions: Positions) -> jax.Array:
         mu = self._mobility_impl(positions)
         chol = jnp.linalg.cholesky(mu)
+        if self.boundary == "free":  # P = I: no (3N)^3 product with the identity
+            return chol
         return self._constraint_projection(mu) @ chol
 
     def ito_drift(self, positions: Positions, temperature) -> Vectors:

@@ -8,6 +8,7 @@ below its 99.99 % quantile.
 
 import math
 
+import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -197,6 +198,46 @@ def test_brownian_runs_are_reproducible_from_the_key():
     c = jaxfil.simulate(fil, r0, 5.0, temperature=KT, key=4, n_saves=3).positions
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a, c)
+
+
+def test_step_increments_are_keyed_by_step_index_not_by_the_bits_of_the_step_times():
+    from jaxfil._integrate import _StepBrownianPath
+
+    key = jax.random.key(7)
+    shape = jax.ShapeDtypeStruct((6,), jnp.float64)
+    path = _StepBrownianPath(1.0, 3.0, 40, shape, key)  # steps of 0.05
+    dt = 0.05
+    for k in (0, 1, 17, 39):
+        t0 = 1.0 + k * dt
+        expected = jax.random.normal(jax.random.fold_in(key, k), (6,), jnp.float64) * dt**0.5
+        # the step times of a solve carry round-off; the increment must not depend on it
+        for jitter in (0.0, 3e-15, -3e-15):
+            got = path.evaluate(t0 + jitter, t0 + dt)
+            np.testing.assert_allclose(got, expected, rtol=1e-12)
+    # distinct steps are independent draws
+    a, b = path.evaluate(1.0, 1.05), path.evaluate(1.05, 1.1)
+    assert not np.allclose(a, b)
+    with pytest.raises(NotImplementedError, match="one step"):
+        path.evaluate(1.0)
+
+
+def test_gradient_of_a_brownian_run_matches_finite_differences_in_both_modes():
+    # the same noise for a fixed key: the loss is a smooth function of the parameters
+    fil = jaxfil.ActiveFilament(n_beads=4, stresslet=0.2)
+    r0 = jaxfil.straight(4, perturbation=0.2, seed=1)
+
+    def loss(s0, adjoint=None):
+        f = jaxfil.with_parameters(fil, stresslet=s0)
+        traj = jaxfil.simulate(f, r0, 1.0, temperature=KT, key=5, dt=0.02, adjoint=adjoint)
+        return jnp.sum(traj.positions[-1] ** 2)
+
+    s0 = jnp.asarray(0.2, jnp.float64)
+    reverse = jax.grad(loss)(s0)
+    forward = jax.jacfwd(lambda s: loss(s, diffrax.ForwardMode()))(s0)
+    h = 1e-5
+    central = (loss(s0 + h) - loss(s0 - h)) / (2 * h)
+    np.testing.assert_allclose(reverse, central, rtol=1e-6)
+    np.testing.assert_allclose(forward, reverse, rtol=1e-10)
 
 
 def test_brownian_argument_errors():
