@@ -12,9 +12,10 @@ $$d\mathbf{R} = \left[\mathbf{V}(\mathbf{R}) + k_BT\,\nabla\cdot\mathbf{D}\right
 with Euler-Maruyama steps of fixed size. The Wiener increment of step $k$ is drawn from
 `jax.random.fold_in(key, k)` (`_StepBrownianPath`): reproducible from the key, the same for every
 derivative mode, and a few operations a step instead of the descent of a
-`diffrax.VirtualBrownianTree` (kept for `diffrax.BacksolveAdjoint`, whose backward solve evaluates
-the path on other intervals). $\mathbf{D}$ is the RPY mobility (free filament, $\nabla\cdot\mathbf{D}
-= 0$) or its constrained form for a pinned bead (see `ActiveFilament.noise_factor`).
+`diffrax.VirtualBrownianTree` (kept for `diffrax.BacksolveAdjoint`, whose backward solve
+evaluates the path on other intervals). $\mathbf{D}$ is the RPY mobility (free filament,
+$\nabla\cdot\mathbf{D} = 0$) or its constrained form for a pinned bead (see
+`ActiveFilament.noise_factor`).
 """
 
 import math
