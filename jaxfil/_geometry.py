@@ -2,7 +2,9 @@ r"""Discrete filament geometry: bonds, tangents, curvature, Frenet frames and in
 
 A filament is a chain of beads $\mathbf{R}_1,\dots,\mathbf{R}_N$, positions of shape `(N, 3)`,
 with bonds $\mathbf{b}_n = \mathbf{R}_{n+1} - \mathbf{R}_n$. All functions are pure and
-`jit`/`vmap`/`grad`-able, and safe (finite, with finite derivatives) on straight filaments.
+`jit`/`vmap`/`grad`-able, and safe (finite, with finite derivatives) on straight filaments; the
+array functions are compiled (`jax.jit`), so that calling them eagerly costs one compilation per
+shape rather than one per operation.
 """
 
 import jax
@@ -43,11 +45,13 @@ def bonds(positions: Positions) -> Vectors:
     return positions[1:] - positions[:-1]
 
 
+@jax.jit
 def bond_lengths(positions: Positions) -> jax.Array:
     r"""Bond lengths $|\mathbf{b}_n|$, shape `(N - 1,)` (length)."""
     return safe_norm(bonds(positions))
 
 
+@jax.jit
 def tangents(positions: Positions) -> Vectors:
     r"""Unit tangents at the beads, shape `(N, 3)`.
 
@@ -94,6 +98,7 @@ def _tangent_jacobian(positions: Positions):
     return t, q, jnp.asarray(e, dtype=positions.dtype)
 
 
+@jax.jit
 def curvature_vectors(positions: Positions) -> Vectors:
     r"""Discrete curvature vectors $\varkappa_n\hat{\mathbf{n}}_n$, shape `(N, 3)` (1 / length).
 
@@ -125,6 +130,7 @@ def _any_perpendicular(t):
     return safe_normalize(ref - jnp.dot(ref, t) * t)
 
 
+@jax.jit
 def frenet_frame(positions: Positions) -> tuple[Vectors, Vectors, Vectors]:
     r"""Discrete Frenet-Serret frame $(\mathbf{t}_n, \mathbf{n}_n, \mathbf{b}_n)$ at each bead.
 

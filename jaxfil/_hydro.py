@@ -610,6 +610,11 @@ def velocity_from_forces(
     """
     _check_common(r, a, eta)
     check_same_rows("F", F, "r", r, (3,))
+    return _velocity_from_forces(r, F, a, eta, faxen, block_size)
+
+
+@functools.partial(jax.jit, static_argnames=("faxen", "block_size"))
+def _velocity_from_forces(r, F, a, eta, faxen, block_size):
     kernel = functools.partial(_pair_velocity_from_force, a=a, eta=eta, faxen=faxen)
     block_kernel = functools.partial(_force_block, a=a, eta=eta, faxen=faxen)
     pairs = pair_sum(
@@ -631,6 +636,11 @@ def velocity_from_torques(r: Positions, T: Vectors, a: Scalar, eta: Scalar) -> V
     """
     _check_common(r, a, eta)
     check_same_rows("T", T, "r", r, (3,))
+    return _velocity_from_torques(r, T, a, eta)
+
+
+@jax.jit
+def _velocity_from_torques(r, T, a, eta):
     kernel = functools.partial(_pair_angular_velocity_from_force, a=a, eta=eta)
     return pair_sum(kernel, r, r, T, exclude_self=True)
 
@@ -649,6 +659,11 @@ def angular_velocity_from_forces(r: Positions, F: Vectors, a: Scalar, eta: Scala
     """
     _check_common(r, a, eta)
     check_same_rows("F", F, "r", r, (3,))
+    return _angular_velocity_from_forces(r, F, a, eta)
+
+
+@jax.jit
+def _angular_velocity_from_forces(r, F, a, eta):
     kernel = functools.partial(_pair_angular_velocity_from_force, a=a, eta=eta)
     return pair_sum(kernel, r, r, F, exclude_self=True)
 
@@ -667,6 +682,11 @@ def angular_velocity_from_torques(r: Positions, T: Vectors, a: Scalar, eta: Scal
     """
     _check_common(r, a, eta)
     check_same_rows("T", T, "r", r, (3,))
+    return _angular_velocity_from_torques(r, T, a, eta)
+
+
+@jax.jit
+def _angular_velocity_from_torques(r, T, a, eta):
     kernel = functools.partial(_pair_angular_velocity_from_torque, a=a, eta=eta)
     return T / (8.0 * jnp.pi * eta * a**3) + pair_sum(kernel, r, r, T, exclude_self=True)
 
@@ -705,6 +725,11 @@ def velocity_from_stresslets(
     check_positions("r", r)
     check_positive("a", a)
     _check_stresslets(s, r)
+    return _velocity_from_stresslets(r, s, a, faxen, block_size)
+
+
+@functools.partial(jax.jit, static_argnames=("faxen", "block_size"))
+def _velocity_from_stresslets(r, s, a, faxen, block_size):
     kernel = functools.partial(_pair_velocity_from_stresslet, a=a, faxen=faxen)
     block_kernel = functools.partial(_stresslet_block, a=a, faxen=faxen)
     return pair_sum(
@@ -725,6 +750,11 @@ def angular_velocity_from_stresslets(r: Positions, s: Tensors, a: Scalar) -> Vec
     check_positions("r", r)
     check_positive("a", a)
     _check_stresslets(s, r)
+    return _angular_velocity_from_stresslets(r, s, a)
+
+
+@jax.jit
+def _angular_velocity_from_stresslets(r, s, a):
     kernel = functools.partial(_pair_angular_velocity_from_stresslet, a=a)
     return pair_sum(kernel, r, r, s, exclude_self=True)
 
@@ -747,6 +777,11 @@ def velocity_from_quadrupoles(r: Positions, q: Vectors, a: Scalar) -> Vectors:
     check_positions("r", r)
     check_positive("a", a)
     check_same_rows("q", q, "r", r, (3,))
+    return _velocity_from_quadrupoles(r, q, a)
+
+
+@jax.jit
+def _velocity_from_quadrupoles(r, q, a):
     kernel = functools.partial(_pair_velocity_from_quadrupole, a=a)
     return pair_sum(kernel, r, r, q, exclude_self=True)
 
@@ -784,6 +819,11 @@ def flow_from_forces(
     _check_flow(points, r, a)
     check_positive("eta", eta)
     check_same_rows("F", F, "r", r, (3,))
+    return _flow_from_forces(points, r, F, a, eta, block_size)
+
+
+@functools.partial(jax.jit, static_argnames=("block_size",))
+def _flow_from_forces(points, r, F, a, eta, block_size):
     kernel = functools.partial(_pair_flow_from_force, a=a, eta=eta)
     return pair_sum(kernel, points, r, F, exclude_self=False, block_size=block_size)
 
@@ -807,6 +847,11 @@ def flow_from_stresslets(
     """
     _check_flow(points, r, a)
     _check_stresslets(s, r)
+    return _flow_from_stresslets(points, r, s, a, block_size)
+
+
+@functools.partial(jax.jit, static_argnames=("block_size",))
+def _flow_from_stresslets(points, r, s, a, block_size):
     kernel = functools.partial(_pair_flow_from_stresslet, a=a)
     return pair_sum(kernel, points, r, s, exclude_self=False, block_size=block_size)
 
@@ -828,6 +873,11 @@ def flow_from_quadrupoles(
     """
     _check_flow(points, r, a)
     check_same_rows("q", q, "r", r, (3,))
+    return _flow_from_quadrupoles(points, r, q, a, block_size)
+
+
+@functools.partial(jax.jit, static_argnames=("block_size",))
+def _flow_from_quadrupoles(points, r, q, a, block_size):
     kernel = functools.partial(_pair_flow_from_quadrupole, a=a)
     return pair_sum(kernel, points, r, q, exclude_self=False, block_size=block_size)
 
@@ -870,6 +920,11 @@ def mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
     **Returns:** `(3N, 3N)` (length / (force time)).
     """
     _check_common(r, a, eta)
+    return _mobility_matrix(r, a, eta)
+
+
+@jax.jit
+def _mobility_matrix(r, a, eta):
     block = functools.partial(_pair_velocity_tensor, a=a, eta=eta)
     return _dense(block, jnp.eye(3) / (6.0 * jnp.pi * eta * a), r)
 
@@ -884,6 +939,11 @@ def rotation_mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
     **Returns:** `(6N, 6N)`.
     """
     _check_common(r, a, eta)
+    return _rotation_mobility_matrix(r, a, eta)
+
+
+@jax.jit
+def _rotation_mobility_matrix(r, a, eta):
 
     def rt_block(x):
         rr, xh, _ = _split(x)
@@ -896,7 +956,7 @@ def rotation_mobility_matrix(r: Positions, a: Scalar, eta: Scalar) -> Matrix:
         C, D = _rr_coefficients(rr, a, eta)
         return C * jnp.eye(3) + D * jnp.outer(xh, xh)
 
-    tt = mobility_matrix(r, a, eta)
+    tt = _mobility_matrix(r, a, eta)
     rt = _dense(rt_block, jnp.zeros((3, 3)), r)
     rot = _dense(rr_block, jnp.eye(3) / (8.0 * jnp.pi * eta * a**3), r)
     return jnp.block([[tt, rt.T], [rt, rot]])

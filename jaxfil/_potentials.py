@@ -5,6 +5,8 @@ automatic differentiation (`potential_forces`). The net force and the net torque
 potential vanish, since each depends only on relative positions and is rotation invariant.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 
@@ -25,6 +27,7 @@ __all__ = [
 ]
 
 
+@jax.jit
 def bond_energy(positions: Positions, spring_constant: Scalar, bond_length: Scalar) -> jax.Array:
     r"""Connectivity energy $U^C = \sum_n \frac{k}{2}(|\mathbf{b}_n| - b_0)^2$ (energy).
 
@@ -40,6 +43,7 @@ def _cos_bond_angles(positions):
     return jnp.sum(bh[1:] * bh[:-1], axis=-1)
 
 
+@jax.jit
 def bending_energy(positions: Positions, bending_rigidity: Scalar) -> jax.Array:
     r"""Bending energy $U^E = \bar\kappa\sum_{n=2}^{N-1}(1 - \cos\phi_n)$ (energy).
 
@@ -51,6 +55,7 @@ def bending_energy(positions: Positions, bending_rigidity: Scalar) -> jax.Array:
     return bending_rigidity * jnp.sum(1.0 - _cos_bond_angles(positions))
 
 
+@jax.jit
 def clamp_energy(
     positions: Positions, bending_rigidity: Scalar, clamp_direction: jax.Array
 ) -> jax.Array:
@@ -179,6 +184,7 @@ def _wca_block(index, y, positions, strength, sigma, chain_length):
     return jnp.sum(u, axis=1), _weighted_separations(c, y, positions)
 
 
+@functools.partial(jax.jit, static_argnums=(3, 4))
 def _wca_rows(positions, strength, sigma, chain_length, block_size):
     """Per-bead energies `(N,)` and forces `(N, 3)`, directly or in blocks of rows."""
     n = positions.shape[0]

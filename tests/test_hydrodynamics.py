@@ -187,13 +187,14 @@ CASES = {
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_closed_form_kernel_equals_autodiff_of_green_function(name, rng):
     fn, reference, kind, where = CASES[name]
+    reference_at = jax.jit(lambda v, x: reference(v)(x))  # nested autodiff: compile it once
     rmin = 2.0 * A if where == "bead" else 1.0 * A
     for x in random_separations(rng, 8, rmin * 1.0001, 12 * A):
         value = (
             rng.standard_normal(3) if kind == "vector" else random_traceless_symmetric(rng, 1)[0]
         )
         got = _coupling(fn, x, value) if where == "bead" else _flow(fn, x, value)
-        want = reference(jnp.asarray(value))(jnp.asarray(x))
+        want = reference_at(jnp.asarray(value), jnp.asarray(x))
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
 
 
@@ -292,10 +293,16 @@ def test_kernels_are_gradient_safe_at_coincident_and_overlapping_beads(rng):
         lambda r: jaxfil.flow_from_quadrupoles(r, r, f, A),
         lambda r: jaxfil.mobility_matrix(r, A, ETA),
     ]
-    for fn in fns:
-        assert np.all(np.isfinite(fn(r)))
-        assert np.all(np.isfinite(jax.jacfwd(fn)(r)))
-        assert np.all(np.isfinite(jax.grad(lambda r: jnp.sum(fn(r) ** 2))(r)))
+
+    @jax.jit  # one program for all of them: compiling 39 small ones costs more
+    def values_and_derivatives(r):
+        return [
+            (fn(r), jax.jacfwd(fn)(r), jax.grad(lambda r: jnp.sum(fn(r) ** 2))(r)) for fn in fns
+        ]
+
+    for fn_outputs in values_and_derivatives(r):
+        for out in fn_outputs:
+            assert np.all(np.isfinite(out))
 
 
 def test_active_regularisation_is_continuous_at_contact(rng):

@@ -148,10 +148,16 @@ def test_straight_perturbation_is_seeded_and_transverse():
 
 def test_geometry_is_gradient_safe_on_straight_filament():
     r = jaxfil.straight(6)
-    for fn in (jaxfil.tangents, jaxfil.curvature_vectors, lambda x: jaxfil.frenet_frame(x)[1]):
-        assert np.all(np.isfinite(jax.jacfwd(fn)(r)))
-    for e in ENERGIES.values():
-        assert np.all(np.isfinite(jax.hessian(e)(r)))
+    geometry = (jaxfil.tangents, jaxfil.curvature_vectors, lambda x: jaxfil.frenet_frame(x)[1])
+
+    @jax.jit  # one program for all of them
+    def derivatives(r):
+        return [jax.jacfwd(fn)(r) for fn in geometry] + [
+            jax.hessian(e)(r) for e in ENERGIES.values()
+        ]
+
+    for d in derivatives(r):
+        assert np.all(np.isfinite(d))
 
 
 @pytest.mark.parametrize(
@@ -171,11 +177,13 @@ def test_bad_shape_arguments_raise(call, name):
 
 def test_closed_form_wca_hessian_equals_autodiff():
     rng = np.random.default_rng(5)
+    closed_form = jax.jit(lambda x: jaxfil._potentials.wca_pair_hessian(x, 1.3, 2.0))
+    autodiff = jax.jit(jax.hessian(lambda y: jaxfil._potentials.wca_pair_energy(y, 1.3, 2.0)))
     for _ in range(20):
         x = jnp.asarray(rng.standard_normal(3))
         x = x / jnp.linalg.norm(x) * rng.uniform(1.2, 2.4)  # inside and outside the cut-off
-        h = jaxfil._potentials.wca_pair_hessian(x, 1.3, 2.0)
-        want = jax.hessian(lambda y: jaxfil._potentials.wca_pair_energy(y, 1.3, 2.0))(x)
+        h = closed_form(x)
+        want = autodiff(x)
         np.testing.assert_allclose(h, want, rtol=1e-12, atol=1e-12 * np.abs(want).max() + 1e-300)
 
 
