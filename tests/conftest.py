@@ -25,11 +25,13 @@ if os.environ.get(_CACHE_ENV, "").lower() != "off":
         _CACHE_OWNED = tempfile.mkdtemp(prefix="jaxfil-test-xla-cache-")
         os.environ[_CACHE_ENV] = _CACHE_OWNED
     jax.config.update("jax_compilation_cache_dir", os.environ[_CACHE_ENV])
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.1)
+    # every program, small ones too: the `jaxfil` processes that tests start (and other
+    # workers) then load the few dozen small eager operations of a run instead of compiling them
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     # the same cache for the `jaxfil` processes that tests start (JAX reads these at import)
     os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ[_CACHE_ENV]
-    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0.1"
+    os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
     os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "0"
 
 import jaxfil  # noqa: E402,F401  (imports after the config so x64 holds everywhere)
