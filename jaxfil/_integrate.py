@@ -392,6 +392,7 @@ def brownian_dynamics(
     adjoint = _check_adjoint(adjoint, n_steps + 1, y0.size)
     key = _as_key(key)
     traced = not is_concrete((drift, noise_factor, y0, temperature, key))
+    temperature = jnp.asarray(temperature, jnp.float64)  # an array: not a new compiled solve
     sol = _solve_sde(
         drift, noise_factor, y0, ts, n_steps, temperature, key, solver, progress, traced, adjoint
     )
@@ -469,7 +470,9 @@ def simulate(
     if not brownian:
         traced = not is_concrete((filament, y0, t_final))
         solver = default_solver() if solver is None else solver
-        sol = _solve_ode(filament, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
+        # tolerances as arrays: a new rtol or atol is not a new compiled solve
+        tol = jnp.asarray(rtol, jnp.float64), jnp.asarray(atol, jnp.float64)
+        sol = _solve_ode(filament, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
         return _finish(sol, ts, t_final, traced)
 
     if filament.hydrodynamics == "full" and not filament.faxen:

@@ -269,7 +269,8 @@ def simulate_suspension(
     ts = jnp.linspace(t0, t0 + t_final, int(n_saves))
     traced = not is_concrete((suspension, y0, t_final))
     solver = diffrax.Tsit5() if solver is None else solver
-    sol = _solve_ode(suspension, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
+    tol = jnp.asarray(rtol, jnp.float64), jnp.asarray(atol, jnp.float64)  # not recompiled
+    sol = _solve_ode(suspension, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
     return _finish(sol, ts, t_final, traced)
 
 

@@ -82,6 +82,30 @@ def test_simulate_under_jit_does_not_retrace_for_new_parameters():
     assert len(traces) == 1
 
 
+def test_new_tolerances_and_durations_reuse_the_compiled_solve():
+    from jax import monitoring
+
+    traced = []
+
+    def on_trace(event, duration, fun_name=None, **kwargs):
+        if event == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "_solve_ode":
+            traced.append(fun_name)
+
+    monitoring.register_event_duration_secs_listener(on_trace)
+    try:
+        fil = jaxfil.ActiveFilament(n_beads=4, stresslet=0.3, bending_rigidity=0.7)
+        r0 = jaxfil.straight(4, perturbation=0.3)
+        runs = [
+            jaxfil.simulate(fil, r0, t, n_saves=3, rtol=rtol, atol=atol).positions
+            for t, rtol, atol in ((30.0, 1e-6, 1e-8), (40.0, 1e-9, 1e-11), (30.0, 1e-9, 1e-11))
+        ]
+    finally:
+        monitoring.unregister_event_duration_listener(on_trace)
+    assert len(traced) <= 1  # one trace (none if an earlier test compiled this solve)
+    np.testing.assert_allclose(runs[2], runs[0], rtol=1e-5)  # the tolerances were applied
+    assert not np.array_equal(runs[2], runs[0])
+
+
 @pytest.mark.parametrize(
     "kwargs, name",
     [
