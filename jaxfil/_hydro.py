@@ -9,7 +9,9 @@ Conventions (see `CONVENTIONS.md` of the project and Laskar & Adhikari 2015, Eqs
 
 Every kernel is written for **one pair** and lifted to all pairs with `jax.vmap`. Each pair kernel
 is finite, with finite derivatives, at every separation including $r = 0$ (the double-`where`
-pattern), so `grad` and `jacfwd` never see a NaN. Self pairs are masked out of the sums.
+pattern), so `grad` and `jacfwd` never see a NaN. Self pairs are masked out of the sums. The
+public functions check their arguments and then call a compiled (`jax.jit`) body: eagerly, one
+compilation per shape and option; under an outer transformation, an inlined nested call.
 
 **Overlapping beads.** For $r < 2a$ the point-multipole forms are not valid:
 
