@@ -367,7 +367,9 @@ def brownian_dynamics(
     - `positions0`: `(N, 3)`.
     - `t_final`: duration (time), > 0; `t0` the start time.
     - `temperature`: $k_BT$ (energy), > 0.
-    - `key`: a `jax.random` key, or an int seed.
+    - `key`: a `jax.random` key, or an int seed. The Wiener increment of step `k` is
+      `sqrt(dt) * jax.random.normal(jax.random.fold_in(key, k), (3N,))` (a
+      `diffrax.VirtualBrownianTree` from `key` with `diffrax.BacksolveAdjoint`).
     - `dt`: step size (time), > 0; rounded down so that a whole number of steps fits in each
       save interval `t_final / (n_saves - 1)` (each saved frame is a step of the chain).
     - `n_saves`: equally spaced save times including both ends, >= 2.
