@@ -1,11 +1,32 @@
+import contextlib
 import os
 import shutil
 import tempfile
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
+
+# Compilation, not computation, bounds this suite (about 70 % of its time is XLA:CPU compiling a
+# few thousand distinct programs, most of them run for milliseconds). Two settings of the XLA
+# compiler make that cheaper without changing what any program computes (IEEE arithmetic either
+# way; results differ from the default build by round-off only):
+# - `--xla_cpu_use_fusion_emitters=false`: XLA:CPU's older elemental emitter for fused loops,
+#   about a third less compile time for these programs and the same run time
+#   (`experiments/bench_test_compile.py`);
+# - `jax_disable_most_optimizations` (LLVM at -O0) for every test not marked `optimized`:
+#   another third off the compile time, at two to four times the run time of the compiled code,
+#   so the tests whose compiled programs run for long keep the full optimisation.
+# `JAXFIL_TEST_XLA=default` runs the suite with XLA's own defaults (what users get). Set before
+# JAX is imported: XLA reads its flags once, when the backend starts.
+_XLA_ENV = "JAXFIL_TEST_XLA"
+_FAST_COMPILE = os.environ.get(_XLA_ENV, "fast-compile").lower() != "default"
+if _FAST_COMPILE and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (
+        os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false"
+    ).strip()
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_numpy_rank_promotion", "raise")
@@ -84,6 +105,30 @@ if _PROFILE_DIR:
         os.makedirs(_PROFILE_DIR, exist_ok=True)
         with open(os.path.join(_PROFILE_DIR, f"{os.getpid()}.jsonl"), "a") as fh:
             fh.write(json.dumps(record) + "\n")
+
+
+jax.config.update("jax_disable_most_optimizations", _FAST_COMPILE)
+
+
+@contextlib.contextmanager
+def optimized_compilation():
+    """XLA's full optimisation for what is compiled inside the block: for fixtures whose
+    compiled programs run for long (a test marked `optimized` gets it for its whole body)."""
+    previous = jax.config.read("jax_disable_most_optimizations")
+    jax.config.update("jax_disable_most_optimizations", False)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_disable_most_optimizations", previous)
+
+
+@pytest.fixture(autouse=True)
+def _compiler_optimisation(request):
+    if request.node.get_closest_marker("optimized") is None:
+        yield
+        return
+    with optimized_compilation():
+        yield
 
 
 def pytest_unconfigure(config):

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import optimized_compilation
 
 import jaxfil
 
@@ -97,7 +98,8 @@ def passive_samples():
         return jaxfil.simulate(fil, r0, 600.0, temperature=KT, key=k, dt=0.05, n_saves=25).positions
 
     keys = jax.random.split(jax.random.key(2), 64)
-    positions = np.asarray(jax.jit(jax.vmap(one))(keys))[:, 4:]  # drop t < 100 (burn-in)
+    with optimized_compilation():  # 64 x 12000 steps: run time dominates
+        positions = np.asarray(jax.jit(jax.vmap(one))(keys))[:, 4:]  # drop t < 100 (burn-in)
     b = positions[:, :, 1:] - positions[:, :, :-1]
     lengths = np.linalg.norm(b, axis=-1)
     bh = b / lengths[..., None]

@@ -14,7 +14,18 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.py"))
 
 
-@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+# notebook 03's fits run for about a minute: their programs are compiled with full optimisation
+# (tests/conftest.py: the others spend longer compiling than running)
+_LONG_RUNNING = {"03_parameter_inference"}
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        pytest.param(p, id=p.stem, marks=[pytest.mark.optimized] if p.stem in _LONG_RUNNING else [])
+        for p in NOTEBOOKS
+    ],
+)
 def test_notebook_runs_in_test_mode(path, tmp_path, monkeypatch):
     monkeypatch.setenv("JAXFIL_TEST_MODE", "1")
     monkeypatch.setenv("JAXFIL_NOTEBOOK_OUTPUT", str(tmp_path))
