@@ -1,7 +1,8 @@
 """jaxfil: differentiable Brownian microhydrodynamics of active filaments, in JAX.
 
 The model is that of Laskar & Adhikari, "Brownian microhydrodynamics of active filaments",
-Soft Matter 11, 9073 (2015). Importing jaxfil turns on float64 in JAX (`jax_enable_x64`).
+Soft Matter 11, 9073 (2015). Importing jaxfil turns on float64 in JAX (`jax_enable_x64`) and
+JAX's persistent compilation cache in a per-user directory (`enable_compilation_cache`).
 """
 
 import importlib.metadata
@@ -9,6 +10,17 @@ import importlib.metadata
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+from ._cache import (  # noqa: E402
+    CompileTime as CompileTime,
+    compilation_cache_dir as compilation_cache_dir,
+    default_cache_dir as default_cache_dir,
+    enable_compilation_cache as enable_compilation_cache,
+)
+
+# JAX's persistent compilation cache in a per-user directory (a directory JAX was already
+# given is kept; `JAXFIL_COMPILATION_CACHE=off` disables it): see `enable_compilation_cache`.
+enable_compilation_cache()
 
 from ._classify import (  # noqa: E402
     STATES as STATES,

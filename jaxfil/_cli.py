@@ -4,6 +4,10 @@ import argparse
 import sys
 import time
 
+import jax
+
+from ._cache import CompileTime
+
 RUN_DESCRIPTION = """\
 Simulate an active filament and write its trajectory (HDF5), a picture (PNG) and a movie (GIF).
 
@@ -102,6 +106,16 @@ def _version() -> str:
     return __version__
 
 
+def _add_cache_option(parser):
+    parser.add_argument(
+        "--no-compilation-cache",
+        action="store_true",
+        help="compile everything afresh: do not read or write JAX's persistent compilation "
+        "cache (default: on, in ~/.cache/jaxfil/xla or $JAXFIL_COMPILATION_CACHE; "
+        "JAXFIL_COMPILATION_CACHE=off turns it off too)",
+    )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="jaxfil",
@@ -122,6 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--output", "-o", metavar="PATH", help="HDF5 file (overrides output.path)")
     run.add_argument("--quiet", "-q", action="store_true", help="no progress bar or messages")
     run.add_argument("--resume", metavar="PATH", help="continue the interrupted run stored in PATH")
+    _add_cache_option(run)
 
     st = sub.add_parser(
         "stability",
@@ -157,6 +172,7 @@ def _parser() -> argparse.ArgumentParser:
         "--n-scan", type=int, default=41, metavar="K", help="scan points bracketing it (>= 2)"
     )
     st.add_argument("--json", action="store_true", help="last line of stdout: one JSON object")
+    _add_cache_option(st)
     st.add_argument(
         "--plot",
         metavar="FILE",
@@ -188,6 +204,7 @@ def _parser() -> argparse.ArgumentParser:
     fl.add_argument(
         "--output", "-o", metavar="PNG", help="picture path (default OUT_flow_K.png beside it)"
     )
+    _add_cache_option(fl)
     ex = sub.add_parser(
         "export",
         help="a run's trajectory for viewers: extended XYZ (OVITO, ASE) or VTK (ParaView)",
@@ -335,13 +352,15 @@ def _run(args) -> int:
 
     start = time.perf_counter()
     try:
-        if args.resume:
-            if args.config or args.output:
-                raise ValueError("--resume takes the configuration and path from the file.")
-            path, config = resume(args.resume, progress=not args.quiet, log=log)
-        else:
-            config = load_config(args.config) if args.config else resolve_config()
-            path, config = run(config, args.output, progress=not args.quiet, log=log)
+        with CompileTime() as compile_time:
+            if args.resume:
+                if args.config or args.output:
+                    raise ValueError("--resume takes the configuration and path from the file.")
+                path, config = resume(args.resume, progress=not args.quiet, log=log)
+            else:
+                config = load_config(args.config) if args.config else resolve_config()
+                path, config = run(config, args.output, progress=not args.quiet, log=log)
+        log(compile_time.summary())
         written = _outputs(path, config, args.quiet)
     except (ValueError, SolveError) as e:
         print(f"jaxfil run: error: {e}", file=sys.stderr)
@@ -430,7 +449,9 @@ def _stability(args) -> int:
         config = _stability_config(args)
         fil, _ = build(config)
         lo, hi = args.activity_range
-        th = stability_threshold(fil, (lo, hi), n_scan=args.n_scan)
+        with CompileTime() as compile_time:
+            th = stability_threshold(fil, (lo, hi), n_scan=args.n_scan)
+        print(f"jaxfil stability: {compile_time.summary()}", file=sys.stderr)
         if args.plot:
             _stability_plot(config, (lo, hi), args.n_scan, th, args.plot)
     except ValueError as e:
@@ -490,6 +511,9 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    if getattr(args, "no_compilation_cache", False):
+        # before the first compilation, when JAX decides whether the cache is used
+        jax.config.update("jax_enable_compilation_cache", False)
     if args.command == "run":
         return _run(args)
     if args.command == "stability":
