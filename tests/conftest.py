@@ -41,7 +41,9 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 # the cache is used.
 _CACHE_ENV = "JAXFIL_TEST_COMPILATION_CACHE"
 _CACHE_OWNED = None
-if os.environ.get(_CACHE_ENV, "").lower() != "off":
+if os.environ.get(_CACHE_ENV, "").lower() == "off":
+    os.environ["JAXFIL_COMPILATION_CACHE"] = "off"  # nor jaxfil's per-user cache
+else:
     if _CACHE_ENV not in os.environ:
         _CACHE_OWNED = tempfile.mkdtemp(prefix="jaxfil-test-xla-cache-")
         os.environ[_CACHE_ENV] = _CACHE_OWNED
