@@ -22,6 +22,9 @@ import jax.numpy as jnp  # noqa: E402
 
 import jaxfil  # noqa: E402
 
+# compile times are measured: compile afresh, nothing loaded from the persistent cache
+jax.config.update("jax_enable_compilation_cache", False)
+
 
 def measure(fn, arg):
     t0 = time.perf_counter()

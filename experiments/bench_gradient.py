@@ -44,6 +44,9 @@ import numpy as np
 
 import jaxfil
 
+# compile times are measured: compile afresh, nothing loaded from the persistent cache
+jax.config.update("jax_enable_compilation_cache", False)
+
 RTOL, ATOL = 1e-6, 1e-8
 
 

@@ -46,6 +46,9 @@ from scipy.integrate import solve_ivp
 import jaxfil
 from jaxfil._integrate import _solve_ode
 
+# compile times are measured: compile afresh, nothing loaded from the persistent cache
+jax.config.update("jax_enable_compilation_cache", False)
+
 pystokes = None  # imported in `load_pystokes`, after OMP_NUM_THREADS is set
 
 A, B0, K, KBAR, ETA, EPS = 1.0, 4.0, 1.0, 0.4, 1.0 / 6.0, 1.0

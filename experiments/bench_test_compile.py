@@ -33,6 +33,7 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_disable_most_optimizations", bool(int(sys.argv[1])))
 repeats = int(sys.argv[2])
 import jaxfil
+jax.config.update("jax_enable_compilation_cache", False)  # compile afresh
 
 def program_gradient():
     fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=10, boundary="tethered")
