@@ -11,11 +11,12 @@ import pytest
 # compiler make that cheaper without changing what any program computes (IEEE arithmetic either
 # way; results differ from the default build by round-off only):
 # - `--xla_cpu_use_fusion_emitters=false`: XLA:CPU's older elemental emitter for fused loops,
-#   about a third less compile time for these programs and the same run time
-#   (`experiments/bench_test_compile.py`);
+#   0.54-0.81x the compile time of three typical programs at 0.64-1.05x their run time
+#   (`experiments/bench_test_compile.py`, 2026-12-17);
 # - `jax_disable_most_optimizations` (LLVM at -O0) for every test not marked `optimized`:
-#   another third off the compile time, at two to four times the run time of the compiled code,
-#   so the tests whose compiled programs run for long keep the full optimisation.
+#   another 0.54-0.70x off the compile time, at 1.9-4.6x the run time of the compiled code,
+#   so the tests whose compiled programs run for long keep the full optimisation. Together:
+#   the suite's XLA time 2009 s -> 283 s, its wall time 1417 s -> 347 s (in-tree, 2 cores).
 # `JAXFIL_TEST_XLA=default` runs the suite with XLA's own defaults (what users get). Set before
 # JAX is imported: XLA reads its flags once, when the backend starts.
 _XLA_ENV = "JAXFIL_TEST_XLA"
