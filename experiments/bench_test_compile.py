@@ -11,7 +11,7 @@ time and the run time of the compiled program under
 
 Each setting runs in its own process (XLA reads its flags once, when the backend starts), one
 after the other, so the ratios printed against `default` come from the same machine minutes
-apart. Usage: `python experiments/bench_test_compile.py [--repeats 3]`.
+apart. Usage: `python experiments/bench_test_compile.py [--repeats 3] [--large]`.
 """
 
 import argparse
@@ -55,10 +55,22 @@ def program_jacobian():
     r = jaxfil.straight(32, perturbation=0.5, seed=1)
     return jax.jit(lambda q: jnp.linalg.eigvals(fil.velocity_jacobian(q).reshape(96, 96))), (r,)
 
+def program_free(n):
+    def make():
+        fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.3)
+        y0 = jaxfil.straight(n, perturbation=0.1, seed=3)
+        f = jax.jit(lambda s: jaxfil.simulate(
+            jaxfil.with_parameters(fil, stresslet=s), y0, t_final=2000.0, n_saves=5).positions)
+        return f, (fil.stresslet,)
+    return make
+
+programs = [("gradient of a solve (N=10)", program_gradient),
+            ("forward solve (N=16, t=2000)", program_solve),
+            ("Jacobian + eigenvalues (N=32)", program_jacobian)]
+if bool(int(sys.argv[3])):
+    programs += [(f"free forward solve (N={n}, t=2000)", program_free(n)) for n in (32, 64)]
 out = {}
-for name, make in (("gradient of a solve (N=10)", program_gradient),
-                   ("forward solve (N=16, t=2000)", program_solve),
-                   ("Jacobian + eigenvalues (N=32)", program_jacobian)):
+for name, make in programs:
     fn, args = make()
     lowered = fn.lower(*args)
     t0 = time.perf_counter()
@@ -76,6 +88,9 @@ print(json.dumps(out))
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument(
+        "--large", action="store_true", help="also free N = 32 and 64 solves (the run time at size)"
+    )
     args = parser.parse_args()
     results = {}
     for setting, (env, low) in SETTINGS.items():
@@ -83,7 +98,7 @@ def main():
         if "XLA_FLAGS" not in env:
             child_env.pop("XLA_FLAGS", None)
         proc = subprocess.run(
-            [sys.executable, "-c", _CHILD, str(int(low)), str(args.repeats)],
+            [sys.executable, "-c", _CHILD, str(int(low)), str(args.repeats), str(int(args.large))],
             env=child_env,
             capture_output=True,
             text=True,
