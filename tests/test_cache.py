@@ -1,6 +1,6 @@
 """JAX's persistent compilation cache: on by default in a per-user directory, a directory the
 user gave JAX kept, off on request; the command line reports its compile time and a second run
-loads its programs from the cache."""
+loads from the cache every program the first one stored."""
 
 import os
 import re
