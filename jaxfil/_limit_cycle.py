@@ -3,28 +3,51 @@ function theorem.
 
 A periodic orbit of $\dot{\mathbf{R}} = \mathbf{V}(\mathbf{R};\,\mathbf{p})$ is a zero of
 
-$$\mathbf{G}(\mathbf{x}, T;\,\mathbf{p}) = \begin{pmatrix}\varphi_T(\mathbf{x};\,\mathbf{p})
-  - \mathbf{x}\\ \mathbf{V}(\mathbf{x}_\mathrm{ref})\cdot(\mathbf{x} - \mathbf{x}_\mathrm{ref})
-  \end{pmatrix},$$
+$$\mathbf{G}(\mathbf{x}, T;\,\mathbf{p}) = \varphi_T(\mathbf{x};\,\mathbf{p}) - \mathbf{x},$$
 
-with $\varphi_T$ the flow over a time $T$ and a phase condition (a Poincare section through
-the previous iterate). Its Jacobian, bordered by the flow direction,
+with $\varphi_T$ the flow over a time $T$, taken with phase conditions: the correction
+$\delta\mathbf{x}$ of each Newton step is orthogonal to the flow direction
+$\mathbf{V}(\mathbf{x})$ (a Poincare section through the iterate) and to the generators of the
+model's continuous symmetries, which carry orbits to orbits (rotations about a tethered bead,
+about the clamp axis, rigid motions of a free filament). The linearisation
 
-$$\mathbf{J} = \begin{pmatrix}\mathbf{M} - \mathbf{I} & \mathbf{V}(\varphi_T(\mathbf{x}))\\
-  \mathbf{V}(\mathbf{x}_\mathrm{ref})^T & 0\end{pmatrix},\qquad \mathbf{M} =
-  \partial\varphi_T/\partial\mathbf{x}\ \text{(the monodromy matrix)},$$
+$$(\mathbf{M} - \mathbf{I})\,\delta\mathbf{x} + \mathbf{V}(\varphi_T(\mathbf{x}))\,\delta T =
+  -\mathbf{G},\qquad \mathbf{M} = \partial\varphi_T/\partial\mathbf{x}
+  \ \text{(the monodromy matrix)},$$
 
-comes exactly from forward-mode derivatives through the stiff solve (`diffrax.ForwardMode`).
-The rotations about a tethered bead (and translations of a free filament) carry orbits to
-orbits, so $\mathbf{J}$ is singular along them; Newton steps and sensitivities are taken as
-minimum-norm least-squares solutions, which leaves the period and every rigid-motion-invariant
-quantity uniquely defined. At the orbit, differentiating $\mathbf{G} = 0$ gives
+comes exactly from forward-mode derivatives through the stiff solve (`diffrax.ForwardMode`,
+with the batched stage-tangent rule of `jaxfil._stage_tangents`). Two routes:
+
+- `method="dense"`: $\mathbf{M}$ in full, $3N$ tangents carried by one solve. The tangents
+  share the solve's stage Jacobians and factorisations, so for the filament they are cheap:
+  measured at $N = 32$ (tethered beat, one period), one tangent costs 2.8 solves and 96
+  tangents 3.2 (`experiments/bench_limit_cycle.py`). The bordered system is solved in the
+  least-squares sense, minimum norm along the symmetry directions.
+- `method="krylov"`: Newton-Picard (Lust, Roose, Spence & Champneys 1998). Most Floquet
+  multipliers of a filament's beat are ~0, so $\mathbf{M}$ acts on few directions: a block
+  Krylov space $\mathbf{Q}$ of $\mathbf{M}$, started from the residual and grown by blocks of
+  tangents carried through one solve each until $\mathbf{M}$ maps it (nearly) into itself,
+  carries the Newton step; on its orthogonal complement, where $\mathbf{M}$ is small, the step
+  is the Picard (fixed-point) step. The space is reused over the following Newton steps while
+  they converge fast (a chord method: one plain solve per step). The leading multipliers are the
+  Ritz values of $\mathbf{M}$ on the space (block Arnoldi), with their vectors and residuals.
+
+At the orbit, differentiating $\mathbf{G} = 0$ (with the phase condition) gives
 
 $$\begin{pmatrix}d\mathbf{x}\\ dT\end{pmatrix} = -\mathbf{J}^{+}
-  \begin{pmatrix}\partial\varphi_T/\partial\mathbf{p}\\ 0\end{pmatrix} d\mathbf{p},$$
+  \begin{pmatrix}\partial\varphi_T/\partial\mathbf{p}\\ 0\end{pmatrix} d\mathbf{p},\qquad
+  \mathbf{J} = \begin{pmatrix}\mathbf{M} - \mathbf{I} & \mathbf{V}(\varphi_T(\mathbf{x}))\\
+  \mathbf{V}(\mathbf{x})^T & 0\end{pmatrix},$$
 
 the derivative of the limit-cycle period (and of the orbit) with respect to every parameter of
-the filament, used by `jax.grad`/`jax.jvp` through `limit_cycle`.
+the filament, used by `jax.grad`/`jax.jvp` through `limit_cycle` (both routes: the rule
+evaluates $\mathbf{M}$ and $\partial\varphi_T/\partial\mathbf{p}$ at the orbit in one solve).
+
+The flow is integrated in the model's own time, $t \in [0, T]$ with $T$ the end time. (Scaling
+time to $s = t/T \in [0, 1]$ multiplies the stage derivatives by $T$; diffrax's chord-Newton
+test measures its increments against `rtol` times the stage derivatives, which then becomes a
+far tighter test: on the tethered $N = 32$ beat the scaled solve rejected half of 30000 steps
+and covered 1.8 % of a period, the unscaled one takes 11494 steps for the whole period.)
 """
 
 import functools
@@ -45,6 +68,12 @@ from ._validation import check_positive, is_concrete
 
 __all__ = ["LimitCycle", "limit_cycle"]
 
+METHODS = ("auto", "dense", "krylov")
+# status codes of `LimitCycle.status`
+CONVERGED, NOT_CONVERGED, STATIONARY, MULTIPLE = 0, 1, 2, 3
+# phases (fractions of the period) saved by every solve: the subharmonic test uses 1/2 and 1/3
+_FRACTIONS = (1.0 / 3.0, 0.5, 1.0)
+
 
 class LimitCycle(eqx.Module):
     """A periodic orbit.
@@ -53,12 +82,22 @@ class LimitCycle(eqx.Module):
 
     - `positions`: `(N, 3)`, a point of the orbit (length).
     - `period`: $T$ (time).
-    - `multipliers`: `(3N,)` complex Floquet multipliers (eigenvalues of the monodromy matrix,
-      sorted by decreasing modulus). One equals 1 (the flow direction), one more for each
-      continuous symmetry; the orbit is linearly stable when all others lie inside the unit
-      circle.
+    - `multipliers`: complex Floquet multipliers (eigenvalues of the monodromy matrix), sorted
+      by decreasing modulus: all $3N$ of them (`method="dense"`), or the leading
+      `n_multipliers` Ritz values (`method="krylov"`). One equals 1 (the flow direction), one
+      more for each continuous symmetry; the orbit is linearly stable when all others lie inside
+      the unit circle.
+    - `floquet_vectors`: `(K, N, 3)` complex, the eigenvector of each multiplier (unit norm).
+    - `multiplier_errors`: `(K,)` the residual $|\\mathbf{M}\\mathbf{w} - \\mu\\mathbf{w}|$ of
+      each (multiplier, vector) pair: round-off for `"dense"`; for `"krylov"` it says which
+      Ritz values have converged (those below about 1e-3 are accurate to about that).
     - `residual`: $\\max|\\varphi_T(\\mathbf{x}) - \\mathbf{x}|$ at the returned point (length).
-    - `iterations`: Newton iterations taken (solves with their monodromy matrix).
+    - `iterations`: Newton iterations taken.
+    - `monodromy_evaluations`: solves that carried tangents: each Newton iteration for
+      `"dense"`; each Krylov block for `"krylov"`.
+    - `status`: 0 converged; 1 not converged within `max_iterations`; 2 the point is
+      stationary (no motion over the period: not an orbit); 3 the state returns to itself at
+      a half or a third of the period found (the period is a multiple of the orbit's).
 
     `positions` and `period` are differentiable with respect to the filament's parameters
     (implicit function theorem); the other fields are not.
@@ -67,8 +106,17 @@ class LimitCycle(eqx.Module):
     positions: jax.Array
     period: jax.Array
     multipliers: jax.Array
+    floquet_vectors: jax.Array
+    multiplier_errors: jax.Array
     residual: jax.Array
     iterations: jax.Array
+    monodromy_evaluations: jax.Array
+    status: jax.Array
+
+    @property
+    def converged(self) -> jax.Array:
+        """Whether `status` is 0: a periodic orbit within the tolerance."""
+        return self.status == CONVERGED
 
     @property
     def frequency(self) -> jax.Array:
@@ -78,9 +126,11 @@ class LimitCycle(eqx.Module):
     @property
     def stable(self) -> jax.Array:
         """Whether all multipliers other than those of the flow and the symmetries are inside the
-        unit circle (those within 1e-6 of 1 are counted as neutral)."""
+        unit circle (those within 1e-6 of 1 are counted as neutral; for `"krylov"`, within
+        1e-4, the accuracy of its Ritz values)."""
         m = self.multipliers
-        return jnp.all((jnp.abs(m) < 1.0) | (jnp.abs(m - 1.0) < 1e-6))
+        tol = jnp.where(jnp.max(self.multiplier_errors) > 1e-9, 1e-4, 1e-6)
+        return jnp.all((jnp.abs(m) < 1.0) | (jnp.abs(m - 1.0) < tol))
 
 
 def _rate(system, y):
@@ -90,92 +140,335 @@ def _rate(system, y):
     return system(y)
 
 
-class _ScaledField(eqx.Module):
-    """The vector field in scaled time s = t / T, `T * dy/dt`, with its Jacobian (the stage
-    Jacobians of `StageTangentKvaerno5`): structured for an `ActiveFilament`, `jax.jacfwd`
-    otherwise."""
+class _Field(eqx.Module):
+    """A general autonomous system `system(y)` as a diffrax vector field, with its Jacobian by
+    `jax.jacfwd` (the stage Jacobians of `StageTangentKvaerno5`)."""
 
     system: eqx.Module
-    period: jax.Array
 
-    def vector_field(self, s, y, args):
-        return self.period * _rate(self.system, y)
+    def vector_field(self, t, y, args):
+        return self.system(y)
 
-    def vector_field_jacobian(self, s, y, args):
-        if type(self.system) is ActiveFilament:  # a subclass may change the dynamics
-            return self.period * self.system._velocity_jacobian_impl(y)
-        return jax.jacfwd(lambda z: self.vector_field(s, z, args))(y)
+    def vector_field_jacobian(self, t, y, args):
+        return jax.jacfwd(self.system)(y)
 
 
-def _flow(filament, x0, period, rtol, atol, max_steps, solver):
-    """phi_T(x0): the solve in scaled time s = t / T, so that T enters as a parameter."""
+def _vector_field(system):
+    if type(system) is ActiveFilament:  # its structured Jacobian; a subclass may change dynamics
+        return system.vector_field
+    if isinstance(system, ActiveFilament):
+        return lambda t, y, args: system.velocity_unchecked(y)
+    return _Field(system).vector_field
+
+
+def _flow(system, x0, period, rtol, atol, max_steps, solver):
+    """phi_t(x0) at t = T/3, T/2 and T (`_FRACTIONS`), stacked: `(3, *x0.shape)`."""
+    ts = period * jnp.asarray(_FRACTIONS)
     sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_ScaledField(filament, period).vector_field),
+        diffrax.ODETerm(_vector_field(system)),
         _without_placeholder_jacobian(solver),
         t0=0.0,
-        t1=1.0,
+        t1=period,
         dt0=None,
         y0=x0,
-        saveat=diffrax.SaveAt(t1=True),
+        saveat=diffrax.SaveAt(ts=ts),
         stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4),
         max_steps=max_steps,
         adjoint=diffrax.ForwardMode(),
     )
-    return sol.ys[-1]
+    return sol.ys
 
 
-def _bordered(filament, x, period, end, monodromy, reference):
-    n3 = x.size
-    v_end = _rate(filament, end).reshape(-1)
-    v_ref = _rate(filament, reference).reshape(-1)
-    top = jnp.concatenate([monodromy - jnp.eye(n3), v_end[:, None]], axis=1)
-    bottom = jnp.concatenate([v_ref, jnp.zeros(1)])[None, :]
-    return jnp.concatenate([top, bottom], axis=0)
+def _generators(system, x, center=None):
+    """`(m, *x.shape)`: the infinitesimal symmetries at `x` (orbits through `x + eps g` are the
+    orbit moved rigidly): rotations about a tethered bead 1, the rotation about a clamp's axis,
+    translations and rotations of a free filament (about `center`, `(3,)`, default the
+    centroid of `x`); none for a general system."""
+    if not isinstance(system, ActiveFilament):
+        return jnp.zeros((0,) + x.shape, x.dtype)
+    eye = jnp.eye(3, dtype=x.dtype)
+    if system.boundary == "free":
+        center = jnp.mean(x, axis=0) if center is None else center
+        rel = x - center[None, :]
+        shifts = jnp.broadcast_to(eye[:, None, :], (3,) + x.shape)
+        turns = jnp.cross(eye[:, None, :], rel[None])
+        return jnp.concatenate([shifts, turns])
+    rel = x - x[:1]
+    if system.boundary == "tethered":
+        return jnp.cross(eye[:, None, :], rel[None])
+    return jnp.cross(system.clamp_direction[None, :], rel)[None]
 
 
 def _lstsq(a, b, rcond):
     return jnp.linalg.lstsq(a, b, rcond=rcond)[0]
 
 
-def _newton(filament, x0, period0, opts):
-    """Newton shooting in a while loop: returns (x, T, M, residual, evaluations).
+def _damped(t, d_t):
+    """Never change the period by more than a quarter per iteration (a full step from a poor
+    guess can reach T <= 0, where the flow runs backwards and blows up)."""
+    return jnp.minimum(1.0, 0.25 * jnp.abs(t) / (jnp.abs(d_t) + 1e-300))
+
+
+def _bordered(system, x, end, monodromy):
+    n3 = x.size
+    v_end = _rate(system, end).reshape(-1)
+    v_ref = _rate(system, x).reshape(-1)
+    top = jnp.concatenate([monodromy - jnp.eye(n3), v_end[:, None]], axis=1)
+    bottom = jnp.concatenate([v_ref, jnp.zeros(1)])[None, :]
+    return jnp.concatenate([top, bottom], axis=0)
+
+
+# ----------------------------------------------------------------------------------------------
+# The dense route.
+
+
+def _newton_dense(system, x0, period0, opts):
+    """Newton shooting in a while loop, the monodromy matrix in full at every iterate.
 
     Every iteration evaluates the flow and the monodromy matrix at the current iterate and stops
     there when the residual is within `tol`; the returned point is the last one evaluated, so
     its monodromy matrix and residual are exact and no extra solve is spent after convergence.
+    Returns `(x, T, ends, multipliers, vectors, errors, residual, iterations, evaluations)`.
     """
-    rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts
+    rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts.numerics
     shape = x0.shape
+    n3 = x0.size
 
     def flow_flat(v, t):
-        return _flow(filament, v.reshape(shape), t, rtol, atol, max_steps, solver).reshape(-1)
+        return _flow(system, v.reshape(shape), t, rtol, atol, max_steps, solver).reshape(
+            len(_FRACTIONS), -1
+        )
 
     def linearise(x, t):
-        flat = x.reshape(-1)
-        m, end = jax.jacfwd(lambda v: (flow_flat(v, t),) * 2, has_aux=True)(flat)
-        return end.reshape(shape), m
+        def end_and_ends(v):
+            ends = flow_flat(v, t)
+            return ends[-1], ends
+
+        m, ends = jax.jacfwd(end_and_ends, has_aux=True)(x.reshape(-1))
+        return ends.reshape((len(_FRACTIONS),) + shape), m
 
     def body(carry):
         x, t, *_, it = carry
-        end, m = linearise(x, t)
+        ends, m = linearise(x, t)
+        end = ends[-1]
         err = jnp.max(jnp.abs(end - x))
-        jac = _bordered(filament, x, t, end, m, x)
+        jac = _bordered(system, x, end, m)
         rhs = -jnp.concatenate([(end - x).reshape(-1), jnp.zeros(1)])
         step = _lstsq(jac, rhs, rcond)
-        # damped: never change the period by more than a quarter per iteration (a full step
-        # from a poor guess can reach T <= 0, where the flow runs backwards and blows up)
-        alpha = jnp.minimum(1.0, 0.25 * jnp.abs(t) / (jnp.abs(step[-1]) + 1e-300))
+        alpha = _damped(t, step[-1])
         x_next = x + alpha * step[:-1].reshape(shape)
-        return (x_next, t + alpha * step[-1], x, t, m, err, it + 1)
+        return (x_next, t + alpha * step[-1], x, t, ends, m, err, it + 1)
 
     def cond(carry):
         *_, err, it = carry
         return (err > tol) & (it < max_iterations)
 
-    n3 = x0.size
-    init = (x0, period0, x0, period0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), jnp.asarray(0))
-    _, _, x, t, m, err, it = jax.lax.while_loop(cond, body, init)
-    return x, t, m, err, it
+    ends0 = jnp.zeros((len(_FRACTIONS),) + shape, x0.dtype)
+    init = (x0, period0, x0, period0, ends0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), 0)
+    _, _, x, t, ends, m, err, it = jax.lax.while_loop(cond, body, init)
+    m = jax.lax.stop_gradient(m)
+    mu, w = jnp.linalg.eig(m)
+    order = jnp.argsort(-jnp.abs(mu))
+    mu, w = mu[order], w[:, order]
+    errors = jnp.linalg.norm(m.astype(w.dtype) @ w - w * mu[None, :], axis=0)
+    vectors = w.T.reshape((n3,) + shape)
+    return x, t, ends, mu, vectors, errors, err, it, it
+
+
+# ----------------------------------------------------------------------------------------------
+# The Newton-Picard (block Krylov) route.
+
+
+def _orthonormal_columns(a, cutoff):
+    """An orthonormal basis of the columns of `a` `(n, k)`, as `(n, k)` with zero columns for
+    the directions that `a` lacks (singular values below `cutoff` times the largest)."""
+    u, s, _ = jnp.linalg.svd(a, full_matrices=False)
+    keep = s > cutoff * jnp.maximum(s[0], 1e-300)
+    return u * keep[None, :]
+
+
+def _project_out(basis, z):
+    """`z` `(n, b)` without its components along the orthonormal (or zero) columns of `basis`,
+    twice (classical Gram-Schmidt with reorthogonalisation)."""
+    for _ in range(2):
+        z = z - basis @ (basis.T @ z)
+    return z
+
+
+class _Model(eqx.Module):
+    """A Krylov space `q` `(n, K)` of the monodromy matrix (orthonormal columns, zero where
+    unused) with its image `mq`, and the phase directions `b` `(n, m + 1)` (flow and symmetries,
+    orthonormal or zero) with their exact images `mb`."""
+
+    b: jax.Array
+    mb: jax.Array
+    q: jax.Array
+    mq: jax.Array
+    blocks: jax.Array
+
+
+def _krylov_model(system, x, t, end, r, opts):
+    """Grow a block Krylov space of M at `x` from the residual `r`, one solve per block.
+
+    The flow direction and the symmetry generators are invariant directions with exact images
+    (M V(x) = V(phi_T(x)), M g(x) = g(phi_T(x)): the flow commutes with itself and with the
+    symmetries), so they cost nothing; the residual and random directions orthogonal to them
+    start the space. Stops when M maps the space into itself to `picard_tol` (the directions
+    left out have multipliers below it) or at `krylov_dim` vectors.
+    """
+    rtol, atol, max_steps, solver, *_ = opts.numerics
+    block, n_blocks, picard_tol = opts.block, opts.n_blocks, opts.picard_tol
+    shape = x.shape
+    n = x.size
+    # flow and symmetry directions: orthonormalised, with the images of the same combinations
+    # (the rotations of a free filament about one fixed point, so that the images are exact)
+    center = jnp.mean(x, axis=0)
+    dirs = jnp.concatenate([_rate(system, x)[None], _generators(system, x, center)])
+    dirs_end = jnp.concatenate([_rate(system, end)[None], _generators(system, end, center)])
+    a = dirs.reshape(len(dirs), n).T
+    u, s, vt = jnp.linalg.svd(a, full_matrices=False)
+    keep = s > 1e-8 * jnp.maximum(s[0], 1e-300)
+    coef = vt.T * (keep / jnp.where(keep, s, 1.0))[None, :]  # a @ coef = u * keep
+    b = u * keep[None, :]
+    mb = dirs_end.reshape(len(dirs), n).T @ coef
+
+    def images(q_block):
+        def flow_end(v):
+            return _flow(system, v.reshape(shape), t, rtol, atol, max_steps, solver)[-1].reshape(-1)
+
+        return jax.vmap(lambda dq: jax.jvp(flow_end, (x.reshape(-1),), (dq,))[1], 1, 1)(q_block)
+
+    key = jax.random.key(0)
+    start = jnp.concatenate(
+        [r.reshape(-1, 1), jax.random.normal(key, (n, block - 1), x.dtype)], axis=1
+    )
+    q0 = _orthonormal_columns(_project_out(b, start), 1e-10)
+    k_max = block * n_blocks
+    q = jnp.zeros((n, k_max), x.dtype)
+    mq = jnp.zeros((n, k_max), x.dtype)
+
+    def body(carry):
+        q, mq, q_next, j, _ = carry
+        mq_next = images(q_next)
+        q = jax.lax.dynamic_update_slice(q, q_next, (0, j * block))
+        mq = jax.lax.dynamic_update_slice(mq, mq_next, (0, j * block))
+        new = _project_out(jnp.concatenate([b, q], axis=1), mq_next)
+        leak = jnp.linalg.norm(new, ord=2)
+        return q, mq, _orthonormal_columns(new, 1e-10), j + 1, leak
+
+    def cond(carry):
+        *_, j, leak = carry
+        return (j < n_blocks) & (leak > picard_tol)
+
+    q, mq, _, blocks, _ = jax.lax.while_loop(cond, body, (q, mq, q0, 0, jnp.asarray(jnp.inf)))
+    return _Model(b=b, mb=mb, q=q, mq=mq, blocks=blocks)
+
+
+def _picard_step(model, v_end, r, rcond):
+    """The Newton-Picard correction (dx, dT): Newton on the Krylov space, with the phase
+    conditions (dx orthogonal to the flow and symmetry directions), and the fixed-point step on
+    the rest, where M is taken as 0."""
+    qa = jnp.concatenate([model.b, model.q], axis=1)
+    v = v_end.reshape(-1)
+    rr = r.reshape(-1)
+    lhs = jnp.concatenate([qa.T @ (model.mq - model.q), (qa.T @ v)[:, None]], axis=1)
+    sol = _lstsq(lhs, -(qa.T @ rr), rcond)
+    y, d_t = sol[:-1], sol[-1]
+    w = _project_out(qa, (rr + model.mq @ y + v * d_t)[:, None])[:, 0]
+    return (model.q @ y + w).reshape(r.shape), d_t
+
+
+def _ritz(model, shape, k):
+    """The leading `k` Ritz values of M on the space, their vectors and residuals."""
+    qa = jnp.concatenate([model.b, model.q], axis=1)
+    mqa = jnp.concatenate([model.mb, model.mq], axis=1)
+    h = qa.T @ mqa
+    mu, z = jnp.linalg.eig(h)
+    used = jnp.linalg.norm(qa @ z.real, axis=0) + jnp.linalg.norm(qa @ z.imag, axis=0) > 0.5
+    mu = jnp.where(used, mu, 0.0)
+    order = jnp.argsort(-jnp.abs(mu))[:k]
+    mu, z = mu[order], z[:, order]
+    w = qa.astype(z.dtype) @ z
+    errors = jnp.linalg.norm(mqa.astype(z.dtype) @ z - w * mu[None, :], axis=0)
+    return mu, w.T.reshape((k,) + shape), errors
+
+
+def _newton_krylov(system, x0, period0, opts):
+    """Newton-Picard shooting in a while loop; the Krylov space is rebuilt when a step reduces
+    the residual by less than `reuse_rate` (and at the first iterate)."""
+    rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts.numerics
+    shape = x0.shape
+
+    def evaluate(x, t):
+        return _flow(system, x, t, rtol, atol, max_steps, solver)
+
+    def body(carry):
+        x, t, _, _, model, err_prev, _, it, evals = carry
+        ends = evaluate(x, t)
+        end = ends[-1]
+        r = end - x
+        err = jnp.max(jnp.abs(r))
+        rebuild = (it == 0) | (err > opts.reuse_rate * err_prev)
+        model = jax.lax.cond(
+            rebuild & (err > tol),
+            lambda: _krylov_model(system, x, t, end, r, opts),
+            lambda: model,
+        )
+        evals = evals + jnp.where(rebuild & (err > tol), model.blocks, 0)
+        dx, d_t = _picard_step(model, _rate(system, end), r, rcond)
+        alpha = _damped(t, d_t)
+        return (x + alpha * dx, t + alpha * d_t, x, t, model, err, ends, it + 1, evals)
+
+    def cond(carry):
+        *_, err, _, it, _ = carry
+        return (err > tol) & (it < max_iterations)
+
+    n = x0.size
+    m = _generators(system, x0).shape[0] + 1
+    k = opts.block * opts.n_blocks
+    model0 = _Model(
+        b=jnp.zeros((n, m)),
+        mb=jnp.zeros((n, m)),
+        q=jnp.zeros((n, k)),
+        mq=jnp.zeros((n, k)),
+        blocks=jnp.asarray(0),
+    )
+    ends0 = jnp.zeros((len(_FRACTIONS),) + shape, x0.dtype)
+    init = (x0, period0, x0, period0, model0, jnp.asarray(jnp.inf), ends0, 0, jnp.asarray(0))
+    _, _, x, t, model, err, ends, it, evals = jax.lax.while_loop(cond, body, init)
+    if opts.n_multipliers == 0:
+        empty = jnp.zeros((0,), jnp.complex128)
+        return (
+            x,
+            t,
+            ends,
+            empty,
+            jnp.zeros((0,) + shape, jnp.complex128),
+            empty.real,
+            err,
+            it,
+            evals,
+        )
+    # the multipliers from a space built at the returned point (the last one was built at an
+    # earlier iterate): its flow and symmetry images are exact there
+    model = _krylov_model(system, x, t, ends[-1], ends[-1] - x, opts)
+    model = jax.lax.stop_gradient(model)
+    mu, vectors, errors = _ritz(model, shape, opts.n_multipliers)
+    return x, t, ends, mu, vectors, errors, err, it, evals + model.blocks
+
+
+# ----------------------------------------------------------------------------------------------
+# The public function.
+
+
+class _Options(eqx.Module):
+    numerics: tuple = eqx.field(static=True)
+    method: str = eqx.field(static=True)
+    block: int = eqx.field(static=True)
+    n_blocks: int = eqx.field(static=True)
+    picard_tol: float = eqx.field(static=True)
+    reuse_rate: float = eqx.field(static=True)
+    n_multipliers: int = eqx.field(static=True)
 
 
 def limit_cycle(
@@ -183,20 +476,27 @@ def limit_cycle(
     positions_guess: Positions,
     period_guess: float,
     *,
+    method: str = "auto",
     tol: float = 1e-6,
     max_iterations: int = 12,
     rtol: float = 1e-9,
     atol: float = 1e-11,
-    max_steps: int = 100_000,
+    max_steps: int = 1_000_000,
     solver: diffrax.AbstractSolver | None = None,
     rcond: float = 1e-9,
+    krylov_dim: int = 48,
+    krylov_block: int = 8,
+    picard_tol: float = 0.05,
+    reuse_rate: float = 0.1,
+    n_multipliers: int = 12,
+    throw: bool = True,
 ) -> LimitCycle:
     r"""Find a periodic orbit (a beat, a rotation) near a guess, by Newton shooting.
 
     Start from a state on or near the attractor (e.g. the last frame of a `jaxfil.simulate`
     run that has settled into a beat) and a period estimate (e.g. from
-    `jaxfil.classify_run(...).period` or `jaxfil.dominant_frequency`). Each iteration costs one
-    stiff solve over a period carrying $3N$ forward-mode tangents (the monodromy matrix).
+    `jaxfil.classify_run(...).period` or `jaxfil.dominant_frequency`). See the module docstring
+    of `jaxfil._limit_cycle` for the two routes and their costs.
 
     Differentiable: `jax.grad`/`jax.jvp` of any function of `cycle.positions` and
     `cycle.period` with respect to the filament's parameters (scalar or profile `stresslet`,
@@ -212,19 +512,38 @@ def limit_cycle(
     - `positions_guess`: `(N, 3)` a state near the orbit (length); for a general system, any
       `y` of the shape it takes.
     - `period_guess`: the period estimate (time), > 0.
+    - `method`: `"dense"` (the full monodromy matrix, $3N$ tangents per Newton iteration, all
+      multipliers), `"krylov"` (Newton-Picard on a block Krylov space, the leading
+      multipliers), or `"auto"`: `"dense"` up to $3N = 192$ ($N = 64$), where the batched
+      tangents cost little more than one, `"krylov"` above.
     - `tol`: convergence when $\max|\varphi_T(\mathbf{x}) - \mathbf{x}| \le$ `tol` (length), > 0.
     - `max_iterations`: Newton iterations, >= 1.
     - `rtol`, `atol`: tolerances of each solve over a period (tighter than `tol`).
     - `max_steps`: step limit of each solve.
     - `solver`: default `jaxfil._integrate.default_solver()` (diffrax's `Kvaerno5`
-      with an exact, batched tangent rule for its steps: the monodromy matrix's 3N tangents).
+      with an exact, batched tangent rule for its steps).
     - `rcond`: relative cut-off of the least-squares solves (singular values below
       `rcond` times the largest are the symmetry directions).
+    - `krylov_dim`, `krylov_block`: `"krylov"` only: the largest Krylov space, grown by blocks
+      of `krylov_block` tangents per solve (`krylov_dim` is rounded up to a whole number of
+      blocks), each >= 1.
+    - `picard_tol`: `"krylov"` only, in (0, 1): the space stops growing when the monodromy
+      matrix maps it into itself up to this (the directions left to the Picard step contract
+      at least this fast per period).
+    - `reuse_rate`: `"krylov"` only, in (0, 1): the Krylov space of an earlier iterate is kept
+      while each Newton step reduces the residual at least by this factor.
+    - `n_multipliers`: `"krylov"` only: how many leading Ritz values to return, >= 0. They
+      come from a Krylov space built at the returned point (one more round of tangent solves);
+      0 skips it and returns none.
+    - `throw`: raise `RuntimeError` (outside `jit`) when `status` is not 0; otherwise return
+      the result with its `status`.
 
     **Returns:** a `LimitCycle`.
 
-    **Raises:** `RuntimeError` (outside `jit`) when Newton does not reach `tol` within
-    `max_iterations`, naming the residual reached; a failed solve raises from diffrax.
+    **Raises:** `RuntimeError` (outside `jit`, with `throw=True`) when Newton does not reach
+    `tol` within `max_iterations` (naming the residual reached), when the point found is
+    stationary, or when the period found is a multiple of the orbit's; a failed solve raises
+    from diffrax.
     """
     if isinstance(filament, ActiveFilament):
         check_filament_positions(positions_guess, filament.n_beads)
@@ -232,26 +551,82 @@ def limit_cycle(
         raise ValueError(
             "`filament` must be an ActiveFilament or a callable eqx.Module `system(y) -> dy/dt`."
         )
+    if method not in METHODS:
+        raise ValueError(f"`method` must be one of {METHODS}; got {method!r}.")
     check_positive("period_guess", period_guess)
     check_positive("tol", tol)
     check_positive("rtol", rtol)
     check_positive("atol", atol)
     check_positive("rcond", rcond)
-    if int(max_iterations) != max_iterations or max_iterations < 1:
-        raise ValueError(f"`max_iterations` must be an integer >= 1; got {max_iterations!r}.")
-    solver = default_solver() if solver is None else solver
-    opts = (rtol, atol, int(max_steps), solver, tol, int(max_iterations), rcond)
+    for name, value in (
+        ("max_iterations", max_iterations),
+        ("krylov_dim", krylov_dim),
+        ("krylov_block", krylov_block),
+        ("max_steps", max_steps),
+    ):
+        if isinstance(value, bool) or int(value) != value or value < 1:
+            raise ValueError(f"`{name}` must be an integer >= 1; got {value!r}.")
+    if isinstance(n_multipliers, bool) or int(n_multipliers) != n_multipliers or n_multipliers < 0:
+        raise ValueError(f"`n_multipliers` must be an integer >= 0; got {n_multipliers!r}.")
+    for name, value in (("picard_tol", picard_tol), ("reuse_rate", reuse_rate)):
+        if not 0.0 < float(value) < 1.0:
+            raise ValueError(f"`{name}` must be in (0, 1); got {value!r}.")
     x_guess = jnp.asarray(positions_guess, jnp.float64)
+    if method == "auto":
+        method = "dense" if x_guess.size <= 192 else "krylov"
+    # the space never outgrows the state: blocks of at most `x.size` vectors, at most `x.size`
+    block = min(int(krylov_block), x_guess.size)
+    n_blocks = max(1, min(-(-int(krylov_dim) // block), x_guess.size // block))
+    n_mult = min(int(n_multipliers), block * n_blocks)
+    solver = default_solver() if solver is None else solver
+    opts = _Options(
+        numerics=(rtol, atol, int(max_steps), solver, tol, int(max_iterations), rcond),
+        method=method,
+        block=block,
+        n_blocks=n_blocks,
+        picard_tol=float(picard_tol),
+        reuse_rate=float(reuse_rate),
+        n_multipliers=n_mult,
+    )
     t_guess = jnp.asarray(period_guess, jnp.float64)
     cycle = _limit_cycle(filament, x_guess, t_guess, opts)
-    if is_concrete((cycle.residual, cycle.positions)) and not float(cycle.residual) <= tol:
-        raise RuntimeError(
-            f"limit_cycle did not converge: residual {float(cycle.residual):.3g} > tol = {tol:g} "
-            f"after {int(cycle.iterations)} Newton iterations (period estimate "
-            f"{float(cycle.period):.6g}); start from a state closer to the orbit, or give a "
-            "better period guess."
-        )
+    if throw and is_concrete((cycle.status, cycle.positions)):
+        status = int(cycle.status)
+        period = float(cycle.period)
+        if status == NOT_CONVERGED:
+            raise RuntimeError(
+                f"limit_cycle did not converge: residual {float(cycle.residual):.3g} > tol = "
+                f"{tol:g} after {int(cycle.iterations)} Newton iterations (period estimate "
+                f"{period:.6g}); start from a state closer to the orbit, or give a better "
+                "period guess."
+            )
+        if status == STATIONARY:
+            raise RuntimeError(
+                "limit_cycle found no periodic orbit: the state is stationary (it moves less "
+                f"than 100 tol = {100 * tol:g} over the period {period:.6g}); a periodic orbit "
+                "needs a moving state (check the run's classification)."
+            )
+        if status == MULTIPLE:
+            raise RuntimeError(
+                f"limit_cycle converged on a period {period:.6g} that is a multiple of the "
+                "orbit's: the state returns to itself at a half or a third of it; start again "
+                "from the shorter period guess."
+            )
     return cycle
+
+
+def _status(system, x, t, ends, err, tol):
+    """0 converged, 1 not converged, 2 stationary, 3 a multiple of the period."""
+    excursion = jnp.maximum(
+        jnp.max(jnp.abs(ends - x[None])), t * jnp.max(jnp.abs(_rate(system, x)))
+    )
+    returns = jnp.max(jnp.abs(ends[:-1] - x[None]), axis=tuple(range(1, x.ndim + 1)))
+    multiple = jnp.any(returns <= jnp.maximum(100.0 * tol, 1e-3 * excursion))
+    return jnp.where(
+        err > tol,
+        NOT_CONVERGED,
+        jnp.where(excursion <= 100.0 * tol, STATIONARY, jnp.where(multiple, MULTIPLE, CONVERGED)),
+    )
 
 
 @eqx.filter_jit
@@ -259,6 +634,7 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
     leaves, treedef = jax.tree_util.tree_flatten(filament)
     is_param = [eqx.is_inexact_array(leaf) for leaf in leaves]
     params = tuple(leaf for leaf, keep in zip(leaves, is_param, strict=True) if keep)
+    newton = _newton_dense if opts.method == "dense" else _newton_krylov
 
     def rebuild(params):
         it = iter(params)
@@ -271,43 +647,66 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
     # carries forward-mode tangents only for the parameters that are being differentiated
     @jax.custom_jvp
     def solve(params, x_guess, t_guess):
-        return _newton(rebuild(params), x_guess, t_guess, opts)
+        return newton(rebuild(params), x_guess, t_guess, opts)
 
     @functools.partial(solve.defjvp, symbolic_zeros=True)
     def solve_jvp(primals, tangents):
         params, x_guess, t_guess = primals
         d_params = tangents[0]  # the guess does not move the orbit
-        out = _newton(rebuild(params), x_guess, t_guess, opts)
-        x, t, m, residual, it = out
-        rtol, atol, max_steps, solver, *_, rcond = opts
+        out = newton(rebuild(params), x_guess, t_guess, opts)
+        x, t = out[0], out[1]
+        rtol, atol, max_steps, solver, *_, rcond = opts.numerics
         shape = x.shape
-        zeros = tuple(jnp.zeros_like(o) for o in (x, t, m, residual))
-        it_tangent = np.zeros(it.shape, dtype=jax.dtypes.float0)
+        n3 = x.size
+
+        def zero_tangent(o):
+            if jnp.issubdtype(o.dtype, jnp.inexact):
+                return jnp.zeros_like(o)
+            return np.zeros(o.shape, dtype=jax.dtypes.float0)
+
+        zeros = tuple(zero_tangent(o) for o in out)
         active = [i for i, d in enumerate(d_params) if not isinstance(d, SymbolicZero)]
         if not active:
-            return out, (*zeros, it_tangent)
+            return out, zeros
         p0, unravel = ravel_pytree([params[i] for i in active])
         dp, _ = ravel_pytree([d_params[i] for i in active])
 
-        # exact partial derivatives of the flow at the orbit, by forward mode
-        def flow_of_p(q):
+        # the monodromy matrix and the partial derivatives of the flow at the orbit, exactly,
+        # by forward mode through one solve (3N + P tangents)
+        def flow_of(z):
             full = list(params)
-            for i, leaf in zip(active, unravel(q), strict=True):
+            for i, leaf in zip(active, unravel(z[n3:]), strict=True):
                 full[i] = leaf
-            return _flow(rebuild(full), x, t, rtol, atol, max_steps, solver).reshape(-1)
+            end = _flow(rebuild(full), z[:n3].reshape(shape), t, rtol, atol, max_steps, solver)
+            return end[-1].reshape(-1)
 
-        dphi_dp = jax.jacfwd(flow_of_p)(p0)  # (3N, P_active)
-        end = x + 0.0  # at the orbit phi_T(x) = x (to the Newton tolerance)
-        jac = _bordered(rebuild(params), x, t, end, m, x)
+        jac_all = jax.jacfwd(flow_of)(jnp.concatenate([x.reshape(-1), p0]))
+        m, dphi_dp = jac_all[:, :n3], jac_all[:, n3:]
+        jac = _bordered(rebuild(params), x, x, m)  # at the orbit phi_T(x) = x (to tol)
         rhs = jnp.concatenate([dphi_dp, jnp.zeros((1, p0.size))], axis=0)
         sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1, P_active): d(x, T)/dp
         sensitivity = jax.lax.stop_gradient(sensitivity)
         d = sensitivity @ dp
-        return out, (d[:-1].reshape(shape), d[-1], *zeros[2:], it_tangent)
+        return out, (d[:-1].reshape(shape), d[-1], *zeros[2:])
 
-    x, t, m, residual, it = solve(params, x_guess, t_guess)
-    multipliers = jnp.linalg.eigvals(jax.lax.stop_gradient(m))
-    multipliers = multipliers[jnp.argsort(-jnp.abs(multipliers))]
+    x, t, ends, mu, vectors, errors, err, it, evals = solve(params, x_guess, t_guess)
+    tol = opts.numerics[4]
+    status = _status(
+        filament,
+        jax.lax.stop_gradient(x),
+        jax.lax.stop_gradient(t),
+        jax.lax.stop_gradient(ends),
+        err,
+        tol,
+    )
     return LimitCycle(
-        positions=x, period=t, multipliers=multipliers, residual=residual, iterations=it
+        positions=x,
+        period=t,
+        multipliers=mu,
+        floquet_vectors=vectors,
+        multiplier_errors=errors,
+        residual=err,
+        iterations=it,
+        monodromy_evaluations=evals,
+        status=status,
     )

@@ -81,3 +81,106 @@ def test_limit_cycle_reports_a_failed_newton_solve_and_bad_arguments():
     fil = jaxfil.ActiveFilament(n_beads=5, boundary="tethered")
     with pytest.raises(ValueError, match="positions"):
         jaxfil.limit_cycle(fil, jnp.zeros((4, 3)), 1.0)
+
+
+class StuartLandauWithTail(eqx.Module):
+    """The Stuart-Landau cycle (mu = 1/2, omega = 2, gamma = 0.8) driving a chain of decaying
+    coordinates `w` (rates `lam`, coupled to their neighbours through the oscillator): a
+    monodromy matrix with a spread of multipliers, most of them small, like a filament's."""
+
+    lam: jax.Array
+
+    def __call__(self, y):
+        x, v, w = y[0], y[1], y[2:]
+        r2 = x * x + v * v
+        dx = 0.5 * x - 2.0 * v - r2 * (x - 0.8 * v)
+        dv = 2.0 * x + 0.5 * v - r2 * (v + 0.8 * x)
+        dw = -self.lam * w + 0.1 * x * jnp.roll(w, 1)
+        return jnp.concatenate([jnp.stack([dx, dv]), dw])
+
+
+def test_newton_picard_route_finds_the_orbit_and_the_leading_multipliers_of_the_dense_route():
+    sys = StuartLandauWithTail(jnp.linspace(0.05, 3.0, 30))
+    period = 2 * np.pi / (2.0 - 0.8 * 0.5)
+    guess = jnp.concatenate([jnp.array([0.75, 0.1]), 0.05 * jnp.ones(30)])
+    dense = jaxfil.limit_cycle(sys, guess, 1.05 * period, method="dense", tol=1e-9)
+    krylov = jaxfil.limit_cycle(
+        sys, guess, 1.05 * period, method="krylov", tol=1e-9, krylov_block=4, krylov_dim=16
+    )
+    for cycle in (dense, krylov):
+        assert int(cycle.status) == 0 and bool(cycle.converged)
+        np.testing.assert_allclose(cycle.period, period, rtol=1e-8)
+        np.testing.assert_allclose(jnp.sum(cycle.positions[:2] ** 2), 0.5, rtol=1e-7)
+    # the tangent solves of the Krylov route: a few blocks, against one per Newton iteration
+    assert int(krylov.monodromy_evaluations) < 3 * int(krylov.iterations)
+    assert krylov.multipliers.shape == (12,) and krylov.floquet_vectors.shape == (12, 32)
+    # Ritz values that the route reports converged agree with the exact multipliers
+    good = np.asarray(krylov.multiplier_errors) < 3e-3
+    assert good[:4].all()
+    np.testing.assert_allclose(
+        np.abs(krylov.multipliers[good]), np.abs(dense.multipliers[: good.sum()]), atol=1e-5
+    )
+    # each returned (multiplier, vector) pair satisfies M w = mu w to its stated residual
+    m = jax.jacfwd(
+        lambda y: jaxfil._limit_cycle._flow(
+            sys, y, dense.period, 1e-10, 1e-12, 10**5, jaxfil._integrate.default_solver()
+        )[-1]
+    )(dense.positions)
+    w = dense.floquet_vectors[1]
+    np.testing.assert_allclose(m @ w, dense.multipliers[1] * w, atol=1e-6)
+    assert bool(dense.stable) and bool(krylov.stable)
+
+
+def test_a_stationary_state_and_a_doubled_period_are_reported_not_returned_as_orbits():
+    sys = _system()
+    period = 2 * np.pi / (2.0 - 0.8 * 0.5)
+    guess = jnp.array([0.7, 0.05, 0.1])
+    doubled = jaxfil.limit_cycle(sys, guess, 2.02 * period, tol=1e-9, throw=False)
+    assert int(doubled.status) == 3 and not bool(doubled.converged)
+    np.testing.assert_allclose(doubled.period, 2 * period, rtol=1e-7)
+    with pytest.raises(RuntimeError, match="multiple of the orbit's"):
+        jaxfil.limit_cycle(sys, guess, 2.02 * period, tol=1e-9)
+    # a filament at rest (no activity) is a fixed point: every period "closes"
+    fil = jaxfil.ActiveFilament(n_beads=5, stresslet=0.0, boundary="tethered")
+    rest = jaxfil.straight(5)
+    cycle = jaxfil.limit_cycle(fil, rest, 100.0, method="krylov", throw=False)
+    assert int(cycle.status) == 2
+    with pytest.raises(RuntimeError, match="stationary"):
+        jaxfil.limit_cycle(fil, rest, 100.0, method="krylov")
+    with pytest.raises(ValueError, match="`method`"):
+        jaxfil.limit_cycle(sys, guess, 1.0, method="gmres")
+    with pytest.raises(ValueError, match="`picard_tol`"):
+        jaxfil.limit_cycle(sys, guess, 1.0, picard_tol=1.5)
+
+
+@pytest.mark.parametrize("boundary", ["free", "clamped"])
+def test_the_phase_directions_are_symmetries_whose_images_under_the_flow_are_exact(boundary):
+    """M g(x) = g(phi_t(x)) for every symmetry generator and M V(x) = V(phi_t(x)): what the
+    Newton-Picard route relies on to take these directions' images without tangent solves; and
+    the derivative of the flow with respect to its end time is the velocity there."""
+    from jaxfil._integrate import default_solver
+    from jaxfil._limit_cycle import _flow, _generators
+
+    fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=6, boundary=boundary)
+    x = jaxfil.straight(6, perturbation=0.3, seed=1)
+    t = 3000.0
+
+    def flow(y, time):
+        return _flow(fil, y, time, 1e-9, 1e-11, 10**5, default_solver())[-1]
+
+    gens = _generators(fil, x)
+    assert gens.shape[0] == {"free": 6, "tethered": 3, "clamped": 1}[boundary]
+    # one solve carries every tangent: the generators, the velocity, and the end time
+    d_x = jnp.concatenate([gens, fil.velocity(x)[None], jnp.zeros_like(x)[None]])
+    d_t = jnp.zeros(len(d_x)).at[-1].set(1.0)
+    end, images = jax.vmap(lambda a, b: jax.jvp(flow, (x, t), (a, b)), (0, 0), (None, 0))(d_x, d_t)
+    assert float(jnp.max(jnp.abs(end - x))) > 1e-2  # the state moves
+    # (a free filament's rotations about one fixed point: the centroid of x)
+    for image, g, g_end in zip(
+        images, gens, _generators(fil, end, jnp.mean(x, axis=0)), strict=False
+    ):
+        np.testing.assert_allclose(image, g_end, atol=1e-7 * float(jnp.max(jnp.abs(g))))
+    v_end = fil.velocity(end)
+    scale = float(jnp.max(jnp.abs(v_end)))
+    np.testing.assert_allclose(images[-2], v_end, atol=1e-4 * scale)  # to the solve tolerance
+    np.testing.assert_allclose(images[-1], v_end, atol=1e-5 * scale)

@@ -1,0 +1,148 @@
+"""Limit cycles of beating filaments at the paper's size: cost against forward solves.
+
+For each problem a filament (paper parameters) is run from a perturbed straight shape onto its
+attractor with `jaxfil.simulate` and classified (`jaxfil.classify_run`); the last frame and the
+period estimate are cached in `experiments/output/limit_cycle_seeds/` (`--resettle` redoes
+them). From that frame, with the period guess off by `--period-error` (3 % by default, as a
+user's estimate from a short window would be), `jaxfil.limit_cycle` finds the orbit by each
+route (`--methods`). The baseline, run in the same process and compiled beforehand, is one
+forward solve over one period from the same frame at the same tolerances; every time is given
+as a ratio to it, compiled beforehand (and the first call, which compiles, separately).
+
+Problems (`--problems`):
+- `tethered32`: tethered N = 32 at A_s = 200 (the README movie's beat, period about 6.6e5);
+- `tethered64`: tethered N = 64 at A_s = 576 (Fig. 3 sweep; seeded from its saved run when
+  `experiments/output/fig3_runs/tethered_N64_A576.cont1.h5` is there).
+
+Prints a table; writes `experiments/output/bench_limit_cycle.json`.
+
+    python experiments/bench_limit_cycle.py                      # tethered32, dense and krylov
+    python experiments/bench_limit_cycle.py --problems tethered64 --methods krylov
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxfil
+from jaxfil._integrate import default_solver
+from jaxfil._limit_cycle import _flow
+
+OUT = pathlib.Path(__file__).resolve().parent / "output"
+SEEDS = OUT / "limit_cycle_seeds"
+PROBLEMS = {
+    "tethered32": dict(n_beads=32, activity=200.0, boundary="tethered", t_settle=3e6),
+    "tethered64": dict(
+        n_beads=64,
+        activity=576.0,
+        boundary="tethered",
+        t_settle=2e6,
+        run=OUT / "fig3_runs" / "tethered_N64_A576.cont1.h5",
+    ),
+}
+
+
+def seed(name, spec, resettle):
+    """The last frame of a settled run and its period estimate (cached)."""
+    path = SEEDS / f"{name}.npz"
+    if path.exists() and not resettle:
+        data = np.load(path)
+        return data["positions"], float(data["period"]), str(data["source"])
+    fil = jaxfil.ActiveFilament.from_activity_number(
+        spec["activity"], n_beads=spec["n_beads"], boundary=spec["boundary"]
+    )
+    run = spec.get("run")
+    if run is not None and run.exists():
+        with h5py.File(run, "r") as f:
+            positions, times = np.asarray(f["positions"]), np.asarray(f["t"])
+        source = f"saved run {run.name}"
+    else:
+        r0 = jaxfil.straight(spec["n_beads"], perturbation=0.05, seed=0)
+        traj = jaxfil.simulate(fil, r0, spec["t_settle"], n_saves=1201, rtol=1e-7, atol=1e-9)
+        positions, times = np.asarray(traj.positions), np.asarray(traj.t)
+        source = f"simulate from a perturbed straight shape to t = {spec['t_settle']:g}"
+    state = jaxfil.classify_run(fil, times, positions)
+    if state.state != "oscillating":
+        raise RuntimeError(f"{name}: the settled state is {state.summary()}, not a beat")
+    SEEDS.mkdir(parents=True, exist_ok=True)
+    np.savez(path, positions=positions[-1], period=state.period, source=source)
+    return positions[-1], float(state.period), source
+
+
+def timed(fn, *args, **kwargs):
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn(*args, **kwargs))
+    return out, time.perf_counter() - t0
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problems", nargs="+", default=["tethered32"], choices=list(PROBLEMS))
+    parser.add_argument("--methods", nargs="+", default=["dense", "krylov"])
+    parser.add_argument("--period-error", type=float, default=0.03)
+    parser.add_argument("--rtol", type=float, default=1e-8)
+    parser.add_argument("--tol", type=float, default=1e-5, help="Newton tolerance (bead radii)")
+    parser.add_argument("--resettle", action="store_true")
+    args = parser.parse_args()
+    jax.config.update("jax_enable_compilation_cache", False)  # compile times are measured
+    rtol, atol = args.rtol, args.rtol * 1e-2
+    rows = []
+    for name in args.problems:
+        spec = PROBLEMS[name]
+        x0, period, source = seed(name, spec, args.resettle)
+        fil = jaxfil.ActiveFilament.from_activity_number(
+            spec["activity"], n_beads=spec["n_beads"], boundary=spec["boundary"]
+        )
+        x0 = jnp.asarray(x0)
+        guess = period * (1.0 + args.period_error)
+        print(f"{name}: seed from {source}; period estimate {period:.6g}, guess {guess:.6g}")
+        solver = default_solver()
+        forward = jax.jit(_flow, static_argnums=(3, 4, 5, 6))
+        flow_args = (fil, x0, period, rtol, atol, 1_000_000, solver)
+        _, t_first = timed(forward, *flow_args)
+        _, t_solve = timed(forward, *flow_args)
+        print(f"  forward solve over one period: {t_solve:.2f} s (first call {t_first:.2f} s)")
+        for method in args.methods:
+            kw = dict(method=method, tol=args.tol, rtol=rtol, atol=atol)
+            cycle, t_lc_first = timed(jaxfil.limit_cycle, fil, x0, guess, **kw)
+            cycle, t_lc = timed(jaxfil.limit_cycle, fil, x0, guess, **kw)
+            mult = np.asarray(cycle.multipliers)
+            row = dict(
+                problem=name,
+                method=method,
+                n_beads=spec["n_beads"],
+                period=float(cycle.period),
+                period_estimate=period,
+                period_guess=guess,
+                residual=float(cycle.residual),
+                status=int(cycle.status),
+                iterations=int(cycle.iterations),
+                monodromy_evaluations=int(cycle.monodromy_evaluations),
+                stable=bool(cycle.stable),
+                leading_multipliers=[[float(m.real), float(m.imag)] for m in mult[:8]],
+                multiplier_errors=[float(e) for e in np.asarray(cycle.multiplier_errors)[:8]],
+                forward_solve_s=t_solve,
+                limit_cycle_s=t_lc,
+                limit_cycle_first_call_s=t_lc_first,
+                ratio=t_lc / t_solve,
+            )
+            rows.append(row)
+            print(
+                f"  {method:7s} T = {row['period']:.8g}, residual {row['residual']:.1e}, "
+                f"{row['iterations']} Newton iterations, {row['monodromy_evaluations']} tangent "
+                f"solves: {t_lc:.1f} s = {row['ratio']:.1f} forward solves "
+                f"(first call {t_lc_first:.1f} s); |mu| {np.round(np.abs(mult[:6]), 4)}",
+                flush=True,
+            )
+    OUT.mkdir(exist_ok=True)
+    (OUT / "bench_limit_cycle.json").write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
