@@ -7,7 +7,8 @@ them). From that frame, with the period guess off by `--period-error` (3 % by de
 user's estimate from a short window would be), `jaxfil.limit_cycle` finds the orbit by each
 route (`--methods`). The baseline, run in the same process and compiled beforehand, is one
 forward solve over one period from the same frame at the same tolerances; every time is given
-as a ratio to it, compiled beforehand (and the first call, which compiles, separately).
+as a ratio to it. `limit_cycle` is called once per route; its compile time (measured by
+`jaxfil._cache.CompileTime`) is taken off and given separately.
 
 Problems (`--problems`):
 - `tethered32`: tethered N = 32 at A_s = 200 (the README movie's beat, period about 6.6e5);
@@ -31,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxfil
+from jaxfil._cache import CompileTime
 from jaxfil._integrate import default_solver
 from jaxfil._limit_cycle import _flow
 
@@ -110,8 +112,10 @@ def main():
         print(f"  forward solve over one period: {t_solve:.2f} s (first call {t_first:.2f} s)")
         for method in args.methods:
             kw = dict(method=method, tol=args.tol, rtol=rtol, atol=atol)
-            cycle, t_lc_first = timed(jaxfil.limit_cycle, fil, x0, guess, **kw)
-            cycle, t_lc = timed(jaxfil.limit_cycle, fil, x0, guess, **kw)
+            # one call (a period solve is long): its compile time, measured, is taken off
+            with CompileTime() as compile_time:
+                cycle, t_lc_first = timed(jaxfil.limit_cycle, fil, x0, guess, **kw)
+            t_lc = t_lc_first - compile_time.total
             mult = np.asarray(cycle.multipliers)
             row = dict(
                 problem=name,
@@ -137,7 +141,7 @@ def main():
                 f"  {method:7s} T = {row['period']:.8g}, residual {row['residual']:.1e}, "
                 f"{row['iterations']} Newton iterations, {row['monodromy_evaluations']} tangent "
                 f"solves: {t_lc:.1f} s = {row['ratio']:.1f} forward solves "
-                f"(first call {t_lc_first:.1f} s); |mu| {np.round(np.abs(mult[:6]), 4)}",
+                f"(with compiling {t_lc_first:.1f} s); |mu| {np.round(np.abs(mult[:6]), 4)}",
                 flush=True,
             )
     OUT.mkdir(exist_ok=True)
