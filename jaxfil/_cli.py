@@ -205,6 +205,35 @@ def _parser() -> argparse.ArgumentParser:
         "--output", "-o", metavar="PNG", help="picture path (default OUT_flow_K.png beside it)"
     )
     _add_cache_option(fl)
+    cy = sub.add_parser(
+        "cycle",
+        help="the limit cycle near the end of a saved run: period, Floquet multipliers",
+        description=(
+            "Find the periodic orbit (beat, rotation) near a frame of a `jaxfil run` output "
+            "file by Newton shooting (jaxfil.limit_cycle), starting from that frame and the "
+            "period of the run's classification (or --period). Prints the period, the "
+            "residual, the leading Floquet multipliers and the orbit's linear stability, and "
+            "stores them in the file: the JSON attribute `limit_cycle` and the datasets "
+            "`limit_cycle/positions` (N, 3) and `limit_cycle/multipliers` (K, 2: real, imag). "
+            "Exit status 0 when an orbit is found, 1 when not (the reason is printed), 2 on "
+            "bad input."
+        ),
+    )
+    cy.add_argument("path", metavar="RUN.h5", help="a jaxfil run output file")
+    cy.add_argument(
+        "--frame", type=int, default=-1, metavar="K", help="starting frame (default -1, the last)"
+    )
+    cy.add_argument(
+        "--period", type=float, metavar="T", help="period guess (default: the classification's)"
+    )
+    cy.add_argument(
+        "--method", choices=("auto", "dense", "krylov"), default="auto", help="Newton route"
+    )
+    cy.add_argument("--tol", type=float, default=1e-6, help="residual tolerance (length)")
+    cy.add_argument("--rtol", type=float, default=1e-9, help="solver rtol (atol = rtol / 100)")
+    cy.add_argument("--max-iterations", type=int, default=12, help="Newton iterations")
+    cy.add_argument("--json", action="store_true", help="last line of stdout: one JSON object")
+    _add_cache_option(cy)
     ex = sub.add_parser(
         "export",
         help="a run's trajectory for viewers: extended XYZ (OVITO, ASE) or VTK (ParaView)",
@@ -238,6 +267,101 @@ def _export(args) -> int:
     where = str(written[0]) if len(written) == 1 else f"{len(written)} files, {written[0]} ..."
     print(f"jaxfil export: wrote {where}")
     return 0
+
+
+def _cycle(args) -> int:
+    import json
+    import pathlib
+    import tomllib
+
+    import h5py
+    import numpy as np
+
+    from ._io import build, resolve_config
+    from ._limit_cycle import limit_cycle
+
+    path = pathlib.Path(args.path)
+    try:
+        try:
+            with h5py.File(path, "r") as f:
+                config = resolve_config(tomllib.loads(f.attrs["config"]))
+                t, positions = f["t"][...], f["positions"]
+                n_frames = positions.shape[0]
+                if not -n_frames <= args.frame < n_frames:
+                    raise ValueError(
+                        f"--frame must be in [{-n_frames}, {n_frames - 1}]; got {args.frame}."
+                    )
+                frame = args.frame % n_frames
+                r = positions[frame]
+                classification = json.loads(f.attrs.get("classification", "{}"))
+        except (OSError, KeyError) as e:
+            raise ValueError(f"{str(path)!r} is not a jaxfil run output file ({e}).") from None
+        if "suspension" in config:
+            raise ValueError("`jaxfil cycle` takes single filaments; this run is a suspension.")
+        period = args.period
+        if period is None:
+            period = classification.get("period")
+            if period is None or not np.isfinite(period):
+                raise ValueError(
+                    f"the run is classified {classification.get('state', 'unclassified')!r}, "
+                    "with no period; give one with --period."
+                )
+        fil, _ = build(config, positions=False)
+        cycle = limit_cycle(
+            fil,
+            r,
+            float(period),
+            method=args.method,
+            tol=args.tol,
+            rtol=args.rtol,
+            atol=args.rtol * 1e-2,
+            max_iterations=args.max_iterations,
+            throw=False,
+        )
+    except ValueError as e:
+        print(f"jaxfil cycle: error: {e}", file=sys.stderr)
+        return 2
+    reasons = {
+        0: "converged",
+        1: "not converged within --max-iterations",
+        2: "stationary state: no periodic orbit",
+        3: "the period found is a multiple of the orbit's: give a shorter --period",
+    }
+    status = int(cycle.status)
+    mult = np.asarray(cycle.multipliers)
+    result = {
+        "status": status,
+        "status_text": reasons[status],
+        "method": cycle.method,
+        "start_frame": frame,
+        "start_time": float(t[frame]),
+        "period_guess": float(period),
+        "period": float(cycle.period),
+        "residual": float(cycle.residual),
+        "iterations": int(cycle.iterations),
+        "stable": bool(cycle.stable),
+        "multipliers_abs": [float(m) for m in np.abs(mult[:12])],
+    }
+    with h5py.File(path, "a") as f:
+        f.attrs["limit_cycle"] = json.dumps(result)
+        group = f.require_group("limit_cycle")
+        for name, value in (
+            ("positions", np.asarray(cycle.positions)),
+            ("multipliers", np.stack([mult.real, mult.imag], axis=-1)),
+        ):
+            if name in group:
+                del group[name]
+            group[name] = value
+    print(
+        f"jaxfil cycle: {reasons[status]}: T = {result['period']:.8g} (guess "
+        f"{result['period_guess']:.6g}), residual {result['residual']:.2e} after "
+        f"{result['iterations']} Newton iterations ({cycle.method}); "
+        f"{'stable' if result['stable'] else 'unstable'}; |multipliers| "
+        f"{np.round(np.abs(mult[:8]), 6).tolist()}; wrote {path}"
+    )
+    if args.json:
+        print(json.dumps(result))
+    return 0 if status == 0 else 1
 
 
 def _flow(args) -> int:
@@ -520,6 +644,8 @@ def main(argv=None) -> int:
         return _stability(args)
     if args.command == "flow":
         return _flow(args)
+    if args.command == "cycle":
+        return _cycle(args)
     if args.command == "export":
         return _export(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover

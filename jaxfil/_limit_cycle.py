@@ -90,14 +90,19 @@ class LimitCycle(eqx.Module):
     - `floquet_vectors`: `(K, N, 3)` complex, the eigenvector of each multiplier (unit norm).
     - `multiplier_errors`: `(K,)` the residual $|\\mathbf{M}\\mathbf{w} - \\mu\\mathbf{w}|$ of
       each (multiplier, vector) pair: round-off for `"dense"`; for `"krylov"` it says which
-      Ritz values have converged (those below about 1e-3 are accurate to about that).
+      Ritz values have converged (those below about 1e-3 are accurate to about that;
+      `inf` marks slots the Krylov space was too small to fill). The Krylov route finds the
+      multipliers above about `picard_tol` but may miss some of them: it stops growing its
+      space when the space is nearly invariant, not when every such multiplier is in it.
     - `residual`: $\\max|\\varphi_T(\\mathbf{x}) - \\mathbf{x}|$ at the returned point (length).
-    - `iterations`: Newton iterations taken.
+    - `iterations`: Newton passes, each a solve of the flow at an iterate (the last at the
+      returned point).
     - `monodromy_evaluations`: solves that carried tangents: each Newton iteration for
       `"dense"`; each Krylov block for `"krylov"`.
     - `status`: 0 converged; 1 not converged within `max_iterations`; 2 the point is
       stationary (no motion over the period: not an orbit); 3 the state returns to itself at
       a half or a third of the period found (the period is a multiple of the orbit's).
+    - `method`: the route taken, `"dense"` or `"krylov"`.
 
     `positions` and `period` are differentiable with respect to the filament's parameters
     (implicit function theorem); the other fields are not.
@@ -112,6 +117,7 @@ class LimitCycle(eqx.Module):
     iterations: jax.Array
     monodromy_evaluations: jax.Array
     status: jax.Array
+    method: str = eqx.field(static=True, default="dense")
 
     @property
     def converged(self) -> jax.Array:
@@ -126,11 +132,16 @@ class LimitCycle(eqx.Module):
     @property
     def stable(self) -> jax.Array:
         """Whether all multipliers other than those of the flow and the symmetries are inside the
-        unit circle (those within 1e-6 of 1 are counted as neutral; for `"krylov"`, within
-        1e-4, the accuracy of its Ritz values)."""
+        unit circle. Those within 1e-6 of 1 are counted as neutral (for `"krylov"`, within
+        1e-4, about the accuracy of its Ritz values), and for `"krylov"` only the Ritz values
+        whose residual `multiplier_errors` is below 1e-3 are counted: the others have not
+        converged and say nothing either way."""
         m = self.multipliers
-        tol = jnp.where(jnp.max(self.multiplier_errors) > 1e-9, 1e-4, 1e-6)
-        return jnp.all((jnp.abs(m) < 1.0) | (jnp.abs(m - 1.0) < tol))
+        if self.method == "krylov":
+            tol, counted = 1e-4, self.multiplier_errors < 1e-3
+        else:
+            tol, counted = 1e-6, True
+        return jnp.all((jnp.abs(m) < 1.0) | (jnp.abs(m - 1.0) < tol) | ~counted)
 
 
 def _rate(system, y):
@@ -384,44 +395,47 @@ def _ritz(model, shape, k):
     mqa = jnp.concatenate([model.mb, model.mq], axis=1)
     h = qa.T @ mqa
     mu, z = jnp.linalg.eig(h)
-    used = jnp.linalg.norm(qa @ z.real, axis=0) + jnp.linalg.norm(qa @ z.imag, axis=0) > 0.5
+    w = qa.astype(z.dtype) @ z
+    norm = jnp.linalg.norm(w, axis=0)
+    used = norm > 0.5  # eigenvectors of h on the unused (zero) columns are not Ritz vectors
     mu = jnp.where(used, mu, 0.0)
     order = jnp.argsort(-jnp.abs(mu))[:k]
-    mu, z = mu[order], z[:, order]
-    w = qa.astype(z.dtype) @ z
-    errors = jnp.linalg.norm(mqa.astype(z.dtype) @ z - w * mu[None, :], axis=0)
-    return mu, w.T.reshape((k,) + shape), errors
+    mu, z, w, norm, used = mu[order], z[:, order], w[:, order], norm[order], used[order]
+    scale = jnp.where(used, norm, 1.0)[None, :]
+    errors = jnp.linalg.norm(mqa.astype(z.dtype) @ z - w * mu[None, :], axis=0) / scale[0]
+    errors = jnp.where(used, errors, jnp.inf)
+    return mu, (w / scale).T.reshape((k,) + shape), errors
 
 
 def _newton_krylov(system, x0, period0, opts):
     """Newton-Picard shooting in a while loop; the Krylov space is rebuilt when a step reduces
-    the residual by less than `reuse_rate` (and at the first iterate)."""
+    the residual by less than `reuse_rate` (and at the first iterate). Once the residual is
+    within `tol`, one last pass builds the space at that point for the multipliers (unless
+    `n_multipliers` is 0) and takes no step: the returned point is the one evaluated."""
     rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts.numerics
     shape = x0.shape
-
-    def evaluate(x, t):
-        return _flow(system, x, t, rtol, atol, max_steps, solver)
+    want_multipliers = opts.n_multipliers > 0
 
     def body(carry):
-        x, t, _, _, model, err_prev, _, it, evals = carry
-        ends = evaluate(x, t)
+        x, t, _, _, model, err_prev, _, it, evals, _ = carry
+        ends = _flow(system, x, t, rtol, atol, max_steps, solver)
         end = ends[-1]
         r = end - x
         err = jnp.max(jnp.abs(r))
+        done = err <= tol
         rebuild = (it == 0) | (err > opts.reuse_rate * err_prev)
+        rebuild = jnp.where(done, want_multipliers, rebuild)
         model = jax.lax.cond(
-            rebuild & (err > tol),
-            lambda: _krylov_model(system, x, t, end, r, opts),
-            lambda: model,
+            rebuild, lambda: _krylov_model(system, x, t, end, r, opts), lambda: model
         )
-        evals = evals + jnp.where(rebuild & (err > tol), model.blocks, 0)
+        evals = evals + jnp.where(rebuild, model.blocks, 0)
         dx, d_t = _picard_step(model, _rate(system, end), r, rcond)
-        alpha = _damped(t, d_t)
-        return (x + alpha * dx, t + alpha * d_t, x, t, model, err, ends, it + 1, evals)
+        alpha = jnp.where(done, 0.0, _damped(t, d_t))
+        return (x + alpha * dx, t + alpha * d_t, x, t, model, err, ends, it + 1, evals, done)
 
     def cond(carry):
-        *_, err, _, it, _ = carry
-        return (err > tol) & (it < max_iterations)
+        *_, it, _, done = carry
+        return ~done & (it < max_iterations)
 
     n = x0.size
     m = _generators(system, x0).shape[0] + 1
@@ -434,27 +448,26 @@ def _newton_krylov(system, x0, period0, opts):
         blocks=jnp.asarray(0),
     )
     ends0 = jnp.zeros((len(_FRACTIONS),) + shape, x0.dtype)
-    init = (x0, period0, x0, period0, model0, jnp.asarray(jnp.inf), ends0, 0, jnp.asarray(0))
-    _, _, x, t, model, err, ends, it, evals = jax.lax.while_loop(cond, body, init)
-    if opts.n_multipliers == 0:
+    init = (
+        x0,
+        period0,
+        x0,
+        period0,
+        model0,
+        jnp.asarray(jnp.inf),
+        ends0,
+        0,
+        jnp.asarray(0),
+        jnp.asarray(False),
+    )
+    _, _, x, t, model, err, ends, it, evals, done = jax.lax.while_loop(cond, body, init)
+    if not want_multipliers:
         empty = jnp.zeros((0,), jnp.complex128)
-        return (
-            x,
-            t,
-            ends,
-            empty,
-            jnp.zeros((0,) + shape, jnp.complex128),
-            empty.real,
-            err,
-            it,
-            evals,
-        )
-    # the multipliers from a space built at the returned point (the last one was built at an
-    # earlier iterate): its flow and symmetry images are exact there
-    model = _krylov_model(system, x, t, ends[-1], ends[-1] - x, opts)
-    model = jax.lax.stop_gradient(model)
-    mu, vectors, errors = _ritz(model, shape, opts.n_multipliers)
-    return x, t, ends, mu, vectors, errors, err, it, evals + model.blocks
+        vectors = jnp.zeros((0,) + shape, jnp.complex128)
+        return x, t, ends, empty, vectors, empty.real, err, it, evals
+    mu, vectors, errors = _ritz(jax.lax.stop_gradient(model), shape, opts.n_multipliers)
+    # (not converged: the multipliers are those of the last space built)
+    return x, t, ends, mu, vectors, errors, err, it, evals
 
 
 # ----------------------------------------------------------------------------------------------
@@ -709,4 +722,5 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         iterations=it,
         monodromy_evaluations=evals,
         status=status,
+        method=opts.method,
     )

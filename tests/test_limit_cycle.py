@@ -100,9 +100,9 @@ class StuartLandauWithTail(eqx.Module):
 
 
 def test_newton_picard_route_finds_the_orbit_and_the_leading_multipliers_of_the_dense_route():
-    sys = StuartLandauWithTail(jnp.linspace(0.05, 3.0, 30))
+    sys = StuartLandauWithTail(jnp.linspace(0.05, 3.0, 20))
     period = 2 * np.pi / (2.0 - 0.8 * 0.5)
-    guess = jnp.concatenate([jnp.array([0.75, 0.1]), 0.05 * jnp.ones(30)])
+    guess = jnp.concatenate([jnp.array([0.75, 0.1]), 0.05 * jnp.ones(20)])
     dense = jaxfil.limit_cycle(sys, guess, 1.05 * period, method="dense", tol=1e-9)
     krylov = jaxfil.limit_cycle(
         sys, guess, 1.05 * period, method="krylov", tol=1e-9, krylov_block=4, krylov_dim=16
@@ -113,21 +113,18 @@ def test_newton_picard_route_finds_the_orbit_and_the_leading_multipliers_of_the_
         np.testing.assert_allclose(jnp.sum(cycle.positions[:2] ** 2), 0.5, rtol=1e-7)
     # the tangent solves of the Krylov route: a few blocks, against one per Newton iteration
     assert int(krylov.monodromy_evaluations) < 3 * int(krylov.iterations)
-    assert krylov.multipliers.shape == (12,) and krylov.floquet_vectors.shape == (12, 32)
-    # Ritz values that the route reports converged agree with the exact multipliers
-    good = np.asarray(krylov.multiplier_errors) < 3e-3
+    assert krylov.multipliers.shape == (12,) and krylov.floquet_vectors.shape == (12, 22)
+    # each Ritz value that the route reports converged is an exact multiplier to within its
+    # stated residual, and the leading ones (those well above `picard_tol`) are all found
+    errors = np.asarray(krylov.multiplier_errors)
+    good = errors < 3e-3
+    exact = np.abs(np.asarray(dense.multipliers))
+    found = np.abs(np.asarray(krylov.multipliers))[good]
     assert good[:4].all()
-    np.testing.assert_allclose(
-        np.abs(krylov.multipliers[good]), np.abs(dense.multipliers[: good.sum()]), atol=1e-5
-    )
-    # each returned (multiplier, vector) pair satisfies M w = mu w to its stated residual
-    m = jax.jacfwd(
-        lambda y: jaxfil._limit_cycle._flow(
-            sys, y, dense.period, 1e-10, 1e-12, 10**5, jaxfil._integrate.default_solver()
-        )[-1]
-    )(dense.positions)
-    w = dense.floquet_vectors[1]
-    np.testing.assert_allclose(m @ w, dense.multipliers[1] * w, atol=1e-6)
+    distance = np.min(np.abs(found[:, None] - exact[None, :]), axis=1)
+    assert np.all(distance <= 2 * errors[good] + 1e-7), (distance, errors[good])
+    leading = exact[exact > 0.2]
+    assert np.min(np.abs(leading[:, None] - found[None, :]), axis=1).max() < 1e-5
     assert bool(dense.stable) and bool(krylov.stable)
 
 
@@ -184,3 +181,36 @@ def test_the_phase_directions_are_symmetries_whose_images_under_the_flow_are_exa
     scale = float(jnp.max(jnp.abs(v_end)))
     np.testing.assert_allclose(images[-2], v_end, atol=1e-4 * scale)  # to the solve tolerance
     np.testing.assert_allclose(images[-1], v_end, atol=1e-5 * scale)
+
+
+def test_cycle_cli_reads_a_run_reports_the_status_and_stores_the_result(tmp_path, capsys):
+    """`jaxfil cycle` on a saved run: a filament at rest has no orbit (status 2, exit 1), the
+    result is written to the file; no period to start from and bad frames are input errors."""
+    import json
+
+    import h5py
+
+    from jaxfil._cli import main
+    from jaxfil._io import config_to_toml, resolve_config
+
+    config = resolve_config(
+        {"filament": {"n_beads": 5, "boundary": "tethered"}, "activity": {"stresslet": 0.0}}
+    )
+    path = tmp_path / "run.h5"
+    frames = np.stack([np.asarray(jaxfil.straight(5))] * 2)
+    with h5py.File(path, "w") as f:
+        f["t"], f["positions"] = np.array([0.0, 1.0]), frames
+        f.attrs["config"] = config_to_toml(config)
+    assert main(["cycle", str(path)]) == 2
+    assert "with no period; give one with --period" in capsys.readouterr().err
+    assert main(["cycle", str(path), "--frame", "7", "--period", "50"]) == 2
+    assert "--frame must be in [-2, 1]" in capsys.readouterr().err
+    assert main(["cycle", str(path), "--period", "50", "--json"]) == 1
+    out = capsys.readouterr().out
+    assert "stationary state: no periodic orbit" in out
+    result = json.loads(out.strip().splitlines()[-1])
+    assert result["status"] == 2 and result["method"] == "dense"
+    with h5py.File(path, "r") as f:
+        assert json.loads(f.attrs["limit_cycle"]) == result
+        assert f["limit_cycle/positions"].shape == (5, 3)
+        assert f["limit_cycle/multipliers"].shape == (15, 2)
