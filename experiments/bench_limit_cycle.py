@@ -83,6 +83,26 @@ def timed(fn, *args, **kwargs):
     return out, time.perf_counter() - t0
 
 
+def tangent_costs(fil, x0, t, rtol, atol, solver, rows, name):
+    """One solve carrying k forward tangents against the plain solve, compiled beforehand."""
+
+    def end(x):
+        return _flow(fil, x, t, rtol, atol, 1_000_000, solver)[-1]
+
+    primal = jax.jit(end)
+    timed(primal, x0)
+    _, t_primal = timed(primal, x0)
+    batched = jax.jit(lambda v: jax.vmap(lambda d: jax.jvp(end, (x0,), (d,))[1])(v))
+    for k in (1, 4, 12, x0.size):
+        tangents = jax.random.normal(jax.random.key(k), (k,) + x0.shape)
+        timed(batched, tangents)
+        _, t_k = timed(batched, tangents)
+        rows.append(dict(problem=name, tangents=k, solve_s=t_primal, with_tangents_s=t_k))
+        print(
+            f"  {k:4d} tangents: {t_k:.2f} s = {t_k / t_primal:.2f} plain solves ({t_primal:.2f} s)"
+        )
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", nargs="+", default=["tethered32"], choices=list(PROBLEMS))
@@ -91,6 +111,11 @@ def main():
     parser.add_argument("--rtol", type=float, default=1e-8)
     parser.add_argument("--tol", type=float, default=1e-5, help="Newton tolerance (bead radii)")
     parser.add_argument("--resettle", action="store_true")
+    parser.add_argument(
+        "--tangent-costs",
+        action="store_true",
+        help="also time one solve over a quarter period carrying 1, 4, 12 and 3N tangents",
+    )
     args = parser.parse_args()
     jax.config.update("jax_enable_compilation_cache", False)  # compile times are measured
     rtol, atol = args.rtol, args.rtol * 1e-2
@@ -110,6 +135,8 @@ def main():
         _, t_first = timed(forward, *flow_args)
         _, t_solve = timed(forward, *flow_args)
         print(f"  forward solve over one period: {t_solve:.2f} s (first call {t_first:.2f} s)")
+        if args.tangent_costs:
+            tangent_costs(fil, x0, period / 4, rtol, atol, solver, rows, name)
         for method in args.methods:
             kw = dict(method=method, tol=args.tol, rtol=rtol, atol=atol)
             # one call (a period solve is long): its compile time, measured, is taken off

@@ -20,8 +20,9 @@ with the batched stage-tangent rule of `jaxfil._stage_tangents`). Two routes:
 
 - `method="dense"`: $\mathbf{M}$ in full, $3N$ tangents carried by one solve. The tangents
   share the solve's stage Jacobians and factorisations, so for the filament they are cheap:
-  measured at $N = 32$ (tethered beat, one period), one tangent costs 2.8 solves and 96
-  tangents 3.2 (`experiments/bench_limit_cycle.py`). The bordered system is solved in the
+  measured on the tethered $N = 32$ beat over a quarter period, one tangent cost 2.8 plain
+  solves, 12 tangents 2.8 and all 96 3.2 (`experiments/bench_limit_cycle.py
+  --tangent-costs`). The bordered system is solved in the
   least-squares sense, minimum norm along the symmetry directions.
 - `method="krylov"`: Newton-Picard (Lust, Roose, Spence & Champneys 1998). Most Floquet
   multipliers of a filament's beat are ~0, so $\mathbf{M}$ acts on few directions: a block
