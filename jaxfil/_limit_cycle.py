@@ -325,8 +325,10 @@ def _krylov_model(system, x, t, end, r, opts):
     The flow direction and the symmetry generators are invariant directions with exact images
     (M V(x) = V(phi_T(x)), M g(x) = g(phi_T(x)): the flow commutes with itself and with the
     symmetries), so they cost nothing; the residual and random directions orthogonal to them
-    start the space. Stops when M maps the space into itself to `picard_tol` (the directions
-    left out have multipliers below it) or at `krylov_dim` vectors.
+    start the space. Stops when M maps the last block back into the space up to `picard_tol`
+    (a nearly invariant space: the Picard step then carries the rest) or at `krylov_dim`
+    vectors. This is a heuristic, not a bound: a multiplier above `picard_tol` whose
+    eigenvector the start block barely touches can be left out.
     """
     rtol, atol, max_steps, solver, *_ = opts.numerics
     block, n_blocks, picard_tol = opts.block, opts.n_blocks, opts.picard_tol
