@@ -138,7 +138,7 @@ def main():
         if args.tangent_costs:
             tangent_costs(fil, x0, period / 4, rtol, atol, solver, rows, name)
         for method in args.methods:
-            kw = dict(method=method, tol=args.tol, rtol=rtol, atol=atol)
+            kw = dict(method=method, tol=args.tol, rtol=rtol, atol=atol, verbose=True)
             # one call (a period solve is long): its compile time, measured, is taken off
             with CompileTime() as compile_time:
                 cycle, t_lc_first = timed(jaxfil.limit_cycle, fil, x0, guess, **kw)

@@ -232,6 +232,7 @@ def _parser() -> argparse.ArgumentParser:
     cy.add_argument("--tol", type=float, default=1e-6, help="residual tolerance (length)")
     cy.add_argument("--rtol", type=float, default=1e-9, help="solver rtol (atol = rtol / 100)")
     cy.add_argument("--max-iterations", type=int, default=12, help="Newton iterations")
+    cy.add_argument("--quiet", "-q", action="store_true", help="no line per Newton pass")
     cy.add_argument("--json", action="store_true", help="last line of stdout: one JSON object")
     _add_cache_option(cy)
     ex = sub.add_parser(
@@ -317,6 +318,7 @@ def _cycle(args) -> int:
             atol=args.rtol * 1e-2,
             max_iterations=args.max_iterations,
             throw=False,
+            verbose=not args.quiet,
         )
     except ValueError as e:
         print(f"jaxfil cycle: error: {e}", file=sys.stderr)

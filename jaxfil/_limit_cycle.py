@@ -221,6 +221,20 @@ def _damped(t, d_t):
     return jnp.minimum(1.0, 0.25 * jnp.abs(t) / (jnp.abs(d_t) + 1e-300))
 
 
+def _report(opts, it, err, t, evals):
+    """With `verbose`, one line per Newton pass, printed as the solve runs."""
+    if opts.verbose:
+        jax.debug.print(
+            "limit_cycle ({method}): pass {it}: residual {err:.3e} at period {t:.10g}; "
+            "{evals} tangent solves so far",
+            method=opts.method,
+            it=it + 1,
+            err=err,
+            t=t,
+            evals=evals,
+        )
+
+
 def _bordered(system, x, end, monodromy):
     n3 = x.size
     v_end = _rate(system, end).reshape(-1)
@@ -269,6 +283,7 @@ def _newton_dense(system, x0, period0, opts):
         step = _lstsq(jac, rhs, rcond)
         alpha = _damped(t, step[-1])
         x_next = x + alpha * step[:-1].reshape(shape)
+        _report(opts, it, err, t, it + 1)
         return (x_next, t + alpha * step[-1], x, t, ends, m, err, it + 1)
 
     def cond(carry):
@@ -434,6 +449,7 @@ def _newton_krylov(system, x0, period0, opts):
         evals = evals + jnp.where(rebuild, model.blocks, 0)
         dx, d_t = _picard_step(model, _rate(system, end), r, rcond)
         alpha = jnp.where(done, 0.0, _damped(t, d_t))
+        _report(opts, it, err, t, evals)
         return (x + alpha * dx, t + alpha * d_t, x, t, model, err, ends, it + 1, evals, done)
 
     def cond(carry):
@@ -485,6 +501,7 @@ class _Options(eqx.Module):
     picard_tol: float = eqx.field(static=True)
     reuse_rate: float = eqx.field(static=True)
     n_multipliers: int = eqx.field(static=True)
+    verbose: bool = eqx.field(static=True)
 
 
 def limit_cycle(
@@ -506,6 +523,7 @@ def limit_cycle(
     reuse_rate: float = 0.1,
     n_multipliers: int = 12,
     throw: bool = True,
+    verbose: bool = False,
 ) -> LimitCycle:
     r"""Find a periodic orbit (a beat, a rotation) near a guess, by Newton shooting.
 
@@ -553,6 +571,8 @@ def limit_cycle(
       0 skips it and returns none.
     - `throw`: raise `RuntimeError` (outside `jit`) when `status` is not 0; otherwise return
       the result with its `status`.
+    - `verbose`: print one line per Newton pass as it runs (residual, period, tangent solves):
+      at the paper's size a pass takes minutes.
 
     **Returns:** a `LimitCycle`.
 
@@ -603,6 +623,7 @@ def limit_cycle(
         picard_tol=float(picard_tol),
         reuse_rate=float(reuse_rate),
         n_multipliers=n_mult,
+        verbose=bool(verbose),
     )
     t_guess = jnp.asarray(period_guess, jnp.float64)
     cycle = _limit_cycle(filament, x_guess, t_guess, opts)

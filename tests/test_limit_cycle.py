@@ -207,6 +207,7 @@ def test_cycle_cli_reads_a_run_reports_the_status_and_stores_the_result(tmp_path
     assert "--frame must be in [-2, 1]" in capsys.readouterr().err
     assert main(["cycle", str(path), "--period", "50", "--json"]) == 1
     out = capsys.readouterr().out
+    assert "limit_cycle (dense): pass 1: residual 0.000e+00" in out  # one line per pass
     assert "stationary state: no periodic orbit" in out
     result = json.loads(out.strip().splitlines()[-1])
     assert result["status"] == 2 and result["method"] == "dense"
