@@ -270,33 +270,44 @@ def _export(args) -> int:
     return 0
 
 
+def _read_frame(path, frame):
+    """`(config, t, frame, positions, attrs)` of frame `frame` (negative from the end) of a
+    `jaxfil run` output file: the resolved configuration, all save times, the frame's index
+    in [0, n_frames), its `(N, 3)` positions, and the file's attributes as a dict. Raises
+    `ValueError` for a frame out of range or a file that is not a run output."""
+    import tomllib
+
+    import h5py
+
+    from ._io import resolve_config
+
+    try:
+        with h5py.File(path, "r") as f:
+            config = resolve_config(tomllib.loads(f.attrs["config"]))
+            t, positions = f["t"][...], f["positions"]
+            n_frames = positions.shape[0]
+            if not -n_frames <= frame < n_frames:
+                raise ValueError(f"--frame must be in [{-n_frames}, {n_frames - 1}]; got {frame}.")
+            frame = frame % n_frames
+            return config, t, frame, positions[frame], dict(f.attrs)
+    except (OSError, KeyError) as e:
+        raise ValueError(f"{str(path)!r} is not a jaxfil run output file ({e}).") from None
+
+
 def _cycle(args) -> int:
     import json
     import pathlib
-    import tomllib
 
     import h5py
     import numpy as np
 
-    from ._io import build, resolve_config
+    from ._io import build
     from ._limit_cycle import limit_cycle
 
     path = pathlib.Path(args.path)
     try:
-        try:
-            with h5py.File(path, "r") as f:
-                config = resolve_config(tomllib.loads(f.attrs["config"]))
-                t, positions = f["t"][...], f["positions"]
-                n_frames = positions.shape[0]
-                if not -n_frames <= args.frame < n_frames:
-                    raise ValueError(
-                        f"--frame must be in [{-n_frames}, {n_frames - 1}]; got {args.frame}."
-                    )
-                frame = args.frame % n_frames
-                r = positions[frame]
-                classification = json.loads(f.attrs.get("classification", "{}"))
-        except (OSError, KeyError) as e:
-            raise ValueError(f"{str(path)!r} is not a jaxfil run output file ({e}).") from None
+        config, t, frame, r, attrs = _read_frame(path, args.frame)
+        classification = json.loads(attrs.get("classification", "{}"))
         if "suspension" in config:
             raise ValueError("`jaxfil cycle` takes single filaments; this run is a suspension.")
         period = args.period
@@ -368,32 +379,18 @@ def _cycle(args) -> int:
 
 def _flow(args) -> int:
     import pathlib
-    import tomllib
 
-    import h5py
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from ._flowfield import plot_filament_flow
-    from ._io import build, resolve_config
+    from ._io import build
 
     path = pathlib.Path(args.path)
     try:
-        try:
-            with h5py.File(path, "r") as f:
-                config = resolve_config(tomllib.loads(f.attrs["config"]))
-                t, positions = f["t"][...], f["positions"]
-                n_frames = positions.shape[0]
-                if not -n_frames <= args.frame < n_frames:
-                    raise ValueError(
-                        f"--frame must be in [{-n_frames}, {n_frames - 1}]; got {args.frame}."
-                    )
-                frame = args.frame % n_frames
-                r = positions[frame]
-        except (OSError, KeyError) as e:
-            raise ValueError(f"{str(path)!r} is not a jaxfil run output file ({e}).") from None
+        config, t, frame, r, _ = _read_frame(path, args.frame)
         if "suspension" in config:
             raise ValueError("`jaxfil flow` draws single filaments; this run is a suspension.")
         fil, _ = build(config, positions=False)
