@@ -153,16 +153,13 @@ def _rate(system, y):
 
 
 class _Field(eqx.Module):
-    """A general autonomous system `system(y)` as a diffrax vector field, with its Jacobian by
-    `jax.jacfwd` (the stage Jacobians of `StageTangentKvaerno5`)."""
+    """A general autonomous system `system(y)` as a diffrax vector field (its stage Jacobians
+    come from `StageTangentKvaerno5`'s own `jax.jacfwd` fallback)."""
 
     system: eqx.Module
 
     def vector_field(self, t, y, args):
         return self.system(y)
-
-    def vector_field_jacobian(self, t, y, args):
-        return jax.jacfwd(self.system)(y)
 
 
 def _vector_field(system):
