@@ -28,6 +28,10 @@ from ._classify import (  # noqa: E402
     classify as classify,
     classify_run as classify_run,
 )
+from ._cycle_observables import (  # noqa: E402
+    CycleObservables as CycleObservables,
+    cycle_observables as cycle_observables,
+)
 from ._ensemble import (  # noqa: E402
     simulate_ensemble as simulate_ensemble,
     stack_filaments as stack_filaments,

@@ -72,8 +72,21 @@ __all__ = ["LimitCycle", "limit_cycle"]
 METHODS = ("auto", "dense", "krylov")
 # status codes of `LimitCycle.status`
 CONVERGED, NOT_CONVERGED, STATIONARY, MULTIPLE = 0, 1, 2, 3
-# phases (fractions of the period) saved by every solve: the subharmonic test uses 1/2 and 1/3
+# phases (fractions of the period) that the subharmonic test looks at: 1/3, 1/2 and 1
 _FRACTIONS = (1.0 / 3.0, 0.5, 1.0)
+
+
+def _save_fractions(n_phases):
+    """The fractions of the period that each Newton pass saves, sorted: the phase grid
+    `k / n_phases` (k = 1..n_phases) and `_FRACTIONS`; with the positions of the grid and of
+    `_FRACTIONS` in it."""
+    grid = [k / n_phases for k in range(1, n_phases + 1)]
+    fractions = sorted(set(grid) | set(_FRACTIONS))
+    return (
+        tuple(fractions),
+        tuple(fractions.index(f) for f in grid),
+        tuple(fractions.index(f) for f in _FRACTIONS),
+    )
 
 
 class LimitCycle(eqx.Module):
@@ -83,6 +96,10 @@ class LimitCycle(eqx.Module):
 
     - `positions`: `(N, 3)`, a point of the orbit (length).
     - `period`: $T$ (time).
+    - `orbit`: `(n_phases, N, 3)`, the orbit on a uniform phase grid: the states at
+      $t_k = kT/K$, $k = 0..K-1$ ($K$ = `n_phases`), from `positions` ($k = 0$) on (length).
+      Means over it are time averages over the cycle, spectrally accurate for a smooth orbit
+      (the trapezoidal rule on a periodic function); `jaxfil.cycle_observables` takes them.
     - `multipliers`: complex Floquet multipliers (eigenvalues of the monodromy matrix), sorted
       by decreasing modulus: all $3N$ of them (`method="dense"`), or the leading
       `n_multipliers` Ritz values (`method="krylov"`). One equals 1 (the flow direction), one
@@ -105,12 +122,13 @@ class LimitCycle(eqx.Module):
       a half or a third of the period found (the period is a multiple of the orbit's).
     - `method`: the route taken, `"dense"` or `"krylov"`.
 
-    `positions` and `period` are differentiable with respect to the filament's parameters
-    (implicit function theorem); the other fields are not.
+    `positions`, `period` and `orbit` are differentiable with respect to the filament's
+    parameters (implicit function theorem); the other fields are not.
     """
 
     positions: jax.Array
     period: jax.Array
+    orbit: jax.Array
     multipliers: jax.Array
     floquet_vectors: jax.Array
     multiplier_errors: jax.Array
@@ -170,9 +188,10 @@ def _vector_field(system):
     return _Field(system).vector_field
 
 
-def _flow(system, x0, period, rtol, atol, max_steps, solver):
-    """phi_t(x0) at t = T/3, T/2 and T (`_FRACTIONS`), stacked: `(3, *x0.shape)`."""
-    ts = period * jnp.asarray(_FRACTIONS)
+def _flow(system, x0, period, rtol, atol, max_steps, solver, fractions=_FRACTIONS):
+    """phi_t(x0) at t = f T for the (sorted, static) `fractions` f, stacked:
+    `(len(fractions), *x0.shape)`; by default at T/3, T/2 and T."""
+    ts = period * jnp.asarray(fractions)
     sol = diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field(system)),
         _without_placeholder_jacobian(solver),
@@ -250,30 +269,28 @@ def _newton_dense(system, x0, period0, opts):
 
     Every iteration evaluates the flow and the monodromy matrix at the current iterate and stops
     there when the residual is within `tol`; the returned point is the last one evaluated, so
-    its monodromy matrix and residual are exact and no extra solve is spent after convergence.
-    Returns `(x, T, ends, multipliers, vectors, errors, residual, iterations, evaluations)`.
+    its monodromy matrix, residual and saved states are exact and no extra solve is spent after
+    convergence. Returns `(x, T, saves, multipliers, vectors, errors, residual, iterations,
+    evaluations)`, `saves` the states at `opts.fractions` of the period from `x`.
     """
     rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts.numerics
     shape = x0.shape
     n3 = x0.size
-
-    def flow_flat(v, t):
-        return _flow(system, v.reshape(shape), t, rtol, atol, max_steps, solver).reshape(
-            len(_FRACTIONS), -1
-        )
+    n_saves = len(opts.fractions)
 
     def linearise(x, t):
-        def end_and_ends(v):
-            ends = flow_flat(v, t)
-            return ends[-1], ends
+        def end_and_saves(v):
+            y = v.reshape(shape)
+            saves = _flow(system, y, t, rtol, atol, max_steps, solver, opts.fractions)
+            return saves[-1].reshape(-1), saves
 
-        m, ends = jax.jacfwd(end_and_ends, has_aux=True)(x.reshape(-1))
-        return ends.reshape((len(_FRACTIONS),) + shape), m
+        m, saves = jax.jacfwd(end_and_saves, has_aux=True)(x.reshape(-1))
+        return saves, m
 
     def body(carry):
         x, t, *_, it = carry
-        ends, m = linearise(x, t)
-        end = ends[-1]
+        saves, m = linearise(x, t)
+        end = saves[-1]
         err = jnp.max(jnp.abs(end - x))
         jac = _bordered(system, x, end, m)
         rhs = -jnp.concatenate([(end - x).reshape(-1), jnp.zeros(1)])
@@ -281,22 +298,22 @@ def _newton_dense(system, x0, period0, opts):
         alpha = _damped(t, step[-1])
         x_next = x + alpha * step[:-1].reshape(shape)
         _report(opts, it, err, t, it + 1)
-        return (x_next, t + alpha * step[-1], x, t, ends, m, err, it + 1)
+        return (x_next, t + alpha * step[-1], x, t, saves, m, err, it + 1)
 
     def cond(carry):
         *_, err, it = carry
         return (err > tol) & (it < max_iterations)
 
-    ends0 = jnp.zeros((len(_FRACTIONS),) + shape, x0.dtype)
-    init = (x0, period0, x0, period0, ends0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), 0)
-    _, _, x, t, ends, m, err, it = jax.lax.while_loop(cond, body, init)
+    saves0 = jnp.zeros((n_saves,) + shape, x0.dtype)
+    init = (x0, period0, x0, period0, saves0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), 0)
+    _, _, x, t, saves, m, err, it = jax.lax.while_loop(cond, body, init)
     m = jax.lax.stop_gradient(m)
     mu, w = jnp.linalg.eig(m)
     order = jnp.argsort(-jnp.abs(mu))
     mu, w = mu[order], w[:, order]
     errors = jnp.linalg.norm(m.astype(w.dtype) @ w - w * mu[None, :], axis=0)
     vectors = w.T.reshape((n3,) + shape)
-    return x, t, ends, mu, vectors, errors, err, it, it
+    return x, t, saves, mu, vectors, errors, err, it, it
 
 
 # ----------------------------------------------------------------------------------------------
@@ -360,7 +377,8 @@ def _krylov_model(system, x, t, end, r, opts):
 
     def images(q_block):
         def flow_end(v):
-            return _flow(system, v.reshape(shape), t, rtol, atol, max_steps, solver)[-1].reshape(-1)
+            end = _flow(system, v.reshape(shape), t, rtol, atol, max_steps, solver, (1.0,))
+            return end[-1].reshape(-1)
 
         return jax.vmap(lambda dq: jax.jvp(flow_end, (x.reshape(-1),), (dq,))[1], 1, 1)(q_block)
 
@@ -433,8 +451,8 @@ def _newton_krylov(system, x0, period0, opts):
 
     def body(carry):
         x, t, _, _, model, err_prev, _, it, evals, _ = carry
-        ends = _flow(system, x, t, rtol, atol, max_steps, solver)
-        end = ends[-1]
+        saves = _flow(system, x, t, rtol, atol, max_steps, solver, opts.fractions)
+        end = saves[-1]
         r = end - x
         err = jnp.max(jnp.abs(r))
         done = err <= tol
@@ -447,7 +465,7 @@ def _newton_krylov(system, x0, period0, opts):
         dx, d_t = _picard_step(model, _rate(system, end), r, rcond)
         alpha = jnp.where(done, 0.0, _damped(t, d_t))
         _report(opts, it, err, t, evals)
-        return (x + alpha * dx, t + alpha * d_t, x, t, model, err, ends, it + 1, evals, done)
+        return (x + alpha * dx, t + alpha * d_t, x, t, model, err, saves, it + 1, evals, done)
 
     def cond(carry):
         *_, it, _, done = carry
@@ -463,7 +481,7 @@ def _newton_krylov(system, x0, period0, opts):
         mq=jnp.zeros((n, k)),
         blocks=jnp.asarray(0),
     )
-    ends0 = jnp.zeros((len(_FRACTIONS),) + shape, x0.dtype)
+    saves0 = jnp.zeros((len(opts.fractions),) + shape, x0.dtype)
     init = (
         x0,
         period0,
@@ -471,19 +489,19 @@ def _newton_krylov(system, x0, period0, opts):
         period0,
         model0,
         jnp.asarray(jnp.inf),
-        ends0,
+        saves0,
         0,
         jnp.asarray(0),
         jnp.asarray(False),
     )
-    _, _, x, t, model, err, ends, it, evals, done = jax.lax.while_loop(cond, body, init)
+    _, _, x, t, model, err, saves, it, evals, done = jax.lax.while_loop(cond, body, init)
     if not want_multipliers:
         empty = jnp.zeros((0,), jnp.complex128)
         vectors = jnp.zeros((0,) + shape, jnp.complex128)
-        return x, t, ends, empty, vectors, empty.real, err, it, evals
+        return x, t, saves, empty, vectors, empty.real, err, it, evals
     mu, vectors, errors = _ritz(jax.lax.stop_gradient(model), shape, opts.n_multipliers)
     # (not converged: the multipliers are those of the last space built)
-    return x, t, ends, mu, vectors, errors, err, it, evals
+    return x, t, saves, mu, vectors, errors, err, it, evals
 
 
 # ----------------------------------------------------------------------------------------------
@@ -499,6 +517,11 @@ class _Options(eqx.Module):
     reuse_rate: float = eqx.field(static=True)
     n_multipliers: int = eqx.field(static=True)
     verbose: bool = eqx.field(static=True)
+    # the saved phases (`_save_fractions`): all of them, and the positions of the phase grid
+    # k / n_phases and of `_FRACTIONS` among them
+    fractions: tuple = eqx.field(static=True)
+    grid_index: tuple = eqx.field(static=True)
+    check_index: tuple = eqx.field(static=True)
 
 
 def limit_cycle(
@@ -519,6 +542,7 @@ def limit_cycle(
     picard_tol: float = 0.05,
     reuse_rate: float = 0.1,
     n_multipliers: int = 12,
+    n_phases: int = 64,
     throw: bool = True,
     verbose: bool = False,
 ) -> LimitCycle:
@@ -529,11 +553,14 @@ def limit_cycle(
     `jaxfil.classify_run(...).period` or `jaxfil.dominant_frequency`). See the module docstring
     of `jaxfil._limit_cycle` for the two routes and their costs.
 
-    Differentiable: `jax.grad`/`jax.jvp` of any function of `cycle.positions` and
-    `cycle.period` with respect to the filament's parameters (scalar or profile `stresslet`,
-    rigidities, ...) use the implicit function theorem at the orbit (see the module
-    docstring), e.g. the derivative of the beat period with respect to an activity profile.
-    The guess carries no derivative.
+    Differentiable: `jax.grad`/`jax.jvp` of any function of `cycle.positions`,
+    `cycle.period` and `cycle.orbit` (so of `jaxfil.cycle_observables`) with respect to the
+    filament's parameters (scalar or profile `stresslet`, rigidities, ...) use the implicit
+    function theorem at the orbit (see the module docstring), e.g. the derivative of the beat
+    period or of the mean thrust with respect to an activity profile. Both modes cost one
+    solve over the period carrying $3N + P$ forward tangents ($P$ the number of parameter
+    entries differentiated), whatever the number of outputs; the guess carries no
+    derivative.
 
     **Arguments:**
 
@@ -566,6 +593,8 @@ def limit_cycle(
     - `n_multipliers`: `"krylov"` only: how many leading Ritz values to return, >= 0. They
       come from a Krylov space built at the returned point (one more round of tangent solves);
       0 skips it and returns none.
+    - `n_phases`: the size $K$ of the phase grid of `LimitCycle.orbit`, >= 2 (saved by
+      interpolation from the solves Newton makes anyway).
     - `throw`: raise `RuntimeError` (outside `jit`) when `status` is not 0; otherwise return
       the result with its `status`.
     - `verbose`: print one line per Newton pass as it runs (residual, period, tangent solves):
@@ -599,6 +628,8 @@ def limit_cycle(
     ):
         if isinstance(value, bool) or int(value) != value or value < 1:
             raise ValueError(f"`{name}` must be an integer >= 1; got {value!r}.")
+    if isinstance(n_phases, bool) or int(n_phases) != n_phases or n_phases < 2:
+        raise ValueError(f"`n_phases` must be an integer >= 2; got {n_phases!r}.")
     if isinstance(n_multipliers, bool) or int(n_multipliers) != n_multipliers or n_multipliers < 0:
         raise ValueError(f"`n_multipliers` must be an integer >= 0; got {n_multipliers!r}.")
     for name, value in (("picard_tol", picard_tol), ("reuse_rate", reuse_rate)):
@@ -612,6 +643,7 @@ def limit_cycle(
     n_blocks = max(1, min(-(-int(krylov_dim) // block), x_guess.size // block))
     n_mult = min(int(n_multipliers), block * n_blocks)
     solver = default_solver() if solver is None else solver
+    saved = _save_fractions(int(n_phases))
     opts = _Options(
         numerics=(rtol, atol, int(max_steps), solver, tol, int(max_iterations), rcond),
         method=method,
@@ -621,6 +653,7 @@ def limit_cycle(
         reuse_rate=float(reuse_rate),
         n_multipliers=n_mult,
         verbose=bool(verbose),
+        **dict(zip(("fractions", "grid_index", "check_index"), saved, strict=True)),
     )
     t_guess = jnp.asarray(period_guess, jnp.float64)
     cycle = _limit_cycle(filament, x_guess, t_guess, opts)
@@ -677,21 +710,32 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
             [next(it) if keep else leaf for leaf, keep in zip(leaves, is_param, strict=True)],
         )
 
+    def split(x, saves):
+        """The orbit on the phase grid, starting at `x`, and the states at `_FRACTIONS`."""
+        grid = saves[jnp.asarray(opts.grid_index[:-1], dtype=int)]
+        orbit = jnp.concatenate([x[None], grid])
+        return orbit, saves[jnp.asarray(opts.check_index, dtype=int)]
+
+    def run(params, x_guess, t_guess):
+        x, t, saves, *rest = newton(rebuild(params), x_guess, t_guess, opts)
+        return (x, t, *split(x, saves), *rest)
+
     # one argument per parameter leaf, with symbolic zeros: the implicit-function derivative
     # carries forward-mode tangents only for the parameters that are being differentiated
     @jax.custom_jvp
     def solve(params, x_guess, t_guess):
-        return newton(rebuild(params), x_guess, t_guess, opts)
+        return run(params, x_guess, t_guess)
 
     @functools.partial(solve.defjvp, symbolic_zeros=True)
     def solve_jvp(primals, tangents):
         params, x_guess, t_guess = primals
         d_params = tangents[0]  # the guess does not move the orbit
-        out = newton(rebuild(params), x_guess, t_guess, opts)
-        x, t = out[0], out[1]
+        out = run(params, x_guess, t_guess)
+        x, t, orbit = out[0], out[1], out[2]
         rtol, atol, max_steps, solver, *_, rcond = opts.numerics
         shape = x.shape
         n3 = x.size
+        n_phases = orbit.shape[0]
 
         def zero_tangent(o):
             if jnp.issubdtype(o.dtype, jnp.inexact):
@@ -704,26 +748,42 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
             return out, zeros
         p0, unravel = ravel_pytree([params[i] for i in active])
         dp, _ = ravel_pytree([d_params[i] for i in active])
+        grid = tuple(k / n_phases for k in range(1, n_phases + 1))
 
-        # the monodromy matrix and the partial derivatives of the flow at the orbit, exactly,
-        # by forward mode through one solve (3N + P tangents)
+        # the flow's derivatives at the orbit, exactly, by forward mode through one solve
+        # (3N + P tangents): with respect to the start point and the parameters, at every phase
+        # of the grid; the last phase (T) gives the monodromy matrix
         def flow_of(z):
             full = list(params)
             for i, leaf in zip(active, unravel(z[n3:]), strict=True):
                 full[i] = leaf
-            end = _flow(rebuild(full), z[:n3].reshape(shape), t, rtol, atol, max_steps, solver)
-            return end[-1].reshape(-1)
+            saves = _flow(
+                rebuild(full), z[:n3].reshape(shape), t, rtol, atol, max_steps, solver, grid
+            )
+            return saves.reshape(n_phases, n3)
 
-        jac_all = jax.jacfwd(flow_of)(jnp.concatenate([x.reshape(-1), p0]))
-        m, dphi_dp = jac_all[:, :n3], jac_all[:, n3:]
-        jac = _bordered(rebuild(params), x, x, m)  # at the orbit phi_T(x) = x (to tol)
+        jac_all = jax.jacfwd(flow_of)(jnp.concatenate([x.reshape(-1), p0]))  # (K, 3N, 3N + P)
+        m, dphi_dp = jac_all[-1, :, :n3], jac_all[-1, :, n3:]
+        system = rebuild(params)
+        jac = _bordered(system, x, x, m)  # at the orbit phi_T(x) = x (to tol)
         rhs = jnp.concatenate([dphi_dp, jnp.zeros((1, p0.size))], axis=0)
         sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1, P_active): d(x, T)/dp
-        sensitivity = jax.lax.stop_gradient(sensitivity)
+        dx_dp, dt_dp = sensitivity[:-1], sensitivity[-1]
+        # the orbit's phase k at t_k = (k / K) T moves with x, with p and, through t_k, with T
+        rates = jax.vmap(lambda y: _rate(system, y))(orbit[1:]).reshape(n_phases - 1, n3)
+        phases = jnp.arange(1, n_phases, dtype=x.dtype) / n_phases
+        d_orbit = (
+            jnp.einsum("kij,jp->kip", jac_all[:-1, :, :n3], dx_dp)
+            + jac_all[:-1, :, n3:]
+            + (phases[:, None] * rates)[:, :, None] * dt_dp[None, None, :]
+        )
+        d_orbit = jnp.concatenate([dx_dp[None], d_orbit])  # (K, 3N, P_active)
+        sensitivity, d_orbit = jax.lax.stop_gradient((sensitivity, d_orbit))
         d = sensitivity @ dp
-        return out, (d[:-1].reshape(shape), d[-1], *zeros[2:])
+        d_orbit = (d_orbit @ dp).reshape(orbit.shape)
+        return out, (d[:-1].reshape(shape), d[-1], d_orbit, *zeros[3:])
 
-    x, t, ends, mu, vectors, errors, err, it, evals = solve(params, x_guess, t_guess)
+    x, t, orbit, ends, mu, vectors, errors, err, it, evals = solve(params, x_guess, t_guess)
     tol = opts.numerics[4]
     status = _status(
         filament,
@@ -736,6 +796,7 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
     return LimitCycle(
         positions=x,
         period=t,
+        orbit=orbit,
         multipliers=mu,
         floquet_vectors=vectors,
         multiplier_errors=errors,

@@ -49,13 +49,23 @@ def test_period_and_orbit_derivatives_match_the_closed_form():
     guess = jnp.array([0.7, 0.0, 0.1])
 
     def observables(sys):
-        cycle = jaxfil.limit_cycle(sys, guess, 4.0, tol=1e-10)
-        return cycle.period, jnp.sum(cycle.positions[:2] ** 2)
+        cycle = jaxfil.limit_cycle(sys, guess, 4.0, tol=1e-10, n_phases=8)
+        return cycle.period, jnp.sum(cycle.positions[:2] ** 2), cycle.orbit
 
     sys = _system()
-    (d_period, d_radius2) = jax.jacrev(observables)(sys)
+    cycle = jaxfil.limit_cycle(sys, guess, 4.0, tol=1e-10, n_phases=8)
+    (d_period, d_radius2, d_orbit) = jax.jacrev(observables)(sys)
     mu, omega, gamma = 0.5, 2.0, 0.8
     freq = omega - gamma * mu
+    # the orbit on its phase grid: z(t_k) = sqrt(mu) exp(i (theta_0 + 2 pi k / K)), the phase
+    # condition fixing theta_0; so dz_k/dmu = z_k / (2 mu) and nothing else moves it (a missing
+    # dT term in the sample times t_k = kT/K would turn the later phases)
+    angles = np.arctan2(cycle.positions[1], cycle.positions[0]) + 2 * np.pi * np.arange(8) / 8
+    expected = np.stack([np.cos(angles), np.sin(angles), 0 * angles], 1) * np.sqrt(mu)
+    np.testing.assert_allclose(cycle.orbit, expected, atol=1e-8)
+    np.testing.assert_allclose(d_orbit.mu, expected / (2 * mu), atol=1e-6)
+    for name in ("omega", "gamma", "lam"):
+        np.testing.assert_allclose(getattr(d_orbit, name), 0.0, atol=1e-6)
     np.testing.assert_allclose(d_period.mu, 2 * np.pi * gamma / freq**2, rtol=1e-6)
     np.testing.assert_allclose(d_period.omega, -2 * np.pi / freq**2, rtol=1e-6)
     np.testing.assert_allclose(d_period.gamma, 2 * np.pi * mu / freq**2, rtol=1e-6)
@@ -64,10 +74,11 @@ def test_period_and_orbit_derivatives_match_the_closed_form():
     np.testing.assert_allclose(d_radius2.mu, 1.0, rtol=1e-6)
     np.testing.assert_allclose(d_radius2.omega, 0.0, atol=1e-7)
     # forward mode gives the same
-    _, tangent = jax.jvp(
-        lambda m: observables(eqx.tree_at(lambda s: s.mu, sys, m))[0], (sys.mu,), (1.0,)
+    _, (tangent, _, tangent_orbit) = jax.jvp(
+        lambda m: observables(eqx.tree_at(lambda s: s.mu, sys, m)), (sys.mu,), (1.0,)
     )
     np.testing.assert_allclose(tangent, d_period.mu, rtol=1e-8)
+    np.testing.assert_allclose(tangent_orbit, d_orbit.mu, atol=1e-10)
 
 
 def test_limit_cycle_reports_a_failed_newton_solve_and_bad_arguments():
