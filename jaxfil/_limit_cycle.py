@@ -74,6 +74,8 @@ METHODS = ("auto", "dense", "krylov")
 CONVERGED, NOT_CONVERGED, STATIONARY, MULTIPLE = 0, 1, 2, 3
 # phases (fractions of the period) that the subharmonic test looks at: 1/3, 1/2 and 1
 _FRACTIONS = (1.0 / 3.0, 0.5, 1.0)
+# the grid of the first-return scan over `period_window`
+_SCAN_POINTS = 401
 
 
 def _save_fractions(n_phases):
@@ -100,6 +102,14 @@ class LimitCycle(eqx.Module):
       $t_k = kT/K$, $k = 0..K-1$ ($K$ = `n_phases`), from `positions` ($k = 0$) on (length).
       Means over it are time averages over the cycle, spectrally accurate for a smooth orbit
       (the trapezoidal rule on a periodic function); `jaxfil.cycle_observables` takes them.
+    - `rigid_motion`: `(6,)` the rigid motion per period of a relative orbit
+      (`relative=True`), $\\varphi_T(\\mathbf{x}) = e^{\\xi}\\mathbf{x}$, as the element
+      $\\xi = (\\boldsymbol\\theta, \\mathbf{v})$ of se(3) about `rigid_center`: a rotation
+      vector $\\boldsymbol\\theta$ (rad; its angle in $[0, \\pi)$: turns per period are known
+      modulo $2\\pi$) and the screw's velocity-like part $\\mathbf{v}$ (length); see the
+      `rotation` and `translation` properties. Zeros for a periodic orbit.
+    - `rigid_center`: `(3,)` the point the rotations turn about: the pivot, or the guess's
+      centroid for a free filament (zeros for a periodic orbit).
     - `multipliers`: complex Floquet multipliers (eigenvalues of the monodromy matrix), sorted
       by decreasing modulus: all $3N$ of them (`method="dense"`), or the leading
       `n_multipliers` Ritz values (`method="krylov"`). One equals 1 (the flow direction), one
@@ -122,13 +132,19 @@ class LimitCycle(eqx.Module):
       a half or a third of the period found (the period is a multiple of the orbit's).
     - `method`: the route taken, `"dense"` or `"krylov"`.
 
-    `positions`, `period` and `orbit` are differentiable with respect to the filament's
-    parameters (implicit function theorem); the other fields are not.
+    For a relative orbit the multipliers are those of the monodromy matrix seen from the
+    moving frame, $\\mathbf{S}^T\\mathbf{M}$ with $\\mathbf{S}$ the rotation of every bead: one
+    equals 1 for the flow and one for each rigid motion.
+
+    `positions`, `period`, `orbit` and `rigid_motion` are differentiable with respect to the
+    filament's parameters (implicit function theorem); the other fields are not.
     """
 
     positions: jax.Array
     period: jax.Array
     orbit: jax.Array
+    rigid_motion: jax.Array
+    rigid_center: jax.Array
     multipliers: jax.Array
     floquet_vectors: jax.Array
     multiplier_errors: jax.Array
@@ -142,6 +158,20 @@ class LimitCycle(eqx.Module):
     def converged(self) -> jax.Array:
         """Whether `status` is 0: a periodic orbit within the tolerance."""
         return self.status == CONVERGED
+
+    @property
+    def rotation(self) -> jax.Array:
+        """`(3, 3)` the rotation of the rigid motion per period (identity for a periodic
+        orbit)."""
+        return _exp_rigid(self.rigid_motion)[0]
+
+    @property
+    def translation(self) -> jax.Array:
+        """`(3,)` the displacement of the rigid motion per period (length):
+        $\\varphi_T(\\mathbf{x}) = \\mathbf{R}(\\mathbf{x} - \\mathbf{p}) + \\mathbf{p} +
+        \\mathbf{c}$ bead by bead, with $\\mathbf{R}$ `rotation`, $\\mathbf{p}$ `rigid_center`
+        and $\\mathbf{c}$ this."""
+        return _exp_rigid(self.rigid_motion)[1]
 
     @property
     def frequency(self) -> jax.Array:
@@ -227,6 +257,120 @@ def _generators(system, x, center=None):
     return jnp.cross(system.clamp_direction[None, :], rel)[None]
 
 
+# ----------------------------------------------------------------------------------------------
+# Rigid motions: the symmetry group of a filament (relative periodic orbits).
+
+
+def _skew(w):
+    zero = jnp.zeros((), w.dtype)
+    return jnp.array([[zero, -w[2], w[1]], [w[2], zero, -w[0]], [-w[1], w[0], zero]])
+
+
+def _exp_coefficients(theta):
+    """sin(a)/a, (1 - cos a)/a^2, (a - sin a)/a^3 for a = |theta|, smooth through a = 0."""
+    a2 = jnp.sum(theta**2)
+    small = a2 < 1e-6
+    a2s = jnp.where(small, 1.0, a2)
+    a = jnp.sqrt(a2s)
+    exact = (jnp.sin(a) / a, (1.0 - jnp.cos(a)) / a2s, (a - jnp.sin(a)) / (a * a2s))
+    series = (
+        1.0 - a2 / 6.0 + a2**2 / 120.0,
+        0.5 - a2 / 24.0 + a2**2 / 720.0,
+        1.0 / 6.0 - a2 / 120.0 + a2**2 / 5040.0,
+    )
+    return tuple(jnp.where(small, s_, e_) for s_, e_ in zip(series, exact, strict=True))
+
+
+def _exp_rigid(xi):
+    """The rigid motion `exp(xi)` of `xi = (theta (3,), v (3,))` in se(3): rotation `R (3, 3)`
+    and translation `c (3,)`, so that `x -> R (x - p) + p + c` about a centre `p`."""
+    theta, v = xi[:3], xi[3:]
+    k = _skew(theta)
+    a, b, c = _exp_coefficients(theta)
+    eye = jnp.eye(3, dtype=xi.dtype)
+    rotation = eye + a * k + b * (k @ k)
+    return rotation, (eye + b * k + c * (k @ k)) @ v
+
+
+def _act(xi, x, center, s=1.0):
+    """`exp(s xi)` applied to every bead of `x` `(N, 3)` about `center` `(3,)`."""
+    rotation, shift = _exp_rigid(s * xi)
+    rel = x - center[None, :]
+    return rel @ rotation.T + (center + shift)[None, :]
+
+
+def _log_rigid(rotation, shift):
+    """`xi = (theta, v)` with `exp(xi) = (rotation, shift)`, angle in [0, pi)."""
+    cos = jnp.clip((jnp.trace(rotation) - 1.0) / 2.0, -1.0, 1.0)
+    angle = jnp.arccos(cos)
+    w = 0.5 * jnp.array(
+        [
+            rotation[2, 1] - rotation[1, 2],
+            rotation[0, 2] - rotation[2, 0],
+            rotation[1, 0] - rotation[0, 1],
+        ]
+    )  # sin(angle) * axis
+    sin = jnp.sin(angle)
+    tiny = sin < 1e-8
+    theta = w * jnp.where(tiny, 1.0, angle / jnp.where(tiny, 1.0, sin))
+    k = _skew(theta)
+    _, b, c = _exp_coefficients(theta)
+    v_mat = jnp.eye(3) + b * k + c * (k @ k)
+    return jnp.concatenate([theta, jnp.linalg.solve(v_mat, shift)])
+
+
+def _rigid_basis(system):
+    """`(6, m)`: the rigid motions that the model allows, as `xi = basis @ eta`: all six for a
+    free filament, the rotations about the pivot when tethered, the turn about the clamp axis
+    when clamped."""
+    eye = jnp.eye(6)
+    if system.boundary == "free":
+        return eye
+    if system.boundary == "tethered":
+        return eye[:, :3]
+    return jnp.concatenate([system.clamp_direction, jnp.zeros(3)])[:, None]
+
+
+def _rigid_center(system, x):
+    """The fixed point of the rotations: the pivot, or a free filament's centroid."""
+    return jnp.mean(x, axis=0) if system.boundary == "free" else x[0]
+
+
+def _fit_rigid(system, x, end, center):
+    """`eta` of the rigid motion that best carries `x` onto `end` (least squares, Kabsch),
+    the starting guess of a relative orbit's drift."""
+    from ._fitting import _kabsch_rotation
+
+    basis = _rigid_basis(system)
+    if system.boundary == "free":
+        cx, ce = jnp.mean(x, axis=0), jnp.mean(end, axis=0)
+        rotation = _kabsch_rotation(end - ce[None, :], x - cx[None, :])
+        shift = ce - center - rotation @ (cx - center)
+        return _log_rigid(rotation, shift)
+    rel_x, rel_e = x - center[None, :], end - center[None, :]
+    if system.boundary == "tethered":
+        rotation = _kabsch_rotation(rel_e, rel_x)
+        return _log_rigid(rotation, jnp.zeros(3))[:3]
+    d = system.clamp_direction
+    u = rel_x - (rel_x @ d)[:, None] * d[None, :]
+    w = rel_e - (rel_e @ d)[:, None] * d[None, :]
+    angle = jnp.arctan2(jnp.sum(jnp.cross(u, w) @ d), jnp.sum(u * w))
+    return (angle / (basis[:3, 0] @ d)) * jnp.ones(1)
+
+
+def _rigid_linearisation(system, x, eta, center):
+    """`g x` for `g = exp(basis eta)`, with its Jacobians `S = d(g x)/dx` `(3N, 3N)` and
+    `A = d(g x)/d eta` `(3N, m)`."""
+    basis = _rigid_basis(system)
+
+    def act(v, e):
+        return _act(basis @ e, v.reshape(x.shape), center).reshape(-1)
+
+    moved = act(x.reshape(-1), eta)
+    s_mat, a_mat = jax.jacfwd(act, argnums=(0, 1))(x.reshape(-1), eta)
+    return moved.reshape(x.shape), s_mat, a_mat
+
+
 def _lstsq(a, b, rcond):
     return jnp.linalg.lstsq(a, b, rcond=rcond)[0]
 
@@ -251,13 +395,56 @@ def _report(opts, it, err, t, evals):
         )
 
 
-def _bordered(system, x, end, monodromy):
+def _bordered(system, x, end, monodromy, rigid=None):
+    """The Newton matrix of shooting: rows `M - I | V(end)` and the phase row `V(x)^T | 0`;
+    with `rigid = (S, A, gens)` (a relative orbit, residual phi_T(x) - g x), the rows
+    `M - S | V(end) | -A`, the phase row and one row per symmetry generator `gens` `(m, 3N)`."""
     n3 = x.size
     v_end = _rate(system, end).reshape(-1)
     v_ref = _rate(system, x).reshape(-1)
-    top = jnp.concatenate([monodromy - jnp.eye(n3), v_end[:, None]], axis=1)
-    bottom = jnp.concatenate([v_ref, jnp.zeros(1)])[None, :]
-    return jnp.concatenate([top, bottom], axis=0)
+    if rigid is None:
+        top = jnp.concatenate([monodromy - jnp.eye(n3), v_end[:, None]], axis=1)
+        bottom = jnp.concatenate([v_ref, jnp.zeros(1)])[None, :]
+        return jnp.concatenate([top, bottom], axis=0)
+    s_mat, a_mat, gens = rigid
+    m = a_mat.shape[1]
+    top = jnp.concatenate([monodromy - s_mat, v_end[:, None], -a_mat], axis=1)
+    phase = jnp.concatenate([jnp.concatenate([v_ref[None, :], gens]), jnp.zeros((m + 1, 1 + m))], 1)
+    return jnp.concatenate([top, phase], axis=0)
+
+
+def _first_return(system, x, period, opts):
+    """The time in `opts.window` (fractions of `period`) at which the state comes back
+    closest to `x` (for a relative orbit: closest to a rigid motion of `x`), from one solve
+    saved on a grid of `_SCAN_POINTS` times and refined by a parabola through the smallest
+    distance; `period` itself when the smallest distance lies at an end of the window (no
+    return inside it)."""
+    rtol, atol, max_steps, solver, *_ = opts.numerics
+    lo, hi = opts.window
+    fractions = tuple(lo + (hi - lo) * k / (_SCAN_POINTS - 1) for k in range(_SCAN_POINTS))
+    states = _flow(
+        system, x, hi * period, rtol, atol, max_steps, solver, tuple(f / hi for f in fractions)
+    )
+    if opts.relative:
+        center = _rigid_center(system, x)
+        basis = _rigid_basis(system)
+
+        def distance(y):
+            return jnp.sum((y - _act(basis @ _fit_rigid(system, x, y, center), x, center)) ** 2)
+
+    else:
+
+        def distance(y):
+            return jnp.sum((y - x) ** 2)
+
+    d = jax.vmap(distance)(states)
+    k = jnp.clip(jnp.argmin(d), 1, _SCAN_POINTS - 2)
+    a, b, c = d[k - 1], d[k], d[k + 1]
+    curvature = a - 2.0 * b + c
+    shift = jnp.where(curvature > 0, 0.5 * (a - c) / jnp.where(curvature > 0, curvature, 1.0), 0.0)
+    best = jnp.asarray(fractions)[k] + jnp.clip(shift, -1.0, 1.0) * (hi - lo) / (_SCAN_POINTS - 1)
+    inside = (jnp.argmin(d) > 0) & (jnp.argmin(d) < _SCAN_POINTS - 1)
+    return jnp.where(inside, best * period, period)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -270,13 +457,20 @@ def _newton_dense(system, x0, period0, opts):
     Every iteration evaluates the flow and the monodromy matrix at the current iterate and stops
     there when the residual is within `tol`; the returned point is the last one evaluated, so
     its monodromy matrix, residual and saved states are exact and no extra solve is spent after
-    convergence. Returns `(x, T, saves, multipliers, vectors, errors, residual, iterations,
+    convergence. With `opts.relative`, the residual is phi_T(x) - g x for a rigid motion
+    `g = exp(basis eta)` about `center` that is solved for too (its first guess: the rigid
+    motion that best carries x onto phi_T(x)), and the multipliers are those of `S^T M`, the
+    monodromy matrix seen from the moving frame.
+    Returns `(x, T, eta, saves, multipliers, vectors, errors, residual, iterations,
     evaluations)`, `saves` the states at `opts.fractions` of the period from `x`.
     """
     rtol, atol, max_steps, solver, tol, max_iterations, rcond = opts.numerics
     shape = x0.shape
     n3 = x0.size
     n_saves = len(opts.fractions)
+    relative = opts.relative
+    center = _rigid_center(system, x0) if relative else None
+    n_rigid = _rigid_basis(system).shape[1] if relative else 0
 
     def linearise(x, t):
         def end_and_saves(v):
@@ -287,33 +481,57 @@ def _newton_dense(system, x0, period0, opts):
         m, saves = jax.jacfwd(end_and_saves, has_aux=True)(x.reshape(-1))
         return saves, m
 
+    def residual_and_matrix(x, t, eta, end, m):
+        if not relative:
+            return end - x, _bordered(system, x, end, m), m
+        moved, s_mat, a_mat = _rigid_linearisation(system, x, eta, center)
+        gens = _generators(system, x, center).reshape(n_rigid, n3)
+        return end - moved, _bordered(system, x, end, m, (s_mat, a_mat, gens)), s_mat.T @ m
+
     def body(carry):
-        x, t, *_, it = carry
+        x, t, eta, *_, it = carry
         saves, m = linearise(x, t)
         end = saves[-1]
-        err = jnp.max(jnp.abs(end - x))
-        jac = _bordered(system, x, end, m)
-        rhs = -jnp.concatenate([(end - x).reshape(-1), jnp.zeros(1)])
+        if relative:
+            eta = jnp.where(it == 0, _fit_rigid(system, x, end, center), eta)
+        r, jac, _ = residual_and_matrix(x, t, eta, end, m)
+        err = jnp.max(jnp.abs(r))
+        rhs = -jnp.concatenate([r.reshape(-1), jnp.zeros(jac.shape[0] - n3)])
         step = _lstsq(jac, rhs, rcond)
-        alpha = _damped(t, step[-1])
-        x_next = x + alpha * step[:-1].reshape(shape)
+        alpha = _damped(t, step[n3])
+        x_next = x + alpha * step[:n3].reshape(shape)
+        eta_next = eta + alpha * step[n3 + 1 :]
         _report(opts, it, err, t, it + 1)
-        return (x_next, t + alpha * step[-1], x, t, saves, m, err, it + 1)
+        return (x_next, t + alpha * step[n3], eta_next, x, t, eta, saves, m, err, it + 1)
 
     def cond(carry):
         *_, err, it = carry
         return (err > tol) & (it < max_iterations)
 
     saves0 = jnp.zeros((n_saves,) + shape, x0.dtype)
-    init = (x0, period0, x0, period0, saves0, jnp.zeros((n3, n3)), jnp.asarray(jnp.inf), 0)
-    _, _, x, t, saves, m, err, it = jax.lax.while_loop(cond, body, init)
+    eta0 = jnp.zeros(n_rigid, x0.dtype)
+    init = (
+        x0,
+        period0,
+        eta0,
+        x0,
+        period0,
+        eta0,
+        saves0,
+        jnp.zeros((n3, n3)),
+        jnp.asarray(jnp.inf),
+        0,
+    )
+    *_, x, t, eta, saves, m, err, it = jax.lax.while_loop(cond, body, init)
     m = jax.lax.stop_gradient(m)
+    if relative:
+        m = residual_and_matrix(x, t, jax.lax.stop_gradient(eta), saves[-1], m)[2]
     mu, w = jnp.linalg.eig(m)
     order = jnp.argsort(-jnp.abs(mu))
     mu, w = mu[order], w[:, order]
     errors = jnp.linalg.norm(m.astype(w.dtype) @ w - w * mu[None, :], axis=0)
     vectors = w.T.reshape((n3,) + shape)
-    return x, t, saves, mu, vectors, errors, err, it, it
+    return x, t, eta, saves, mu, vectors, errors, err, it, it
 
 
 # ----------------------------------------------------------------------------------------------
@@ -498,10 +716,10 @@ def _newton_krylov(system, x0, period0, opts):
     if not want_multipliers:
         empty = jnp.zeros((0,), jnp.complex128)
         vectors = jnp.zeros((0,) + shape, jnp.complex128)
-        return x, t, saves, empty, vectors, empty.real, err, it, evals
+        return x, t, jnp.zeros(0, x.dtype), saves, empty, vectors, empty.real, err, it, evals
     mu, vectors, errors = _ritz(jax.lax.stop_gradient(model), shape, opts.n_multipliers)
     # (not converged: the multipliers are those of the last space built)
-    return x, t, saves, mu, vectors, errors, err, it, evals
+    return x, t, jnp.zeros(0, x.dtype), saves, mu, vectors, errors, err, it, evals
 
 
 # ----------------------------------------------------------------------------------------------
@@ -517,6 +735,8 @@ class _Options(eqx.Module):
     reuse_rate: float = eqx.field(static=True)
     n_multipliers: int = eqx.field(static=True)
     verbose: bool = eqx.field(static=True)
+    relative: bool = eqx.field(static=True)
+    window: tuple | None = eqx.field(static=True)
     # the saved phases (`_save_fractions`): all of them, and the positions of the phase grid
     # k / n_phases and of `_FRACTIONS` among them
     fractions: tuple = eqx.field(static=True)
@@ -543,6 +763,8 @@ def limit_cycle(
     reuse_rate: float = 0.1,
     n_multipliers: int = 12,
     n_phases: int = 64,
+    relative: bool = False,
+    period_window: tuple[float, float] | None = (0.8, 1.2),
     throw: bool = True,
     verbose: bool = False,
 ) -> LimitCycle:
@@ -595,6 +817,17 @@ def limit_cycle(
       0 skips it and returns none.
     - `n_phases`: the size $K$ of the phase grid of `LimitCycle.orbit`, >= 2 (saved by
       interpolation from the solves Newton makes anyway).
+    - `relative`: look for a relative periodic orbit, periodic only up to a rigid motion that
+      the model allows, $\varphi_T(\mathbf{x}) = g\,\mathbf{x}$ (a free filament swimming or
+      circling while it beats; a tethered beat whose plane turns about the pivot; a clamped
+      one turning about the clamp axis): the rigid motion per period $g$ is solved for with
+      the orbit (`LimitCycle.rigid_motion`). `"dense"` only (the default up to $N = 64$).
+    - `period_window`: `(lo, hi)` with 0 < lo < 1 < hi: before Newton, one solve over
+      `hi * period_guess` (no tangents) finds the time in `[lo, hi] * period_guess` at which the
+      state comes back closest to itself (to a rigid motion of itself when `relative`), and
+      Newton starts from it, so that a guess a few per cent off costs about one solve rather
+      than Newton iterations from a large residual. Kept at `period_guess` when the closest
+      return lies at an end of the window. `None` skips it.
     - `throw`: raise `RuntimeError` (outside `jit`) when `status` is not 0; otherwise return
       the result with its `status`.
     - `verbose`: print one line per Newton pass as it runs (residual, period, tangent solves):
@@ -632,12 +865,26 @@ def limit_cycle(
         raise ValueError(f"`n_phases` must be an integer >= 2; got {n_phases!r}.")
     if isinstance(n_multipliers, bool) or int(n_multipliers) != n_multipliers or n_multipliers < 0:
         raise ValueError(f"`n_multipliers` must be an integer >= 0; got {n_multipliers!r}.")
+    if period_window is not None:
+        lo, hi = (float(w) for w in period_window)
+        if not 0.0 < lo < 1.0 < hi:
+            raise ValueError(
+                f"`period_window` must be (lo, hi) with 0 < lo < 1 < hi, or None; got "
+                f"{period_window!r}."
+            )
     for name, value in (("picard_tol", picard_tol), ("reuse_rate", reuse_rate)):
         if not 0.0 < float(value) < 1.0:
             raise ValueError(f"`{name}` must be in (0, 1); got {value!r}.")
     x_guess = jnp.asarray(positions_guess, jnp.float64)
     if method == "auto":
-        method = "dense" if x_guess.size <= 192 else "krylov"
+        method = "dense" if x_guess.size <= 192 or relative else "krylov"
+    if relative and not isinstance(filament, ActiveFilament):
+        raise ValueError("`relative=True` needs an ActiveFilament (its rigid motions).")
+    if relative and method != "dense":
+        raise ValueError(
+            '`relative=True` is solved by `method="dense"` only (the Newton-Picard route '
+            "takes no rigid-motion unknowns)."
+        )
     # the space never outgrows the state: blocks of at most `x.size` vectors, at most `x.size`
     block = min(int(krylov_block), x_guess.size)
     n_blocks = max(1, min(-(-int(krylov_dim) // block), x_guess.size // block))
@@ -653,6 +900,8 @@ def limit_cycle(
         reuse_rate=float(reuse_rate),
         n_multipliers=n_mult,
         verbose=bool(verbose),
+        relative=bool(relative),
+        window=None if period_window is None else tuple(float(w) for w in period_window),
         **dict(zip(("fractions", "grid_index", "check_index"), saved, strict=True)),
     )
     t_guess = jnp.asarray(period_guess, jnp.float64)
@@ -666,6 +915,13 @@ def limit_cycle(
                 f"{tol:g} after {int(cycle.iterations)} Newton iterations (period estimate "
                 f"{period:.6g}); start from a state closer to the orbit, or give a better "
                 "period guess."
+            )
+        if status == STATIONARY and relative:
+            raise RuntimeError(
+                "limit_cycle found no relative periodic orbit: the state does not change shape "
+                f"in the frame that moves with the rigid motion found (by less than 100 tol = "
+                f"{100 * tol:g} over the period {period:.6g}): a relative equilibrium, a "
+                "rigidly translating or turning state (check the run's classification)."
             )
         if status == STATIONARY:
             raise RuntimeError(
@@ -682,12 +938,29 @@ def limit_cycle(
     return cycle
 
 
-def _status(system, x, t, ends, err, tol):
-    """0 converged, 1 not converged, 2 stationary, 3 a multiple of the period."""
-    excursion = jnp.maximum(
-        jnp.max(jnp.abs(ends - x[None])), t * jnp.max(jnp.abs(_rate(system, x)))
-    )
-    returns = jnp.max(jnp.abs(ends[:-1] - x[None]), axis=tuple(range(1, x.ndim + 1)))
+def _status(system, x, t, ends, err, tol, relative=None):
+    """0 converged, 1 not converged, 2 stationary, 3 a multiple of the period. For a relative
+    orbit, `relative = (xi, center, orbit)`, the states are seen from the frame that moves with
+    the rigid motion `exp(s xi)`, s = t / T: a relative equilibrium (a rigidly translating or
+    turning shape) is stationary there."""
+    if relative is None:
+        excursion = jnp.maximum(
+            jnp.max(jnp.abs(ends - x[None])), t * jnp.max(jnp.abs(_rate(system, x)))
+        )
+        returns = jnp.max(jnp.abs(ends[:-1] - x[None]), axis=tuple(range(1, x.ndim + 1)))
+    else:
+        xi, center, orbit = relative
+        n_phases = orbit.shape[0]
+
+        def back(y, s):
+            return _act(xi, y, center, -s)
+
+        phases = jnp.arange(n_phases, dtype=x.dtype) / n_phases
+        comoving = jax.vmap(back)(orbit, phases)
+        excursion = jnp.max(jnp.abs(comoving - x[None]))
+        checks = jnp.asarray(_FRACTIONS[:-1], dtype=x.dtype)
+        seen = jax.vmap(back)(ends[:-1], checks)
+        returns = jnp.max(jnp.abs(seen - x[None]), axis=(1, 2))
     multiple = jnp.any(returns <= jnp.maximum(100.0 * tol, 1e-3 * excursion))
     return jnp.where(
         err > tol,
@@ -717,8 +990,11 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         return orbit, saves[jnp.asarray(opts.check_index, dtype=int)]
 
     def run(params, x_guess, t_guess):
-        x, t, saves, *rest = newton(rebuild(params), x_guess, t_guess, opts)
-        return (x, t, *split(x, saves), *rest)
+        system = rebuild(params)
+        if opts.window is not None:
+            t_guess = _first_return(system, x_guess, t_guess, opts)
+        x, t, eta, saves, *rest = newton(system, x_guess, t_guess, opts)
+        return (x, t, eta, *split(x, saves), *rest)
 
     # one argument per parameter leaf, with symbolic zeros: the implicit-function derivative
     # carries forward-mode tangents only for the parameters that are being differentiated
@@ -731,11 +1007,12 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         params, x_guess, t_guess = primals
         d_params = tangents[0]  # the guess does not move the orbit
         out = run(params, x_guess, t_guess)
-        x, t, orbit = out[0], out[1], out[2]
+        x, t, eta, orbit = out[:4]
         rtol, atol, max_steps, solver, *_, rcond = opts.numerics
         shape = x.shape
         n3 = x.size
         n_phases = orbit.shape[0]
+        n_rigid = eta.size
 
         def zero_tangent(o):
             if jnp.issubdtype(o.dtype, jnp.inexact):
@@ -765,10 +1042,16 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         jac_all = jax.jacfwd(flow_of)(jnp.concatenate([x.reshape(-1), p0]))  # (K, 3N, 3N + P)
         m, dphi_dp = jac_all[-1, :, :n3], jac_all[-1, :, n3:]
         system = rebuild(params)
-        jac = _bordered(system, x, x, m)  # at the orbit phi_T(x) = x (to tol)
-        rhs = jnp.concatenate([dphi_dp, jnp.zeros((1, p0.size))], axis=0)
-        sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1, P_active): d(x, T)/dp
-        dx_dp, dt_dp = sensitivity[:-1], sensitivity[-1]
+        if opts.relative:  # at the orbit phi_T(x) = g x (to tol)
+            center = _rigid_center(system, x_guess)
+            moved, s_mat, a_mat = _rigid_linearisation(system, x, eta, center)
+            gens = _generators(system, x, center).reshape(n_rigid, n3)
+            jac = _bordered(system, x, moved, m, (s_mat, a_mat, gens))
+        else:  # at the orbit phi_T(x) = x (to tol)
+            jac = _bordered(system, x, x, m)
+        rhs = jnp.concatenate([dphi_dp, jnp.zeros((jac.shape[0] - n3, p0.size))], axis=0)
+        sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1 + m, P_active): d(x, T, eta)/dp
+        dx_dp, dt_dp = sensitivity[:n3], sensitivity[n3]
         # the orbit's phase k at t_k = (k / K) T moves with x, with p and, through t_k, with T
         rates = jax.vmap(lambda y: _rate(system, y))(orbit[1:]).reshape(n_phases - 1, n3)
         phases = jnp.arange(1, n_phases, dtype=x.dtype) / n_phases
@@ -781,10 +1064,15 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         sensitivity, d_orbit = jax.lax.stop_gradient((sensitivity, d_orbit))
         d = sensitivity @ dp
         d_orbit = (d_orbit @ dp).reshape(orbit.shape)
-        return out, (d[:-1].reshape(shape), d[-1], d_orbit, *zeros[3:])
+        return out, (d[:n3].reshape(shape), d[n3], d[n3 + 1 :], d_orbit, *zeros[4:])
 
-    x, t, orbit, ends, mu, vectors, errors, err, it, evals = solve(params, x_guess, t_guess)
+    x, t, eta, orbit, ends, mu, vectors, errors, err, it, evals = solve(params, x_guess, t_guess)
     tol = opts.numerics[4]
+    if opts.relative:
+        center = _rigid_center(filament, x_guess)
+        xi = _rigid_basis(filament) @ eta
+    else:
+        center, xi = jnp.zeros(3, x.dtype), jnp.zeros(6, x.dtype)
     status = _status(
         filament,
         jax.lax.stop_gradient(x),
@@ -792,11 +1080,14 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         jax.lax.stop_gradient(ends),
         err,
         tol,
+        jax.lax.stop_gradient((xi, center, orbit)) if opts.relative else None,
     )
     return LimitCycle(
         positions=x,
         period=t,
         orbit=orbit,
+        rigid_motion=xi,
+        rigid_center=center,
         multipliers=mu,
         floquet_vectors=vectors,
         multiplier_errors=errors,

@@ -39,6 +39,8 @@ def _cycle(orbit):
         positions=jnp.asarray(orbit[0]),
         period=jnp.asarray(PERIOD),
         orbit=jnp.asarray(orbit),
+        rigid_motion=jnp.zeros(6),
+        rigid_center=jnp.zeros(3),
         multipliers=jnp.zeros((0,), jnp.complex128),
         floquet_vectors=jnp.zeros((0, N, 3), jnp.complex128),
         multiplier_errors=jnp.zeros((0,)),

@@ -226,3 +226,50 @@ def test_cycle_cli_reads_a_run_reports_the_status_and_stores_the_result(tmp_path
         assert json.loads(f.attrs["limit_cycle"]) == result
         assert f["limit_cycle/positions"].shape == (5, 3)
         assert f["limit_cycle/multipliers"].shape == (15, 2)
+
+
+def test_rigid_motions_compose_as_a_one_parameter_group_and_invert_by_the_log():
+    from jaxfil._limit_cycle import _act, _exp_rigid, _log_rigid
+
+    rng = np.random.default_rng(0)
+    x = jnp.asarray(rng.normal(size=(7, 3)))
+    center = jnp.asarray(rng.normal(size=3))
+    for xi in (jnp.asarray(rng.normal(size=6)), jnp.asarray(1e-5 * rng.normal(size=6))):
+        rotation, shift = _exp_rigid(xi)
+        np.testing.assert_allclose(rotation @ rotation.T, np.eye(3), atol=1e-14)
+        np.testing.assert_allclose(jnp.linalg.det(rotation), 1.0, rtol=1e-14)
+        np.testing.assert_allclose(_log_rigid(rotation, shift), xi, rtol=1e-9, atol=1e-14)
+        np.testing.assert_allclose(
+            _act(xi, _act(xi, x, center, 0.3), center, 0.7), _act(xi, x, center), atol=1e-12
+        )
+        np.testing.assert_allclose(_act(xi, _act(xi, x, center), center, -1.0), x, atol=1e-12)
+    # smooth through the identity: the derivative there is the generator
+    d = jax.jacfwd(lambda s: _act(jnp.array([0.0, 0.0, 1.0, 2.0, 0.0, 0.0]) * s, x, center))(0.0)
+    expected = jnp.cross(jnp.array([0.0, 0.0, 1.0])[None, :], x - center[None, :])
+    np.testing.assert_allclose(d, expected + jnp.array([2.0, 0.0, 0.0])[None, :], atol=1e-14)
+
+
+def test_a_rigidly_turning_filament_is_a_relative_equilibrium_whose_turn_per_period_is_found():
+    """The tethered N = 16 filament at A_s = 200 settles into a rigid rotation about its pivot
+    (Fig. 3): as a relative orbit, phi_T(x) = R x for any T, with R the turn by Omega T, and
+    the state does not change shape in the turning frame (status 2, not an orbit)."""
+    import pathlib
+
+    data = pathlib.Path(__file__).parent / "data"
+    x0 = jnp.asarray(np.load(data / "tethered_N16_A200_rotating.npy"))
+    fil = jaxfil.ActiveFilament.from_activity_number(200.0, n_beads=16, boundary="tethered")
+    period = 2000.0
+    cycle = jaxfil.limit_cycle(
+        fil, x0, period, relative=True, tol=1e-6, rtol=1e-9, atol=1e-11, throw=False
+    )
+    assert float(cycle.residual) <= 1e-6 and int(cycle.status) == 2
+    turn = np.asarray(jaxfil.angular_velocity(fil, cycle.positions)) * float(cycle.period)
+    np.testing.assert_allclose(cycle.rigid_motion[:3], turn, rtol=1e-6)
+    np.testing.assert_allclose(cycle.rigid_motion[3:], 0.0, atol=1e-15)
+    np.testing.assert_allclose(cycle.rigid_center, x0[0], atol=1e-12)
+    with pytest.raises(RuntimeError, match="relative equilibrium"):
+        jaxfil.limit_cycle(fil, x0, period, relative=True, tol=1e-6, rtol=1e-9, atol=1e-11)
+    with pytest.raises(ValueError, match="`relative=True` is solved by"):
+        jaxfil.limit_cycle(fil, x0, period, relative=True, method="krylov")
+    with pytest.raises(ValueError, match="`relative=True` needs an ActiveFilament"):
+        jaxfil.limit_cycle(_system(), jnp.array([0.7, 0.0, 0.1]), 4.0, relative=True)
