@@ -19,18 +19,23 @@ centroid (free); $\mathbf{e}_1$ the principal axis of all the orbit's beads abou
 (the mean filament axis, pointing from bead 1 towards the last bead); $\mathbf{e}_3$ the normal
 of the best-fit plane (the axis of least spread); $\mathbf{e}_2 = \mathbf{e}_3\times\mathbf{e}_1$,
 with the sign of $\mathbf{e}_3$ chosen so that the tip at phase 0 lies on the $+\mathbf{e}_2$
-side of its mean position. The waveform is the tangent angle $\psi_j(t)$ of bond $j$ in the
-$(\mathbf{e}_1, \mathbf{e}_2)$ plane (a planar beat's full description; for a
-three-dimensional beat, that of its projection), continuous along the chain.
+side of its mean position. For a relative periodic orbit (`limit_cycle(..., relative=True)`)
+the shape-dependent quantities (body frame, waveform, amplitude) are those of the orbit seen
+from the frame that moves with the rigid motion per period $e^{\xi}$ uniformly in time,
+$\tilde{\mathbf{R}}(t) = e^{-(t/T)\xi}\mathbf{R}(t)$, which is periodic; the means of
+power and force, frame-independent, are taken in the laboratory. The waveform is the tangent
+angle $\psi_j(t)$ of bond $j$ in the $(\mathbf{e}_1, \mathbf{e}_2)$ plane (a planar beat's
+full description; for a three-dimensional beat, that of its projection), continuous along the
+chain.
 """
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ._limit_cycle import LimitCycle
+from ._limit_cycle import LimitCycle, _act, _exp_rigid
 from ._model import ActiveFilament
-from ._observables import _power
+from ._observables import _power, angular_velocity
 
 __all__ = ["CycleObservables", "cycle_observables"]
 
@@ -52,8 +57,13 @@ class CycleObservables(eqx.Module):
     - `thrust`: $\\langle\\ldots\\rangle\\cdot\\mathbf{e}_1$, the pumping force along the body axis
       (force): positive when the filament pushes fluid from its base towards its tip, so that
       it would drive a body fixed at its base forwards, base first.
-    - `velocity`: `(3,)` the mean velocity of the centroid (length / time): zero on a periodic
-      orbit (a check), the swimming velocity on a relative one.
+    - `velocity`: `(3,)` the centroid's displacement over the period divided by $T$
+      (length / time): the swimming velocity of a relative orbit (the chord of its circle
+      when it also turns); zero for a periodic orbit.
+    - `angular_velocity`: `(3,)` the cycle mean of the angular velocity of the best rigid
+      rotation (`jaxfil.angular_velocity`, about the centroid or the pivot) (1 / time): the
+      rate at which a relative orbit turns, whole turns per period included (which
+      `LimitCycle.rotation` cannot tell).
     - `body_frame`: `(3, 3)` rows $\\mathbf{e}_1, \\mathbf{e}_2, \\mathbf{e}_3$ (see the module
       docstring); `origin`: `(3,)`.
     - `tangent_angle`: `(K, N - 1)` $\\psi_j(t_k)$ in the body frame (rad), the kymograph.
@@ -75,6 +85,7 @@ class CycleObservables(eqx.Module):
     fluid_force: jax.Array
     thrust: jax.Array
     velocity: jax.Array
+    angular_velocity: jax.Array
     body_frame: jax.Array
     origin: jax.Array
     tangent_angle: jax.Array
@@ -158,17 +169,26 @@ def cycle_observables(
             f"`n_harmonics` must be in [1, {top}] (K/2 - 1 for the orbit's K = {n_phases} "
             f"phases); got {n_harmonics}."
         )
-    return _observables(filament, orbit, cycle.period, int(n_harmonics))
+    return _observables(
+        filament, orbit, cycle.period, cycle.rigid_motion, cycle.rigid_center, int(n_harmonics)
+    )
 
 
 @eqx.filter_jit
-def _observables(filament, orbit, period, n_harmonics):
-    n_phases = orbit.shape[0]
-    velocities = jax.vmap(filament.velocity_unchecked)(orbit)
-    power = _power(filament, orbit, velocities)
-    forces = jax.vmap(filament._forces_impl)(orbit)
-    constraint = jax.vmap(filament._constraint_force_impl)(orbit)
+def _observables(filament, lab, period, xi, center, n_harmonics):
+    n_phases = lab.shape[0]
+    velocities = jax.vmap(filament.velocity_unchecked)(lab)
+    power = _power(filament, lab, velocities)
+    forces = jax.vmap(filament._forces_impl)(lab)
+    constraint = jax.vmap(filament._constraint_force_impl)(lab)
     fluid_force = jnp.mean(jnp.sum(forces, axis=1) + constraint, axis=0)
+    rotation, shift = _exp_rigid(xi)
+    start = jnp.mean(lab[0], axis=0)
+    velocity = (rotation @ (start - center) + center + shift - start) / period
+    # the orbit seen from the frame moving with exp((t / T) xi): periodic (the identity for a
+    # periodic orbit, xi = 0)
+    phases = jnp.arange(n_phases, dtype=lab.dtype) / n_phases
+    orbit = jax.vmap(lambda y, s: _act(xi, y, center, -s))(lab, phases)
 
     origin, frame = _body_frame(filament, orbit)
     tip = orbit[:, -1]
@@ -196,7 +216,8 @@ def _observables(filament, orbit, period, n_harmonics):
         elastic_power=jnp.mean(power[:, 1]),
         fluid_force=fluid_force,
         thrust=fluid_force @ frame[0],
-        velocity=jnp.mean(jnp.mean(velocities, axis=1), axis=0),
+        velocity=velocity,
+        angular_velocity=jnp.mean(angular_velocity(filament, lab, velocities), axis=0),
         body_frame=frame,
         origin=origin,
         tangent_angle=psi,

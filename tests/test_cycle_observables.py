@@ -33,14 +33,14 @@ def _wave_orbit(rotation=None, shift=None):
     return orbit @ rotation.T + shift, psi
 
 
-def _cycle(orbit):
+def _cycle(orbit, rigid_motion=None, rigid_center=None):
     zero = jnp.zeros(())
     return jaxfil.LimitCycle(
         positions=jnp.asarray(orbit[0]),
         period=jnp.asarray(PERIOD),
         orbit=jnp.asarray(orbit),
-        rigid_motion=jnp.zeros(6),
-        rigid_center=jnp.zeros(3),
+        rigid_motion=jnp.zeros(6) if rigid_motion is None else jnp.asarray(rigid_motion),
+        rigid_center=jnp.zeros(3) if rigid_center is None else jnp.asarray(rigid_center),
         multipliers=jnp.zeros((0,), jnp.complex128),
         floquet_vectors=jnp.zeros((0, N, 3), jnp.complex128),
         multiplier_errors=jnp.zeros((0,)),
@@ -92,8 +92,9 @@ def test_cycle_averages_are_the_means_of_the_frame_observables_and_do_not_see_ri
     pumped = [np.sum(filament.forces(r), axis=0) + filament.constraint_force(r) for r in orbit]
     np.testing.assert_allclose(obs.fluid_force, np.mean(pumped, axis=0), rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(obs.thrust, obs.fluid_force @ obs.body_frame[0], rtol=1e-12)
-    velocity = np.mean([np.mean(filament.velocity(r), axis=0) for r in orbit], axis=0)
-    np.testing.assert_allclose(obs.velocity, velocity, rtol=1e-10, atol=1e-16)
+    np.testing.assert_allclose(obs.velocity, 0.0, atol=1e-16)  # a periodic orbit
+    turning = np.mean(jaxfil.angular_velocity(filament, jnp.asarray(orbit)), axis=0)
+    np.testing.assert_allclose(obs.angular_velocity, turning, rtol=1e-12)
     assert abs(float(obs.thrust)) > 0.01  # the wave pumps along the filament
 
     # the same orbit turned and moved: scalars and the waveform unchanged, vectors turned
@@ -106,6 +107,28 @@ def test_cycle_averages_are_the_means_of_the_frame_observables_and_do_not_see_ri
     np.testing.assert_allclose(moved.tangent_angle, obs.tangent_angle, atol=1e-10)
     np.testing.assert_allclose(moved.fluid_force, rotation @ obs.fluid_force, atol=1e-12)
     np.testing.assert_allclose(moved.body_frame, obs.body_frame @ rotation.T, atol=1e-10)
+
+
+def test_a_relative_orbit_is_seen_from_the_frame_that_moves_with_its_rigid_motion(filament):
+    """The wave carried along by a screw motion exp((t / T) xi) per period (as a free swimmer's
+    beat is): the waveform is that of the wave itself, and the velocity is the displacement of
+    the centroid over one period divided by T."""
+    from jaxfil._limit_cycle import _act
+
+    orbit, _ = _wave_orbit()
+    xi = jnp.array([0.02, -0.01, 0.3, 1.5, 0.5, -0.2])
+    center = jnp.array([1.0, 2.0, 0.5])
+    phases = jnp.arange(K) / K
+    carried = jax.vmap(lambda y, s: _act(xi, y, center, s))(jnp.asarray(orbit), phases)
+    still = jaxfil.cycle_observables(filament, _cycle(orbit), n_harmonics=2)
+    moving = jaxfil.cycle_observables(filament, _cycle(carried, xi, center), n_harmonics=2)
+    np.testing.assert_allclose(moving.tangent_angle, still.tangent_angle, atol=1e-10)
+    np.testing.assert_allclose(moving.harmonics, still.harmonics, atol=1e-10)
+    np.testing.assert_allclose(moving.amplitude, still.amplitude, rtol=1e-10)
+    np.testing.assert_allclose(moving.power, still.power, rtol=1e-10)
+    start = np.mean(orbit[0], axis=0)
+    end = np.mean(np.asarray(_act(xi, jnp.asarray(orbit[0]), center)), axis=0)
+    np.testing.assert_allclose(moving.velocity, (end - start) / PERIOD, rtol=1e-12)
 
 
 def test_cycle_observables_are_differentiable_in_the_parameters_and_check_their_input(filament):
