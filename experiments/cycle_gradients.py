@@ -10,14 +10,14 @@ On the tethered N = 32 beat at A_s = 200 (paper parameters; the seed of
    bending rigidity, by the implicit function theorem at the orbit;
 3. central differences of converged orbits along two directions of parameter space (a
    non-uniform stresslet profile change and a bending-rigidity change), each orbit
-   re-converged from the base orbit moved by the first-order prediction;
+   re-converged (Newton-Picard) from the base orbit moved by the first-order prediction;
 4. the cost: the gradient of one observable with respect to the 32-entry profile, started
    from the converged orbit, as a ratio to one forward solve over the period (same process,
    compiled beforehand).
 
 Writes `experiments/output/cycle_gradients.json`.
 
-    python experiments/cycle_gradients.py [--rtol 1e-9] [--tol 1e-6] [--step 1e-3]
+    python experiments/cycle_gradients.py [--rtol 1e-9] [--tol 1e-6] [--step 3e-3]
 """
 
 import argparse
@@ -57,7 +57,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rtol", type=float, default=1e-9)
     parser.add_argument("--tol", type=float, default=1e-6, help="Newton tolerance (length)")
-    parser.add_argument("--step", type=float, default=1e-3, help="relative central-difference step")
+    parser.add_argument("--step", type=float, default=3e-3, help="relative central-difference step")
     args = parser.parse_args()
     rtol, atol = args.rtol, args.rtol * 1e-2
     seed = np.load(SEED)
@@ -71,6 +71,13 @@ def main():
 
     t0 = time.perf_counter()
     cycle0 = jaxfil.limit_cycle(base, seed["positions"], float(seed["period"]), verbose=True, **kw)
+    np.savez(
+        OUT / "limit_cycle_seeds" / "tethered32_orbit.npz",
+        positions=np.asarray(cycle0.positions),
+        period=float(cycle0.period),
+        rtol=rtol,
+        tol=args.tol,
+    )
     print(
         f"orbit: T = {float(cycle0.period):.10g}, residual {float(cycle0.residual):.2e}, "
         f"{int(cycle0.iterations)} passes, {time.perf_counter() - t0:.0f} s; "
@@ -82,17 +89,22 @@ def main():
     # finds the residual within tol (no Krylov space, no multipliers, no first-return scan)
     quick = dict(kw, method="krylov", n_multipliers=0, period_window=None)
 
-    def obs_of(s, kappa):
-        fil = model(s, kappa)
-        return observables(fil, jaxfil.limit_cycle(fil, x0, period0, **quick))
-
     profile = jnp.full(N, s_ref)
-    value = obs_of(profile, jnp.asarray(k_ref))
+
+    def everything(s, kappa):
+        fil = model(s, kappa)
+        cycle = jaxfil.limit_cycle(fil, x0, period0, **quick)
+        return observables(fil, cycle), cycle.positions, cycle.period
+
+    value = everything(profile, jnp.asarray(k_ref))[0]
     print("observables:", dict(zip(NAMES, np.asarray(value).tolist(), strict=True)), flush=True)
     t0 = time.perf_counter()
-    d_s, d_k = jax.jacrev(obs_of, argnums=(0, 1))(profile, jnp.asarray(k_ref))
+    # reverse mode: one linearisation at the orbit (3N + 33 tangents), transposed for every
+    # output (the 6 observables, the orbit point and the period)
+    jac = jax.jacrev(everything, argnums=(0, 1))(profile, jnp.asarray(k_ref))
+    (d_s, d_k), (dx_s, dx_k), (dt_s, dt_k) = jac
     t_jac = time.perf_counter() - t0
-    print(f"jacobian (6 observables x 33 parameters, reverse mode): {t_jac:.0f} s", flush=True)
+    print(f"jacobian (6 observables, orbit, period x 33 parameters): {t_jac:.0f} s", flush=True)
 
     # central differences of converged orbits along two directions
     n = jnp.arange(N) / (N - 1)
@@ -103,29 +115,15 @@ def main():
     rows = []
     for label, (ds, dk) in directions.items():
         predicted = np.asarray(d_s @ ds + d_k * dk)
+        dx = jnp.einsum("nip,p->ni", dx_s, ds) + dx_k * dk
+        dt = dt_s @ ds + dt_k * dk
         h = args.step
 
-        def orbit_and_obs(s, k):
-            fil = model(s, k)
-            cycle = jaxfil.limit_cycle(fil, x0, period0, **quick)
-            return cycle.positions, cycle.period, observables(fil, cycle)
-
-        # forward mode along the direction: the first-order move of the orbit (the start of
-        # the re-converged orbits) and the observables' directional derivative
-        _, (dx, dt, forward_mode) = jax.jvp(
-            orbit_and_obs, (profile, jnp.asarray(k_ref)), (ds, jnp.asarray(dk))
-        )
-        forward_mode = np.asarray(forward_mode)
-
         def converged(sign, ds=ds, dk=dk, h=h, dx=dx, dt=dt):
+            # from the base orbit moved by the first-order prediction: a residual of O(h^2)
             fil = model(profile + sign * h * ds, k_ref + sign * h * dk)
             cycle = jaxfil.limit_cycle(
-                fil,
-                x0 + sign * h * dx,
-                period0 + sign * h * dt,
-                method="dense",
-                period_window=None,
-                **kw,
+                fil, x0 + sign * h * dx, period0 + sign * h * dt, **dict(quick, verbose=True)
             )
             return np.asarray(observables(fil, cycle)), cycle
 
@@ -134,17 +132,13 @@ def main():
         fd = (plus - minus) / (2 * h)
         err = np.abs(fd - predicted) / np.maximum(np.abs(fd), 1e-300)
         print(f"{label}: central differences (h = {h:g}) in {time.perf_counter() - t0:.0f} s")
-        for name, a, f, b, e in zip(NAMES, predicted, forward_mode, fd, err, strict=True):
-            print(
-                f"  d{name:20s} reverse {a: .8e}  forward {f: .8e}  central {b: .8e}  "
-                f"relative {e:.1e}"
-            )
+        for name, a, b, e in zip(NAMES, predicted, fd, err, strict=True):
+            print(f"  d{name:20s} IFT (reverse) {a: .8e}  central {b: .8e}  relative {e:.1e}")
         rows.append(
             dict(
                 direction=label,
                 step=h,
-                reverse=predicted.tolist(),
-                forward=forward_mode.tolist(),
+                ift_reverse=predicted.tolist(),
                 central=fd.tolist(),
                 relative_error=err.tolist(),
                 residuals=[float(c_plus.residual), float(c_minus.residual)],
@@ -161,7 +155,7 @@ def main():
     t_solve = time.perf_counter() - t0
 
     def thrust_per_power(s):
-        o = obs_of(s, jnp.asarray(k_ref))
+        o = everything(s, jnp.asarray(k_ref))[0]
         return o[2] / o[1]
 
     grad_fn = jax.value_and_grad(thrust_per_power)

@@ -214,9 +214,12 @@ def _parser() -> argparse.ArgumentParser:
             "period of the run's classification (or --period). Prints the period, the "
             "residual, the leading Floquet multipliers and the orbit's linear stability, and "
             "stores them in the file: the JSON attribute `limit_cycle` and the datasets "
-            "`limit_cycle/positions` (N, 3) and `limit_cycle/multipliers` (K, 2: real, imag). "
-            "Exit status 0 when an orbit is found, 1 when not (the reason is printed), 2 on "
-            "bad input."
+            "`limit_cycle/positions` (N, 3), `limit_cycle/orbit` (64, N, 3: one period on a "
+            "uniform phase grid) and `limit_cycle/multipliers` (K, 2: real, imag), with the "
+            "cycle means (power, thrust, amplitude, swimming velocity, wave speed). A free "
+            "filament's orbit is sought up to a rigid motion (a relative periodic orbit: it "
+            "swims and turns while it beats) unless --relative no. Exit status 0 when an orbit "
+            "is found, 1 when not (the reason is printed), 2 on bad input."
         ),
     )
     cy.add_argument("path", metavar="RUN.h5", help="a jaxfil run output file")
@@ -228,6 +231,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     cy.add_argument(
         "--method", choices=("auto", "dense", "krylov"), default="auto", help="Newton route"
+    )
+    cy.add_argument(
+        "--relative",
+        choices=("auto", "yes", "no"),
+        default="auto",
+        help="periodic up to a rigid motion (default auto: yes for a free filament)",
     )
     cy.add_argument("--tol", type=float, default=1e-6, help="residual tolerance (length)")
     cy.add_argument("--rtol", type=float, default=1e-9, help="solver rtol (atol = rtol / 100)")
@@ -301,6 +310,7 @@ def _cycle(args) -> int:
     import h5py
     import numpy as np
 
+    from ._cycle_observables import cycle_observables
     from ._io import build
     from ._limit_cycle import limit_cycle
 
@@ -319,11 +329,15 @@ def _cycle(args) -> int:
                     "with no period; give one with --period."
                 )
         fil, _ = build(config, positions=False)
+        relative = {"yes": True, "no": False, "auto": fil.boundary == "free"}[args.relative]
+        if relative and args.method == "krylov":
+            raise ValueError("--relative needs --method dense or auto (use --relative no).")
         cycle = limit_cycle(
             fil,
             r,
             float(period),
-            method=args.method,
+            method="dense" if relative else args.method,
+            relative=relative,
             tol=args.tol,
             rtol=args.rtol,
             atol=args.rtol * 1e-2,
@@ -337,7 +351,8 @@ def _cycle(args) -> int:
     reasons = {
         0: "converged",
         1: "not converged within --max-iterations",
-        2: "stationary state: no periodic orbit",
+        2: "stationary state: no periodic orbit"
+        + (" (a rigidly moving state, a relative equilibrium)" if relative else ""),
         3: "the period found is a multiple of the orbit's: give a shorter --period",
     }
     status = int(cycle.status)
@@ -354,12 +369,27 @@ def _cycle(args) -> int:
         "iterations": int(cycle.iterations),
         "stable": bool(cycle.stable),
         "multipliers_abs": [float(m) for m in np.abs(mult[:12])],
+        "relative": relative,
     }
+    if relative:
+        result["rotation_per_period"] = np.asarray(cycle.rigid_motion[:3]).tolist()
+        result["translation_per_period"] = np.asarray(cycle.translation).tolist()
+    if status == 0:
+        obs = cycle_observables(fil, cycle)
+        result.update(
+            power=float(obs.power),
+            thrust=float(obs.thrust),
+            amplitude=float(obs.amplitude),
+            velocity=np.asarray(obs.velocity).tolist(),
+            angular_velocity=np.asarray(obs.angular_velocity).tolist(),
+            wave_speed=float(obs.wave_speed),
+        )
     with h5py.File(path, "a") as f:
         f.attrs["limit_cycle"] = json.dumps(result)
         group = f.require_group("limit_cycle")
         for name, value in (
             ("positions", np.asarray(cycle.positions)),
+            ("orbit", np.asarray(cycle.orbit)),
             ("multipliers", np.stack([mult.real, mult.imag], axis=-1)),
         ):
             if name in group:
@@ -368,10 +398,18 @@ def _cycle(args) -> int:
     print(
         f"jaxfil cycle: {reasons[status]}: T = {result['period']:.8g} (guess "
         f"{result['period_guess']:.6g}), residual {result['residual']:.2e} after "
-        f"{result['iterations']} Newton iterations ({cycle.method}); "
+        f"{result['iterations']} Newton iterations ({cycle.method}"
+        f"{', relative orbit' if relative else ''}); "
         f"{'stable' if result['stable'] else 'unstable'}; |multipliers| "
         f"{np.round(np.abs(mult[:8]), 6).tolist()}; wrote {path}"
     )
+    if status == 0:
+        print(
+            f"jaxfil cycle: mean power {result['power']:.6g}, thrust {result['thrust']:.6g}, "
+            f"tip amplitude {result['amplitude']:.4g}, |velocity| "
+            f"{float(np.linalg.norm(result['velocity'])):.4g}, wave speed "
+            f"{result['wave_speed']:.4g}"
+        )
     if args.json:
         print(json.dumps(result))
     return 0 if status == 0 else 1
