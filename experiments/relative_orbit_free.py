@@ -5,10 +5,10 @@ The saved run `experiments/output/fig3_runs/free_N48_A480.cont1.h5` (paper param
 into a planar state that the run classification calls oscillating, with a centroid speed of
 about 2e-3 and a turning rate of about 1.6e-4. Its shape is periodic; its position and
 orientation are not. `jaxfil.limit_cycle(..., relative=True)` solves for the shape's period
-and the rigid motion per period together, from the run's last frame and the run's period
-estimate. The result is checked against the run itself: the swimming speed and turning rate
-measured from the saved frames over the last periods, and the shape after one period of a
-fresh solve seen from the co-moving frame.
+and the rigid motion per period together, from the run's last frame and the period of the
+sweep's classification (`experiments/output/fig3_states.json`). The result is checked against
+the run itself: the swimming speed and turning rate measured from its saved frames over the
+last period.
 
 Writes `experiments/output/relative_orbit_free.json`.
 
@@ -38,14 +38,25 @@ def main():
     with h5py.File(RUN, "r") as f:
         t, positions = np.asarray(f["t"]), np.asarray(f["positions"])
     fil = jaxfil.ActiveFilament.from_activity_number(480.0, n_beads=48, boundary="free")
-    state = jaxfil.classify_run(fil, t, positions)
-    print(f"run: {state.summary()}; period estimate {state.period:.6g}", flush=True)
+    # the Fig. 3 sweep classified both segments of the run together (the last 40 % of
+    # t = 3.4e6): oscillating, with its period; this segment alone holds too few periods
+    sweep = json.loads((OUT / "fig3_states.json").read_text())
+    (record,) = [
+        r
+        for r in sweep
+        if (r["boundary"], r["n_beads"], r["activity_number"]) == ("free", 48, 480.0)
+    ]
+    print(
+        f"run: {record['state']}, period {record['period']:.6g}, speed {record['speed']:.3g}, "
+        f"angular speed {record['angular_speed']:.3g}",
+        flush=True,
+    )
 
     t0 = time.perf_counter()
     cycle = jaxfil.limit_cycle(
         fil,
         positions[-1],
-        state.period,
+        record["period"],
         relative=True,
         tol=args.tol,
         rtol=args.rtol,
@@ -92,13 +103,13 @@ def main():
     )
     result = dict(
         run=RUN.name,
-        classification=state.summary(),
+        classification=record["state"],
         status=int(cycle.status),
         residual=float(cycle.residual),
         newton_passes=int(cycle.iterations),
         wall_s=wall,
         period=period,
-        period_estimate=float(state.period),
+        period_estimate=float(record["period"]),
         rigid_motion=xi.tolist(),
         translation_per_period=np.asarray(cycle.translation).tolist(),
         velocity=np.asarray(obs.velocity).tolist(),

@@ -33,6 +33,21 @@ with the batched stage-tangent rule of `jaxfil._stage_tangents`). Two routes:
   they converge fast (a chord method: one plain solve per step). The leading multipliers are the
   Ritz values of $\mathbf{M}$ on the space (block Arnoldi), with their vectors and residuals.
 
+Before Newton, one solve over $1.2\,T_0$ saved on a fine grid finds the time in
+$[0.8, 1.2]\,T_0$ at which the state returns closest to itself (`period_window`): a
+period guess a few per cent off (what a short window of a run gives) then starts Newton from a
+residual of the size of the solve's own error instead of the beat's amplitude times the phase
+error. Measured on the tethered $N = 32$ beat from a guess 3 % off: residual $7\cdot10^{-4}$
+after the scan instead of 10, and two Newton passes to $5\cdot10^{-8}$ by either route.
+
+Relative periodic orbits (`relative=True`) solve $\varphi_T(\mathbf{x}) = g\,\mathbf{x}$
+for a rigid motion $g = e^{\xi}$ in the model's symmetry group as well (se(3) for a free
+filament, rotations about the pivot, the turn about the clamp axis), with one phase condition
+per group direction; the Newton matrix gains the columns $-\partial(g\mathbf{x})/\partial\xi$
+and $\mathbf{M} - \mathbf{I}$ becomes $\mathbf{M} - \partial(g\mathbf{x})/\partial\mathbf{x}$.
+The first guess of $g$ is the rigid motion that best carries $\mathbf{x}$ onto
+$\varphi_T(\mathbf{x})$ (Kabsch).
+
 At the orbit, differentiating $\mathbf{G} = 0$ (with the phase condition) gives
 
 $$\begin{pmatrix}d\mathbf{x}\\ dT\end{pmatrix} = -\mathbf{J}^{+}
