@@ -852,8 +852,8 @@ def limit_cycle(
 
     **Raises:** `RuntimeError` (outside `jit`, with `throw=True`) when Newton does not reach
     `tol` within `max_iterations` (naming the residual reached), when the point found is
-    stationary, or when the period found is a multiple of the orbit's; a failed solve raises
-    from diffrax.
+    stationary (with `relative`: a relative equilibrium, a shape that only moves rigidly), or
+    when the period found is a multiple of the orbit's; a failed solve raises from diffrax.
     """
     if isinstance(filament, ActiveFilament):
         check_filament_positions(positions_guess, filament.n_beads)
