@@ -78,6 +78,7 @@ from jax.flatten_util import ravel_pytree
 
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
+from ._hydro import _cross_matrix
 from ._integrate import _without_placeholder_jacobian, default_solver
 from ._model import ActiveFilament
 from ._validation import check_positive, is_concrete
@@ -276,11 +277,6 @@ def _generators(system, x, center=None):
 # Rigid motions: the symmetry group of a filament (relative periodic orbits).
 
 
-def _skew(w):
-    zero = jnp.zeros((), w.dtype)
-    return jnp.array([[zero, -w[2], w[1]], [w[2], zero, -w[0]], [-w[1], w[0], zero]])
-
-
 def _exp_coefficients(theta):
     """sin(a)/a, (1 - cos a)/a^2, (a - sin a)/a^3 for a = |theta|, smooth through a = 0."""
     a2 = jnp.sum(theta**2)
@@ -300,7 +296,7 @@ def _exp_rigid(xi):
     """The rigid motion `exp(xi)` of `xi = (theta (3,), v (3,))` in se(3): rotation `R (3, 3)`
     and translation `c (3,)`, so that `x -> R (x - p) + p + c` about a centre `p`."""
     theta, v = xi[:3], xi[3:]
-    k = _skew(theta)
+    k = _cross_matrix(theta)
     a, b, c = _exp_coefficients(theta)
     eye = jnp.eye(3, dtype=xi.dtype)
     rotation = eye + a * k + b * (k @ k)
@@ -328,7 +324,7 @@ def _log_rigid(rotation, shift):
     sin = jnp.sin(angle)
     tiny = sin < 1e-8
     theta = w * jnp.where(tiny, 1.0, angle / jnp.where(tiny, 1.0, sin))
-    k = _skew(theta)
+    k = _cross_matrix(theta)
     _, b, c = _exp_coefficients(theta)
     v_mat = jnp.eye(3) + b * k + c * (k @ k)
     return jnp.concatenate([theta, jnp.linalg.solve(v_mat, shift)])
@@ -394,6 +390,16 @@ def _damped(t, d_t):
     """Never change the period by more than a quarter per iteration (a full step from a poor
     guess can reach T <= 0, where the flow runs backwards and blows up)."""
     return jnp.minimum(1.0, 0.25 * jnp.abs(t) / (jnp.abs(d_t) + 1e-300))
+
+
+def _relative_system(system, x, eta, center, end, monodromy):
+    """A relative orbit's Newton data at `x`: the residual `phi_T(x) - g x` (with
+    `end = phi_T(x)`), the bordered matrix, and the monodromy matrix seen from the moving
+    frame `S^T M`."""
+    moved, s_mat, a_mat = _rigid_linearisation(system, x, eta, center)
+    gens = _generators(system, x, center).reshape(a_mat.shape[1], x.size)
+    jac = _bordered(system, x, end, monodromy, (s_mat, a_mat, gens))
+    return end - moved, jac, s_mat.T @ monodromy
 
 
 def _report(opts, it, err, t, evals):
@@ -499,9 +505,7 @@ def _newton_dense(system, x0, period0, opts):
     def residual_and_matrix(x, t, eta, end, m):
         if not relative:
             return end - x, _bordered(system, x, end, m), m
-        moved, s_mat, a_mat = _rigid_linearisation(system, x, eta, center)
-        gens = _generators(system, x, center).reshape(n_rigid, n3)
-        return end - moved, _bordered(system, x, end, m, (s_mat, a_mat, gens)), s_mat.T @ m
+        return _relative_system(system, x, eta, center, end, m)
 
     def body(carry):
         x, t, eta, *_, it = carry
@@ -1027,7 +1031,6 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         shape = x.shape
         n3 = x.size
         n_phases = orbit.shape[0]
-        n_rigid = eta.size
 
         def zero_tangent(o):
             if jnp.issubdtype(o.dtype, jnp.inexact):
@@ -1057,11 +1060,10 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         jac_all = jax.jacfwd(flow_of)(jnp.concatenate([x.reshape(-1), p0]))  # (K, 3N, 3N + P)
         m, dphi_dp = jac_all[-1, :, :n3], jac_all[-1, :, n3:]
         system = rebuild(params)
-        if opts.relative:  # at the orbit phi_T(x) = g x (to tol)
+        if opts.relative:  # at the orbit phi_T(x) = g x (to tol), so V(g x) stands for V(end)
             center = _rigid_center(system, x_guess)
-            moved, s_mat, a_mat = _rigid_linearisation(system, x, eta, center)
-            gens = _generators(system, x, center).reshape(n_rigid, n3)
-            jac = _bordered(system, x, moved, m, (s_mat, a_mat, gens))
+            moved = _act(_rigid_basis(system) @ eta, x, center)
+            jac = _relative_system(system, x, eta, center, moved, m)[1]
         else:  # at the orbit phi_T(x) = x (to tol)
             jac = _bordered(system, x, x, m)
         rhs = jnp.concatenate([dphi_dp, jnp.zeros((jac.shape[0] - n3, p0.size))], axis=0)
