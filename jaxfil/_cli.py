@@ -19,7 +19,8 @@ buckles and becomes motile.
 CONFIG is a TOML file; every key is optional and defaults to the built-in run:
 
   [filament]  n_beads (>= 3), bead_radius (> 0), bond_length (> 0), spring_constant (> 0),
-              bending_rigidity (kbar, > 0), boundary ("free" | "tethered" | "clamped"),
+              bending_rigidity (kbar, > 0: a number or n_beads numbers, one per joint),
+              boundary ("free" | "tethered" | "clamped"),
               self_avoidance_strength (WCA epsilon, >= 0), self_avoidance_range (sigma, > 0,
               default 2 bead_radius),
               clamp_direction ([x, y, z])

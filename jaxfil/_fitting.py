@@ -54,7 +54,7 @@ def with_parameters(filament: ActiveFilament, **values) -> ActiveFilament:
 
     The differentiable way to build a model from parameters being fitted: unlike calling
     `ActiveFilament(...)` again it keeps every static choice (boundary, hydrodynamics, ...) of
-    `filament`. `stresslet` may be a scalar or a per-bead profile `(N,)`.
+    `filament`. `stresslet` and `bending_rigidity` may be scalars or per-bead profiles `(N,)`.
 
     **Arguments:**
 
@@ -62,7 +62,7 @@ def with_parameters(filament: ActiveFilament, **values) -> ActiveFilament:
     - `**values`: new values by name, among `PARAMETERS` (`stresslet`, `bending_rigidity`,
       `spring_constant`, `bond_length`, `bead_radius`, `viscosity`, `self_avoidance_strength`,
       `self_avoidance_range`, `self_propulsion`, `tangential_force`); each a scalar, except
-      `stresslet` (scalar or `(N,)`).
+      `stresslet` and `bending_rigidity` (scalar or `(N,)`: see `ActiveFilament`).
 
     **Returns:** the new `ActiveFilament`.
     """
@@ -70,7 +70,8 @@ def with_parameters(filament: ActiveFilament, **values) -> ActiveFilament:
         if name not in PARAMETERS:
             raise ValueError(f"unknown parameter `{name}`; the parameters are {PARAMETERS}.")
         shape = jnp.shape(value)
-        allowed = ((), (filament.n_beads,)) if name == "stresslet" else ((),)
+        profile = name in ("stresslet", "bending_rigidity")
+        allowed = ((), (filament.n_beads,)) if profile else ((),)
         if shape not in allowed:
             raise ValueError(f"`{name}` must have shape in {allowed}; got shape {shape}.")
     names = tuple(values)

@@ -40,6 +40,8 @@ DEFAULT_CONFIG = {
 }
 
 _POSITIVE = ("positive", None)
+#: keys that also take a list of n_beads values (a per-bead profile)
+_PROFILES = (("activity", "stresslet"), ("filament", "bending_rigidity"))
 _NONNEG = ("nonnegative", None)
 _FINITE = ("finite", None)
 
@@ -50,7 +52,7 @@ _SCHEMA = {
         "bead_radius": (float, _POSITIVE),
         "bond_length": (float, _POSITIVE),
         "spring_constant": (float, _POSITIVE),
-        "bending_rigidity": (float, _POSITIVE),
+        "bending_rigidity": (float, _POSITIVE),  # or a list of n_beads floats
         "boundary": (str, ("choice", ("free", "tethered", "clamped"))),
         "self_avoidance_strength": (float, _NONNEG),
         "self_avoidance_range": (float, _POSITIVE),
@@ -185,8 +187,8 @@ def resolve_config(user: dict | None = None) -> dict:
                 )
             kind, constraint = _SCHEMA[section][key]
             where = f"{section}.{key}"
-            if section == "activity" and key == "stresslet" and isinstance(value, list):
-                value = [_check_value(where, v, float, _FINITE) for v in value]
+            if (section, key) in _PROFILES and isinstance(value, list):
+                value = [_check_value(where, v, float, constraint) for v in value]
             else:
                 value = _check_value(where, value, kind, constraint)
             config[section][key] = value
@@ -197,10 +199,14 @@ def resolve_config(user: dict | None = None) -> dict:
         if "stresslet" in activity:
             raise ValueError("give `activity.stresslet` or `activity.activity_number`, not both.")
         del config["activity"]["stresslet"]
-    s0 = config["activity"].get("stresslet")
     n = config["filament"]["n_beads"]
-    if isinstance(s0, list) and len(s0) != n:
-        raise ValueError(f"`activity.stresslet` must be a number or {n} numbers; got {len(s0)}.")
+    for section, key in _PROFILES:
+        value = config[section].get(key)
+        if isinstance(value, list) and len(value) != n:
+            raise ValueError(
+                f"`{section}.{key}` must be a number or {n} numbers (one per bead); got "
+                f"{len(value)}."
+            )
     if config["fluid"]["temperature"] > 0 and config["run"]["solver"] != "euler":
         if "solver" in user.get("run", {}):
             raise ValueError('`run.solver` must be "euler" when `fluid.temperature` > 0.')
@@ -340,7 +346,7 @@ def build(config: dict, positions: bool = True):
         "bead_radius": fil_cfg["bead_radius"],
         "bond_length": fil_cfg["bond_length"],
         "spring_constant": fil_cfg["spring_constant"],
-        "bending_rigidity": fil_cfg["bending_rigidity"],
+        "bending_rigidity": jnp.asarray(fil_cfg["bending_rigidity"], jnp.float64),
         "viscosity": fluid["viscosity"],
         "boundary": fil_cfg["boundary"],
         "hydrodynamics": fluid["hydrodynamics"],

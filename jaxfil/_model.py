@@ -102,9 +102,13 @@ class ActiveFilament(eqx.Module):
     - `bond_length`: rest bond length $b_0$ (length), > 0; the straight rest shape must be clear
       of self-avoidance, $2b_0 \ge 2^{1/6}\sigma$.
     - `spring_constant`: $k$ (energy / length^2), > 0.
-    - `bending_rigidity`: $\bar\kappa$ of $U^E = \bar\kappa(1-\cos\phi)$ (energy), > 0. The
-      paper's bending rigidity, used in the activity number, is $\kappa = \bar\kappa/b_0$; the
-      mechanical rigidity of the discretised rod is $EI = \bar\kappa b_0$.
+    - `bending_rigidity`: $\bar\kappa$ of $U^E = \bar\kappa(1-\cos\phi)$ (energy), > 0: a
+      scalar, or a per-bead profile of shape `(N,)` whose entry $n$ is the rigidity of the
+      joint at bead $n$ (the angle between the bonds meeting there, $n = 2..N-1$; entry 1 is the
+      clamp's joint and enters only for `"clamped"`; entry $N$ has no joint and never enters).
+      The paper's bending rigidity, used in the activity number, is $\kappa = \bar\kappa/b_0$
+      (the mean over the joints for a profile); the mechanical rigidity of the discretised rod
+      is $EI = \bar\kappa b_0$.
     - `viscosity`: $\eta$, > 0.
     - `stresslet`: $s_0$ (1 / time), a scalar or a per-bead profile of shape `(N,)`. $s_0 > 0$ is
       extensile, $s_0 < 0$ contractile.
@@ -175,7 +179,18 @@ class ActiveFilament(eqx.Module):
         self.bead_radius = _as_float("bead_radius", bead_radius)
         self.bond_length = _as_float("bond_length", bond_length)
         self.spring_constant = _as_float("spring_constant", spring_constant)
-        self.bending_rigidity = _as_float("bending_rigidity", bending_rigidity)
+        kb = jnp.asarray(bending_rigidity, dtype=jnp.float64)
+        if kb.shape not in ((), (self.n_beads,)):
+            raise ValueError(
+                f"`bending_rigidity` must be a scalar or have shape ({self.n_beads},) (one value "
+                f"per bead, the joint at that bead); got shape {kb.shape}."
+            )
+        if is_concrete(kb) and not bool(jnp.all(jnp.isfinite(kb) & (kb > 0))):
+            raise ValueError(
+                "`bending_rigidity` must be finite and > 0 (every entry of a profile); got "
+                f"{bending_rigidity!r}."
+            )
+        self.bending_rigidity = kb
         self.viscosity = _as_float("viscosity", viscosity)
         self.self_avoidance_strength = _as_float(
             "self_avoidance_strength", self_avoidance_strength, allow_zero=True
@@ -225,8 +240,13 @@ class ActiveFilament(eqx.Module):
 
     @property
     def kappa(self) -> jax.Array:
-        r"""The paper's bending rigidity $\kappa = \bar\kappa / b_0$ (used in $\mathcal{A}_s$)."""
-        return self.bending_rigidity / self.bond_length
+        r"""The paper's bending rigidity $\kappa = \bar\kappa / b_0$ (used in $\mathcal{A}_s$); for
+        a rigidity profile, $\bar\kappa$ is its mean over the joints that act (beads 2..N-1, and
+        bead 1 when clamped)."""
+        kb = self.bending_rigidity
+        if kb.ndim == 1:
+            kb = jnp.mean(kb[: self.n_beads - 1] if self.boundary == "clamped" else kb[1:-1])
+        return kb / self.bond_length
 
     @property
     def activity_number(self) -> jax.Array:

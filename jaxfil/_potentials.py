@@ -10,7 +10,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from ._custom_types import Positions, Scalar, Vectors
+from ._custom_types import Positions, Scalar, ScalarOrProfile, Vectors
 from ._geometry import bonds, safe_norm, safe_normalize
 from ._hydro import _eye3, _weighted_separations, resolve_block_size
 
@@ -43,21 +43,35 @@ def _cos_bond_angles(positions):
     return jnp.sum(bh[1:] * bh[:-1], axis=-1)
 
 
+def _joint_rigidities(bending_rigidity):
+    """The rigidities of the interior joints (beads 2..N-1) from a scalar or an `(N,)` profile."""
+    kb = jnp.asarray(bending_rigidity)
+    return kb if kb.ndim == 0 else kb[1:-1]
+
+
+def _clamp_rigidity(bending_rigidity):
+    """The rigidity of the clamp's joint at bead 1 from a scalar or an `(N,)` profile."""
+    kb = jnp.asarray(bending_rigidity)
+    return kb if kb.ndim == 0 else kb[0]
+
+
 @jax.jit
-def bending_energy(positions: Positions, bending_rigidity: Scalar) -> jax.Array:
-    r"""Bending energy $U^E = \bar\kappa\sum_{n=2}^{N-1}(1 - \cos\phi_n)$ (energy).
+def bending_energy(positions: Positions, bending_rigidity: ScalarOrProfile) -> jax.Array:
+    r"""Bending energy $U^E = \sum_{n=2}^{N-1}\bar\kappa_n(1 - \cos\phi_n)$ (energy).
 
     $\phi_n$ is the angle between the bonds $\mathbf{b}_{n-1}$ and $\mathbf{b}_n$ meeting at bead
     $n$. Mechanically this discretises a rod of bending rigidity $EI = \bar\kappa b_0$.
 
-    **Arguments:** `positions` `(N, 3)`; `bending_rigidity` $\bar\kappa$ (energy).
+    **Arguments:** `positions` `(N, 3)`; `bending_rigidity` $\bar\kappa$ (energy): a scalar, or
+    a per-bead profile `(N,)` whose entry $n$ is the rigidity of the joint at bead $n$ (the
+    first entry belongs to a clamp's joint, `clamp_energy`; the last has no joint).
     """
-    return bending_rigidity * jnp.sum(1.0 - _cos_bond_angles(positions))
+    return jnp.sum(_joint_rigidities(bending_rigidity) * (1.0 - _cos_bond_angles(positions)))
 
 
 @jax.jit
 def clamp_energy(
-    positions: Positions, bending_rigidity: Scalar, clamp_direction: jax.Array
+    positions: Positions, bending_rigidity: ScalarOrProfile, clamp_direction: jax.Array
 ) -> jax.Array:
     r"""Bending energy of a clamp at bead 1,
     $\bar\kappa(1 - \hat{\mathbf{d}}\cdot\hat{\mathbf{b}}_1)$.
@@ -65,11 +79,11 @@ def clamp_energy(
     A ghost bead at $\mathbf{R}_1 - b_0\hat{\mathbf{d}}$ before bead 1 makes a bending angle with
     the first bond; $\hat{\mathbf{d}}$ is the fixed clamp direction (Laskar et al. 2013).
 
-    **Arguments:** `positions` `(N, 3)`; `bending_rigidity` $\bar\kappa$; `clamp_direction` `(3,)`
-    unit vector.
+    **Arguments:** `positions` `(N, 3)`; `bending_rigidity` $\bar\kappa$ (a scalar, or an
+    `(N,)` profile whose first entry is the clamp's); `clamp_direction` `(3,)` unit vector.
     """
     b1 = safe_normalize(positions[1] - positions[0])
-    return bending_rigidity * (1.0 - jnp.dot(clamp_direction, b1))
+    return _clamp_rigidity(bending_rigidity) * (1.0 - jnp.dot(clamp_direction, b1))
 
 
 def _unit_pair_hessians(u, v, lu, lv):
@@ -101,7 +115,7 @@ def local_energy_hessian(
     positions: Positions,
     spring_constant: Scalar,
     bond_length: Scalar,
-    bending_rigidity: Scalar,
+    bending_rigidity: ScalarOrProfile,
     clamp_direction: jax.Array | None = None,
 ) -> jax.Array:
     r"""Exact Hessian of `bond_energy + bending_energy` (+ `clamp_energy` when
@@ -122,17 +136,17 @@ def local_energy_hessian(
     diag = spring_constant * (bb + (1.0 - bond_length / length)[None, None] * (eye - bb))
     # bending angle at each interior bead, between bonds u = b_{j-1} and v = b_j
     huu, hvv, huv = _unit_pair_hessians(bt[:, :-1], bt[:, 1:], length[:-1], length[1:])
-    kb = bending_rigidity
-    diag = diag - kb * (
-        jnp.pad(huu, ((0, 0), (0, 0), (0, 1))) + jnp.pad(hvv, ((0, 0), (0, 0), (1, 0)))
-    )
+    kb = _joint_rigidities(bending_rigidity)  # scalar or (M - 1,) over the last axis
+    kb = kb if kb.ndim == 0 else kb[None, None, :]
+    huu, hvv, huv = kb * huu, kb * hvv, kb * huv
+    diag = diag - (jnp.pad(huu, ((0, 0), (0, 0), (0, 1))) + jnp.pad(hvv, ((0, 0), (0, 0), (1, 0))))
     if clamp_direction is not None:
         d = jnp.asarray(clamp_direction, positions.dtype)[:, None]
         _, h_clamp, _ = _unit_pair_hessians(
             d, bt[:, :1], jnp.ones((1,), positions.dtype), length[:1]
         )
-        diag = diag.at[:, :, 0].add(-kb * h_clamp[:, :, 0])
-    off = -kb * jnp.pad(huv, ((0, 0), (0, 0), (0, 1)))  # block (j, j + 1), zero for the last
+        diag = diag.at[:, :, 0].add(-_clamp_rigidity(bending_rigidity) * h_clamp[:, :, 0])
+    off = -jnp.pad(huv, ((0, 0), (0, 0), (0, 1)))  # block (j, j + 1), zero for the last
     m = b.shape[0]
     eye_m = jnp.eye(m, dtype=positions.dtype)
     sup = jnp.eye(m, k=1, dtype=positions.dtype)

@@ -501,6 +501,11 @@ def stability_threshold(
         raise ValueError(f"`rtol` must be finite and > 0; got {rtol!r}.")
     if int(max_iterations) != max_iterations or max_iterations < 1:
         raise ValueError(f"`max_iterations` must be an integer >= 1; got {max_iterations!r}.")
+    if jnp.ndim(filament.bending_rigidity) != 0:
+        raise ValueError(
+            "`stability_threshold` takes a uniform `bending_rigidity` (its derivatives are with "
+            "respect to the scalar); for a rigidity profile use `scan` over the activity numbers."
+        )
     to_a = float(filament.contour_length / filament.kappa)
     kbar, b0 = float(filament.bending_rigidity), float(filament.bond_length)
 

@@ -248,6 +248,42 @@ def test_stresslet_profile_is_per_bead():
     np.testing.assert_allclose(jnp.trace(s, axis1=1, axis2=2), 0.0, atol=4 * 2.2e-16 * 0.5)
 
 
+def test_bending_rigidity_profile_is_per_joint():
+    r = wavy()
+    profile = jnp.linspace(0.2, 0.9, N)
+    for boundary in ("free", "clamped"):
+        fil = jaxfil.ActiveFilament(n_beads=N, bending_rigidity=profile, boundary=boundary)
+        # one joint made stiffer changes only the energy of its own angle
+        bumped = jaxfil.with_parameters(fil, bending_rigidity=profile.at[4].add(0.5))
+        cos4 = jnp.dot(*(jaxfil._geometry.safe_normalize(r[i + 1] - r[i]) for i in (3, 4)))
+        np.testing.assert_allclose(bumped.energy(r) - fil.energy(r), 0.5 * (1 - cos4), rtol=1e-12)
+        # the last entry has no joint; the first is the clamp's
+        tip = jaxfil.with_parameters(fil, bending_rigidity=profile.at[-1].set(7.0))
+        base = jaxfil.with_parameters(fil, bending_rigidity=profile.at[0].set(7.0))
+        np.testing.assert_allclose(tip.velocity(r), fil.velocity(r), rtol=0, atol=0)
+        moved = not np.allclose(base.velocity(r), fil.velocity(r), rtol=1e-12, atol=0)
+        assert moved == (boundary == "clamped")
+        joints = profile[: N - 1] if boundary == "clamped" else profile[1:-1]
+        np.testing.assert_allclose(fil.kappa, jnp.mean(joints) / fil.bond_length, rtol=1e-15)
+        # the structured Jacobian takes the profile (against autodiff of the velocity)
+        np.testing.assert_allclose(
+            fil.velocity_jacobian(r), jax.jacfwd(fil.velocity)(r), rtol=1e-9, atol=1e-12
+        )
+    # a uniform profile is the scalar model
+    uniform = jaxfil.ActiveFilament(n_beads=N, bending_rigidity=jnp.full(N, 0.4))
+    np.testing.assert_allclose(
+        uniform.velocity(r), jaxfil.ActiveFilament(n_beads=N).velocity(r), rtol=1e-14
+    )
+    with pytest.raises(ValueError, match="bending_rigidity"):
+        jaxfil.ActiveFilament(n_beads=N, bending_rigidity=jnp.ones(N - 1))
+    with pytest.raises(ValueError, match="bending_rigidity"):
+        jaxfil.ActiveFilament(n_beads=N, bending_rigidity=profile.at[2].set(-0.1))
+    with pytest.raises(ValueError, match="uniform `bending_rigidity`"):
+        jaxfil.stability_threshold(
+            jaxfil.ActiveFilament(n_beads=N, bending_rigidity=profile, boundary="clamped")
+        )
+
+
 # ----------------------------------------------------------------------------------------------
 # JAX transformations.
 

@@ -187,11 +187,14 @@ def test_closed_form_wca_hessian_equals_autodiff():
         np.testing.assert_allclose(h, want, rtol=1e-12, atol=1e-12 * np.abs(want).max() + 1e-300)
 
 
+@pytest.mark.parametrize("profile", [False, True])
 @pytest.mark.parametrize("clamped", [False, True])
-def test_closed_form_chain_hessian_equals_autodiff(clamped):
+def test_closed_form_chain_hessian_equals_autodiff(clamped, profile):
     # bonds stretched and compressed, angles up to ~90 degrees: every term of the closed form
     r = jaxfil.straight(8, perturbation=1.2, seed=3)
-    k, b0, kbar = 2.5, 4.0, 0.7
+    k, b0 = 2.5, 4.0
+    # a rigidity per joint: every joint's (and the clamp's) own value must reach its terms
+    kbar = jnp.linspace(0.3, 1.1, 8) ** 2 if profile else 0.7
     d = jnp.array([0.6, 0.8, 0.0])
 
     def energy(x):
