@@ -56,8 +56,25 @@ $$\begin{pmatrix}d\mathbf{x}\\ dT\end{pmatrix} = -\mathbf{J}^{+}
   \mathbf{V}(\mathbf{x})^T & 0\end{pmatrix},$$
 
 the derivative of the limit-cycle period (and of the orbit) with respect to every parameter of
-the filament, used by `jax.grad`/`jax.jvp` through `limit_cycle` (both routes: the rule
-evaluates $\mathbf{M}$ and $\partial\varphi_T/\partial\mathbf{p}$ at the orbit in one solve).
+the filament, used by `jax.grad`/`jax.jvp` through `limit_cycle`. The orbit's phase $k$ at
+$t_k = kT/K$ moves as $d\mathbf{x}_k = \mathbf{S}_k\,d\mathbf{x} + \mathbf{P}_k\,d\mathbf{p}
++ (k/K)\mathbf{V}(\mathbf{x}_k)\,dT$, with $\mathbf{S}_k = \partial\varphi_{t_k}/\partial
+\mathbf{x}$ and $\mathbf{P}_k = \partial\varphi_{t_k}/\partial\mathbf{p}$. The matrices
+$\mathbf{S}_k$ (and $\mathbf{M} = \mathbf{S}_K$) are those of the dense route's last Newton
+pass, made at the returned point (the Krylov route evaluates them in one more solve with $3N$
+tangents). The parameter part $\mathbf{P}_k\,d\mathbf{p}$ is never formed as a matrix: one
+more solve over the period, whose steps land on the phase grid, is recorded (every accepted
+step's start; `max_recorded_steps`), and the tangent is carried along it by replaying each
+step with the solver's exact step derivative, a `lax.scan` over the record whose steps are
+rematerialised (`jax.checkpoint`). The rule is linear in $d\mathbf{p}$, so JAX transposes it:
+in reverse mode the scan runs backwards (the discrete adjoint of the recorded solve), each step
+recomputed once from its start, and a gradient costs the same whatever the number of
+parameters (a 32-entry profile or one scalar). Measured on the tethered $N = 32$ beat: the
+gradient of the mean power with respect to the 32-entry stresslet profile took 4.4 period
+solves beyond the limit cycle's own convergence pass (`experiments/bench_cycle_gradient.py`),
+where carrying $3N + 32$ forward tangents through one solve took about 20. The replay keeps
+the recorded steps fixed, so the derivative is that of the discretised flow with frozen steps,
+which differs from differentiating the adaptive solve by the solve's tolerance.
 
 The flow is integrated in the model's own time, $t \in [0, T]$ with $T$ the end time. (Scaling
 time to $s = t/T \in [0, 1]$ multiplies the stage derivatives by $T$; diffrax's chord-Newton
@@ -73,8 +90,9 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from diffrax._root_finder import use_stepsize_tol
+from diffrax._term import WrapTerm
 from jax.custom_derivatives import SymbolicZero
-from jax.flatten_util import ravel_pytree
 
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
@@ -251,6 +269,92 @@ def _flow(system, x0, period, rtol, atol, max_steps, solver, fractions=_FRACTION
         adjoint=diffrax.ForwardMode(),
     )
     return sol.ys
+
+
+def _record(system, x0, period, rtol, atol, n_record, solver, grid):
+    """One solve over `[0, T]` from `x0` whose steps land on the phase grid `grid` (fractions
+    of `period`, sorted, the last 1) and are all kept, for `_replay_tangents`.
+
+    Returns `(t0s, t1s, y0s, valid, ends)`: the `n_record` step slots (start time, end time,
+    start state; unused slots marked `valid = False`) and, for each grid phase, the slot of the
+    step that ends on it. A solve that needs more than `n_record` steps is an error naming
+    `max_recorded_steps`."""
+    times = period * jnp.asarray(grid)
+    controller = diffrax.ClipStepSizeController(
+        diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4), step_ts=times
+    )
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(_vector_field(system)),
+        _without_placeholder_jacobian(solver),
+        t0=0.0,
+        t1=period,
+        dt0=None,
+        y0=x0,
+        saveat=diffrax.SaveAt(t0=True, steps=True),
+        stepsize_controller=controller,
+        max_steps=n_record,
+        throw=False,
+    )
+    ts = eqx.error_if(
+        sol.ts,
+        sol.result != diffrax.RESULTS.successful,
+        "the derivative of limit_cycle records every step of one solve over the period, and "
+        "that solve failed or needed more steps than `max_recorded_steps`: raise it (memory: "
+        "8 * 3N bytes a step).",
+    )
+    t1s = ts[1:]
+    valid = jnp.isfinite(t1s)
+    t0s = jnp.where(valid, ts[:-1], 0.0)
+    y0s = jnp.where(valid.reshape((-1,) + (1,) * x0.ndim), sol.ys[:-1], x0[None])
+    ends = jnp.argmin(jnp.abs(jnp.where(valid, t1s, jnp.inf)[None, :] - times[:, None]), axis=1)
+    return t0s, jnp.where(valid, t1s, 0.0), y0s, valid, ends
+
+
+def _with_step_tolerances(solver, controller):
+    """`solver` with the root-finder tolerances that `diffeqsolve` would take from the step
+    size `controller` (diffrax's `use_stepsize_tol` placeholders), for steps taken outside
+    `diffeqsolve`."""
+    root_finder = getattr(solver, "root_finder", None)
+    if root_finder is None:
+        return solver
+    names = [n for n in ("rtol", "atol", "norm") if getattr(root_finder, n) is use_stepsize_tol]
+    return eqx.tree_at(
+        lambda s: tuple(getattr(s.root_finder, n) for n in names),
+        solver,
+        tuple(getattr(controller, n) for n in names),
+    )
+
+
+def _replay_tangents(system_of, values, d_values, record, solver, rtol, atol):
+    """The tangents of the flow at the grid phases along a parameter tangent `d_values`
+    (the start point held fixed), by replaying the recorded steps `record` (`_record`) with
+    the solver's step derivative: `(len(grid), *x.shape)`, linear in `d_values`.
+
+    A `lax.scan` over the steps, each rematerialised (`jax.checkpoint`), so JAX transposes it
+    into the discrete adjoint: reverse mode recomputes every step once from its recorded start
+    and pulls the cotangent back through it, whatever the number of parameters, storing only
+    the record."""
+    t0s, t1s, y0s, valid, ends = record
+    controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
+    solver = _with_step_tolerances(_without_placeholder_jacobian(solver), controller)
+
+    @jax.checkpoint
+    def body(d_y, step_data):
+        t0, t1, y0, ok = step_data
+
+        def advance(d_y):
+            def step(y, v):
+                terms = WrapTerm(diffrax.ODETerm(_vector_field(system_of(v))), 1)
+                state = solver.init(terms, t0, t1, y, None)
+                return solver.step(terms, t0, t1, y, None, state, False)[0]
+
+            return jax.jvp(step, (y0, values), (d_y, d_values))[1]
+
+        d_next = jax.lax.cond(ok, advance, lambda d: d, d_y)
+        return d_next, d_next
+
+    _, d_ys = jax.lax.scan(body, jnp.zeros_like(y0s[0]), (t0s, t1s, y0s, valid))
+    return d_ys[ends]
 
 
 def _generators(system, x, center=None):
@@ -494,13 +598,14 @@ def _newton_dense(system, x0, period0, opts):
     n_rigid = _rigid_basis(system).shape[1] if relative else 0
 
     def linearise(x, t):
-        def end_and_saves(v):
+        def all_saves(v):
             y = v.reshape(shape)
             saves = _flow(system, y, t, rtol, atol, max_steps, solver, opts.fractions)
-            return saves[-1].reshape(-1), saves
+            return saves.reshape(n_saves, n3), saves
 
-        m, saves = jax.jacfwd(end_and_saves, has_aux=True)(x.reshape(-1))
-        return saves, m
+        # the derivatives of every saved state (the last, at T, is the monodromy matrix)
+        sens, saves = jax.jacfwd(all_saves, has_aux=True)(x.reshape(-1))
+        return saves, sens
 
     def residual_and_matrix(x, t, eta, end, m):
         if not relative:
@@ -509,8 +614,8 @@ def _newton_dense(system, x0, period0, opts):
 
     def body(carry):
         x, t, eta, *_, it = carry
-        saves, m = linearise(x, t)
-        end = saves[-1]
+        saves, sens = linearise(x, t)
+        end, m = saves[-1], sens[-1]
         if relative:
             eta = jnp.where(it == 0, _fit_rigid(system, x, end, center), eta)
         r, jac, _ = residual_and_matrix(x, t, eta, end, m)
@@ -521,7 +626,7 @@ def _newton_dense(system, x0, period0, opts):
         x_next = x + alpha * step[:n3].reshape(shape)
         eta_next = eta + alpha * step[n3 + 1 :]
         _report(opts, it, err, t, it + 1)
-        return (x_next, t + alpha * step[n3], eta_next, x, t, eta, saves, m, err, it + 1)
+        return (x_next, t + alpha * step[n3], eta_next, x, t, eta, saves, sens, err, it + 1)
 
     def cond(carry):
         *_, err, it = carry
@@ -537,12 +642,13 @@ def _newton_dense(system, x0, period0, opts):
         period0,
         eta0,
         saves0,
-        jnp.zeros((n3, n3)),
+        jnp.zeros((n_saves, n3, n3)),
         jnp.asarray(jnp.inf),
         0,
     )
-    *_, x, t, eta, saves, m, err, it = jax.lax.while_loop(cond, body, init)
-    m = jax.lax.stop_gradient(m)
+    *_, x, t, eta, saves, sens, err, it = jax.lax.while_loop(cond, body, init)
+    sens = jax.lax.stop_gradient(sens)
+    m = sens[-1]
     if relative:
         m = residual_and_matrix(x, t, jax.lax.stop_gradient(eta), saves[-1], m)[2]
     mu, w = jnp.linalg.eig(m)
@@ -550,7 +656,7 @@ def _newton_dense(system, x0, period0, opts):
     mu, w = mu[order], w[:, order]
     errors = jnp.linalg.norm(m.astype(w.dtype) @ w - w * mu[None, :], axis=0)
     vectors = w.T.reshape((n3,) + shape)
-    return x, t, eta, saves, mu, vectors, errors, err, it, it
+    return x, t, eta, saves, mu, vectors, errors, err, it, it, sens
 
 
 # ----------------------------------------------------------------------------------------------
@@ -735,10 +841,10 @@ def _newton_krylov(system, x0, period0, opts):
     if not want_multipliers:
         empty = jnp.zeros((0,), jnp.complex128)
         vectors = jnp.zeros((0,) + shape, jnp.complex128)
-        return x, t, jnp.zeros(0, x.dtype), saves, empty, vectors, empty.real, err, it, evals
+        return x, t, jnp.zeros(0, x.dtype), saves, empty, vectors, empty.real, err, it, evals, None
     mu, vectors, errors = _ritz(jax.lax.stop_gradient(model), shape, opts.n_multipliers)
     # (not converged: the multipliers are those of the last space built)
-    return x, t, jnp.zeros(0, x.dtype), saves, mu, vectors, errors, err, it, evals
+    return x, t, jnp.zeros(0, x.dtype), saves, mu, vectors, errors, err, it, evals, None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -761,6 +867,7 @@ class _Options(eqx.Module):
     fractions: tuple = eqx.field(static=True)
     grid_index: tuple = eqx.field(static=True)
     check_index: tuple = eqx.field(static=True)
+    recorded_steps: int = eqx.field(static=True)
 
 
 def limit_cycle(
@@ -774,6 +881,7 @@ def limit_cycle(
     rtol: float = 1e-9,
     atol: float = 1e-11,
     max_steps: int = 1_000_000,
+    max_recorded_steps: int = 65_536,
     solver: diffrax.AbstractSolver | None = None,
     rcond: float = 1e-9,
     krylov_dim: int = 48,
@@ -798,10 +906,10 @@ def limit_cycle(
     `cycle.period` and `cycle.orbit` (so of `jaxfil.cycle_observables`) with respect to the
     filament's parameters (scalar or profile `stresslet`, rigidities, ...) use the implicit
     function theorem at the orbit (see the module docstring), e.g. the derivative of the beat
-    period or of the mean thrust with respect to an activity profile. Both modes cost one
-    solve over the period carrying $3N + P$ forward tangents ($P$ the number of parameter
-    entries differentiated), whatever the number of outputs; the guess carries no
-    derivative.
+    period or of the mean thrust with respect to an activity profile. The derivative costs one
+    recorded solve over the period and one pass along it (backwards in reverse mode, whatever
+    the number of parameters; forward in forward mode, one tangent per parameter direction),
+    plus, for `"krylov"`, one solve with $3N$ tangents; the guess carries no derivative.
 
     **Arguments:**
 
@@ -819,6 +927,8 @@ def limit_cycle(
     - `max_iterations`: Newton iterations, >= 1.
     - `rtol`, `atol`: tolerances of each solve over a period (tighter than `tol`).
     - `max_steps`: step limit of each solve.
+    - `max_recorded_steps`: derivatives only: the step limit of the one solve over the period
+      whose steps the derivative records and replays (memory `8 * 3N` bytes a step).
     - `solver`: default `jaxfil._integrate.default_solver()` (diffrax's `Kvaerno5`
       with an exact, batched tangent rule for its steps).
     - `rcond`: relative cut-off of the least-squares solves (singular values below
@@ -877,6 +987,7 @@ def limit_cycle(
         ("krylov_dim", krylov_dim),
         ("krylov_block", krylov_block),
         ("max_steps", max_steps),
+        ("max_recorded_steps", max_recorded_steps),
     ):
         if isinstance(value, bool) or int(value) != value or value < 1:
             raise ValueError(f"`{name}` must be an integer >= 1; got {value!r}.")
@@ -922,6 +1033,7 @@ def limit_cycle(
         relative=bool(relative),
         window=None if period_window is None else tuple(float(w) for w in period_window),
         **dict(zip(("fractions", "grid_index", "check_index"), saved, strict=True)),
+        recorded_steps=int(max_recorded_steps),
     )
     t_guess = jnp.asarray(period_guess, jnp.float64)
     cycle = _limit_cycle(filament, x_guess, t_guess, opts)
@@ -1012,8 +1124,11 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         system = rebuild(params)
         if opts.window is not None:
             t_guess = _first_return(system, x_guess, t_guess, opts)
-        x, t, eta, saves, *rest = newton(system, x_guess, t_guess, opts)
-        return (x, t, eta, *split(x, saves), *rest)
+        x, t, eta, saves, *rest, sens = newton(system, x_guess, t_guess, opts)
+        # the dense route's derivatives of the saved states at the returned point, which the
+        # implicit-function rule reuses (an empty placeholder for the Krylov route)
+        sens = jnp.zeros((0,), x.dtype) if sens is None else sens
+        return (x, t, eta, *split(x, saves), *rest, sens)
 
     # one argument per parameter leaf, with symbolic zeros: the implicit-function derivative
     # carries forward-mode tangents only for the parameters that are being differentiated
@@ -1027,6 +1142,7 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         d_params = tangents[0]  # the guess does not move the orbit
         out = run(params, x_guess, t_guess)
         x, t, eta, orbit = out[:4]
+        sens = out[-1]
         rtol, atol, max_steps, solver, *_, rcond = opts.numerics
         shape = x.shape
         n3 = x.size
@@ -1041,49 +1157,56 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         active = [i for i, d in enumerate(d_params) if not isinstance(d, SymbolicZero)]
         if not active:
             return out, zeros
-        p0, unravel = ravel_pytree([params[i] for i in active])
-        dp, _ = ravel_pytree([d_params[i] for i in active])
+        values = [params[i] for i in active]
+        d_values = [d_params[i] for i in active]
         grid = tuple(k / n_phases for k in range(1, n_phases + 1))
+        system = rebuild(params)
 
-        # the flow's derivatives at the orbit, exactly, by forward mode through one solve
-        # (3N + P tangents): with respect to the start point and the parameters, at every phase
-        # of the grid; the last phase (T) gives the monodromy matrix
-        def flow_of(z):
+        def system_of(v):
             full = list(params)
-            for i, leaf in zip(active, unravel(z[n3:]), strict=True):
+            for i, leaf in zip(active, v, strict=True):
                 full[i] = leaf
-            saves = _flow(
-                rebuild(full), z[:n3].reshape(shape), t, rtol, atol, max_steps, solver, grid
-            )
+            return rebuild(full)
+
+        # the flow's derivatives with respect to the start point at every phase of the grid,
+        # by forward mode through one solve (3N tangents, no parameter tangents); the last
+        # phase (T) gives the monodromy matrix
+        def flow_of(z):
+            saves = _flow(system, z.reshape(shape), t, rtol, atol, max_steps, solver, grid)
             return saves.reshape(n_phases, n3)
 
-        jac_all = jax.jacfwd(flow_of)(jnp.concatenate([x.reshape(-1), p0]))  # (K, 3N, 3N + P)
-        m, dphi_dp = jac_all[-1, :, :n3], jac_all[-1, :, n3:]
-        system = rebuild(params)
+        if opts.method == "dense":  # Newton's last pass evaluated them at x
+            jac_x = sens[jnp.asarray(opts.grid_index, dtype=int)]
+        else:
+            jac_x = jax.lax.stop_gradient(jax.jacfwd(flow_of)(x.reshape(-1)))  # (K, 3N, 3N)
+        m = jac_x[-1]
         if opts.relative:  # at the orbit phi_T(x) = g x (to tol), so V(g x) stands for V(end)
             center = _rigid_center(system, x_guess)
             moved = _act(_rigid_basis(system) @ eta, x, center)
             jac = _relative_system(system, x, eta, center, moved, m)[1]
         else:  # at the orbit phi_T(x) = x (to tol)
             jac = _bordered(system, x, x, m)
-        rhs = jnp.concatenate([dphi_dp, jnp.zeros((jac.shape[0] - n3, p0.size))], axis=0)
-        sensitivity = -_lstsq(jac, rhs, rcond)  # (3N + 1 + m, P_active): d(x, T, eta)/dp
-        dx_dp, dt_dp = sensitivity[:n3], sensitivity[n3]
+        inverse = jax.lax.stop_gradient(-_lstsq(jac, jnp.eye(jac.shape[0], dtype=x.dtype), rcond))
+        # the flow's derivative along the parameter tangent at every grid phase, by replaying
+        # the recorded steps of one more solve: linear in the tangent, and transposed by JAX
+        # into one backward pass for reverse mode
+        record = jax.lax.stop_gradient(
+            _record(system, x, t, rtol, atol, opts.recorded_steps, solver, grid)
+        )
+        d_flow = _replay_tangents(system_of, values, d_values, record, solver, rtol, atol)
+        d_flow = d_flow.reshape(n_phases, n3)
+        # d(x, T, eta) = -J^+ (d phi_T / dp dp; 0)
+        d = inverse[:, :n3] @ d_flow[-1]
+        d_x, d_t = d[:n3], d[n3]
         # the orbit's phase k at t_k = (k / K) T moves with x, with p and, through t_k, with T
         rates = jax.vmap(lambda y: _rate(system, y))(orbit[1:]).reshape(n_phases - 1, n3)
+        rates = jax.lax.stop_gradient(rates)
         phases = jnp.arange(1, n_phases, dtype=x.dtype) / n_phases
-        d_orbit = (
-            jnp.einsum("kij,jp->kip", jac_all[:-1, :, :n3], dx_dp)
-            + jac_all[:-1, :, n3:]
-            + (phases[:, None] * rates)[:, :, None] * dt_dp[None, None, :]
-        )
-        d_orbit = jnp.concatenate([dx_dp[None], d_orbit])  # (K, 3N, P_active)
-        sensitivity, d_orbit = jax.lax.stop_gradient((sensitivity, d_orbit))
-        d = sensitivity @ dp
-        d_orbit = (d_orbit @ dp).reshape(orbit.shape)
-        return out, (d[:n3].reshape(shape), d[n3], d[n3 + 1 :], d_orbit, *zeros[4:])
+        d_orbit = jac_x[:-1] @ d_x + d_flow[:-1] + phases[:, None] * rates * d_t
+        d_orbit = jnp.concatenate([d_x[None], d_orbit]).reshape(orbit.shape)
+        return out, (d_x.reshape(shape), d_t, d[n3 + 1 :], d_orbit, *zeros[4:])
 
-    x, t, eta, orbit, ends, mu, vectors, errors, err, it, evals = solve(params, x_guess, t_guess)
+    x, t, eta, orbit, ends, mu, vectors, errors, err, it, evals, _ = solve(params, x_guess, t_guess)
     tol = opts.numerics[4]
     if opts.relative:
         center = _rigid_center(filament, x_guess)
