@@ -3,21 +3,25 @@
 On the tethered N = 32 beat at A_s = 200 (paper parameters; the seed of
 `experiments/bench_limit_cycle.py`, `experiments/output/limit_cycle_seeds/tethered32.npz`):
 
-1. the orbit, by `jaxfil.limit_cycle` from the seed;
+1. the orbit, by `jaxfil.limit_cycle` from the seed (or from the cached converged orbit
+   `limit_cycle_seeds/tethered32_orbit.npz` when it was converged at the same tolerances);
 2. the observables of `jaxfil.cycle_observables` (period, mean dissipated power, thrust,
    tip amplitude, wave speed, first-harmonic angle amplitude at the tip) and their reverse-mode
-   gradient (`jax.jacrev`) with respect to the per-bead stresslet profile (32 entries) and the
-   bending rigidity, by the implicit function theorem at the orbit;
-3. central differences of converged orbits along two directions of parameter space (a
-   non-uniform stresslet profile change and a bending-rigidity change), each orbit
-   re-converged (Newton-Picard) from the base orbit moved by the first-order prediction;
-4. the cost: the gradient of one observable with respect to the 32-entry profile, started
-   from the converged orbit, as a ratio to one forward solve over the period (same process,
-   compiled beforehand).
+   Jacobian (`jax.jacrev`) with respect to the per-bead `stresslet` and `bending_rigidity`
+   profiles (32 entries each), by the implicit function theorem at the orbit (the discrete
+   adjoint of `limit_cycle`);
+3. central differences of converged orbits along a direction of parameter space that changes
+   both profiles (a non-uniform stresslet change and a rigidity change stiffening the base and
+   softening the tip; `--directions separate`: one direction for each), at steps h and h/2,
+   each orbit re-converged from the base orbit moved by the first-order prediction (forward
+   mode), and their Richardson extrapolation (4 D(h/2) - D(h)) / 3, whose truncation error is
+   O(h^4).
 
-Writes `experiments/output/cycle_gradients.json`.
+Writes `experiments/output/cycle_gradients.json`. The cost of a gradient is measured by
+`experiments/bench_cycle_gradient.py`.
 
-    python experiments/cycle_gradients.py [--rtol 1e-9] [--tol 1e-6] [--step 3e-3]
+    python experiments/cycle_gradients.py [--rtol 1e-9] [--tol 1e-7] [--step 2e-3]
+        [--directions combined|separate]
 """
 
 import argparse
@@ -30,8 +34,6 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxfil
-from jaxfil._integrate import default_solver
-from jaxfil._limit_cycle import _flow
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
 SEED = OUT / "limit_cycle_seeds" / "tethered32.npz"
@@ -56,138 +58,141 @@ def observables(fil, cycle):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rtol", type=float, default=1e-9)
-    parser.add_argument("--tol", type=float, default=1e-6, help="Newton tolerance (length)")
-    parser.add_argument("--step", type=float, default=3e-3, help="relative central-difference step")
+    parser.add_argument("--tol", type=float, default=1e-7, help="Newton tolerance (length)")
+    parser.add_argument("--step", type=float, default=2e-3, help="relative central-difference step")
+    parser.add_argument(
+        "--directions",
+        choices=("combined", "separate"),
+        default="combined",
+        help="one direction changing both profiles, or one per profile",
+    )
     args = parser.parse_args()
     rtol, atol = args.rtol, args.rtol * 1e-2
-    seed = np.load(SEED)
     base = jaxfil.ActiveFilament.from_activity_number(ACTIVITY, n_beads=N, boundary="tethered")
     s_ref = float(base.stresslet)
     k_ref = float(base.bending_rigidity)
-    kw = dict(tol=args.tol, rtol=rtol, atol=atol)
+    kw = dict(tol=args.tol, rtol=rtol, atol=atol, method="dense")
 
     def model(s, kappa):
         return jaxfil.with_parameters(base, stresslet=s, bending_rigidity=kappa)
 
+    cached = OUT / "limit_cycle_seeds" / "tethered32_orbit.npz"
     t0 = time.perf_counter()
-    cycle0 = jaxfil.limit_cycle(base, seed["positions"], float(seed["period"]), verbose=True, **kw)
-    np.savez(
-        OUT / "limit_cycle_seeds" / "tethered32_orbit.npz",
-        positions=np.asarray(cycle0.positions),
-        period=float(cycle0.period),
-        rtol=rtol,
-        tol=args.tol,
-    )
+    if cached.exists() and float(np.load(cached)["rtol"]) == rtol:
+        # converged before at these tolerances: the passes below (from it) check it again
+        seed = np.load(cached)
+        x0, period0 = jnp.asarray(seed["positions"]), float(seed["period"])
+    else:
+        seed = np.load(SEED)
+        cycle0 = jaxfil.limit_cycle(
+            base, seed["positions"], float(seed["period"]), verbose=True, **kw
+        )
+        x0, period0 = cycle0.positions, float(cycle0.period)
+        np.savez(cached, positions=np.asarray(x0), period=period0, rtol=rtol, tol=args.tol)
+        print(
+            f"orbit: T = {period0:.10g}, residual {float(cycle0.residual):.2e}, "
+            f"{int(cycle0.iterations)} passes, {time.perf_counter() - t0:.0f} s",
+            flush=True,
+        )
+    # from the converged orbit: one Newton pass, which finds the residual within tol
+    quick = dict(kw, period_window=None)
+    s_prof, k_prof = jnp.full(N, s_ref), jnp.full(N, k_ref)
+
+    def cycle_of(s, kappa):
+        return jaxfil.limit_cycle(model(s, kappa), x0, period0, **quick)
+
+    def obs_of(s, kappa):
+        return observables(model(s, kappa), cycle_of(s, kappa))
+
+    cycle = cycle_of(s_prof, k_prof)
+    value = np.asarray(observables(base, cycle))
+    multipliers = np.abs(np.asarray(cycle.multipliers[:8]))
     print(
-        f"orbit: T = {float(cycle0.period):.10g}, residual {float(cycle0.residual):.2e}, "
-        f"{int(cycle0.iterations)} passes, {time.perf_counter() - t0:.0f} s; "
-        f"|mu| {np.round(np.abs(np.asarray(cycle0.multipliers[:8])), 5)}",
+        f"orbit: T = {float(cycle.period):.10g}, residual {float(cycle.residual):.2e}, "
+        f"|mu| {np.round(multipliers, 5)}; observables "
+        f"{dict(zip(NAMES, value.tolist(), strict=True))}",
         flush=True,
     )
-    x0, period0 = cycle0.positions, cycle0.period
-    # from the converged orbit: the Newton-Picard route's first pass is one plain solve that
-    # finds the residual within tol (no Krylov space, no multipliers, no first-return scan)
-    quick = dict(kw, method="krylov", n_multipliers=0, period_window=None)
-
-    profile = jnp.full(N, s_ref)
-
-    def everything(s, kappa):
-        fil = model(s, kappa)
-        cycle = jaxfil.limit_cycle(fil, x0, period0, **quick)
-        return observables(fil, cycle), cycle.positions, cycle.period
-
-    value = everything(profile, jnp.asarray(k_ref))[0]
-    print("observables:", dict(zip(NAMES, np.asarray(value).tolist(), strict=True)), flush=True)
     t0 = time.perf_counter()
-    # reverse mode: one linearisation at the orbit (3N + 33 tangents), transposed for every
-    # output (the 6 observables, the orbit point and the period)
-    jac = jax.jacrev(everything, argnums=(0, 1))(profile, jnp.asarray(k_ref))
-    (d_s, d_k), (dx_s, dx_k), (dt_s, dt_k) = jac
-    t_jac = time.perf_counter() - t0
-    print(f"jacobian (6 observables, orbit, period x 33 parameters): {t_jac:.0f} s", flush=True)
+    d_s, d_k = jax.jacrev(obs_of, argnums=(0, 1))(s_prof, k_prof)  # (6, N) each
+    print(
+        f"reverse-mode Jacobian (6 observables x 64 parameters): {time.perf_counter() - t0:.0f} s",
+        flush=True,
+    )
 
-    # central differences of converged orbits along two directions
     n = jnp.arange(N) / (N - 1)
-    directions = {
-        "stresslet profile 1 + cos(pi n/(N-1))": (s_ref * (1.0 + jnp.cos(jnp.pi * n)), 0.0),
-        "bending rigidity": (jnp.zeros(N), k_ref),
-    }
+    ds, dk = s_ref * (1.0 + jnp.cos(jnp.pi * n)), k_ref * (1.0 - 2.0 * n)
+    if args.directions == "combined":
+        directions = {"stresslet 1 + cos(pi n/(N-1)) and rigidity 1 - 2n/(N-1)": (ds, dk)}
+    else:
+        directions = {
+            "stresslet profile 1 + cos(pi n/(N-1))": (ds, 0.0 * n),
+            "rigidity profile 1 - 2n/(N-1) (stiff base, soft tip)": (0.0 * n, dk),
+        }
     rows = []
     for label, (ds, dk) in directions.items():
-        predicted = np.asarray(d_s @ ds + d_k * dk)
-        dx = jnp.einsum("nip,p->ni", dx_s, ds) + dx_k * dk
-        dt = dt_s @ ds + dt_k * dk
-        h = args.step
+        predicted = np.asarray(d_s @ ds + d_k @ dk)
+        # the first-order move of the orbit point and the period (forward mode)
+        _, (dx, dt) = jax.jvp(
+            lambda e, ds=ds, dk=dk: (lambda c: (c.positions, c.period))(
+                cycle_of(s_prof + e * ds, k_prof + e * dk)
+            ),
+            (0.0,),
+            (1.0,),
+        )
 
-        def converged(sign, ds=ds, dk=dk, h=h, dx=dx, dt=dt):
+        def converged(h, ds=ds, dk=dk, dx=dx, dt=dt):
             # from the base orbit moved by the first-order prediction: a residual of O(h^2)
-            fil = model(profile + sign * h * ds, k_ref + sign * h * dk)
-            cycle = jaxfil.limit_cycle(
-                fil, x0 + sign * h * dx, period0 + sign * h * dt, **dict(quick, verbose=True)
-            )
-            return np.asarray(observables(fil, cycle)), cycle
+            fil = model(s_prof + h * ds, k_prof + h * dk)
+            cycle = jaxfil.limit_cycle(fil, x0 + h * dx, period0 + h * dt, **quick)
+            return np.asarray(observables(fil, cycle)), float(cycle.residual)
 
         t0 = time.perf_counter()
-        (plus, c_plus), (minus, c_minus) = converged(1.0), converged(-1.0)
-        fd = (plus - minus) / (2 * h)
-        err = np.abs(fd - predicted) / np.maximum(np.abs(fd), 1e-300)
-        print(f"{label}: central differences (h = {h:g}) in {time.perf_counter() - t0:.0f} s")
-        for name, a, b, e in zip(NAMES, predicted, fd, err, strict=True):
-            print(f"  d{name:20s} IFT (reverse) {a: .8e}  central {b: .8e}  relative {e:.1e}")
+        diffs, residuals = {}, []
+        for h in (args.step, args.step / 2):
+            (plus, r_plus), (minus, r_minus) = converged(h), converged(-h)
+            diffs[h] = (plus - minus) / (2 * h)
+            residuals += [r_plus, r_minus]
+        d_h, d_h2 = diffs[args.step], diffs[args.step / 2]
+        richardson = (4.0 * d_h2 - d_h) / 3.0
+
+        def rel(a, predicted=predicted):
+            return np.abs(a - predicted) / np.maximum(np.abs(a), 1e-300)
+
+        print(
+            f"{label}: central differences (h = {args.step:g}, h/2) in "
+            f"{time.perf_counter() - t0:.0f} s"
+        )
+        for i, name in enumerate(NAMES):
+            print(
+                f"  d{name:20s} IFT {predicted[i]: .8e}  Richardson {richardson[i]: .8e}  "
+                f"relative: h {rel(d_h)[i]:.1e}, h/2 {rel(d_h2)[i]:.1e}, "
+                f"Richardson {rel(richardson)[i]:.1e}",
+                flush=True,
+            )
         rows.append(
             dict(
                 direction=label,
-                step=h,
+                step=args.step,
                 ift_reverse=predicted.tolist(),
-                central=fd.tolist(),
-                relative_error=err.tolist(),
-                residuals=[float(c_plus.residual), float(c_minus.residual)],
+                central_h=d_h.tolist(),
+                central_h2=d_h2.tolist(),
+                richardson=richardson.tolist(),
+                relative_error_h=rel(d_h).tolist(),
+                relative_error_h2=rel(d_h2).tolist(),
+                relative_error_richardson=rel(richardson).tolist(),
+                residuals=residuals,
             )
         )
-
-    # the cost of one profile gradient from the converged orbit, against one forward solve
-    solver = default_solver()
-    forward = jax.jit(_flow, static_argnums=(3, 4, 5, 6))
-    flow_args = (base, x0, period0, rtol, atol, 1_000_000, solver)
-    jax.block_until_ready(forward(*flow_args))
-    t0 = time.perf_counter()
-    jax.block_until_ready(forward(*flow_args))
-    t_solve = time.perf_counter() - t0
-
-    def thrust_per_power(s):
-        o = everything(s, jnp.asarray(k_ref))[0]
-        return o[2] / o[1]
-
-    grad_fn = jax.value_and_grad(thrust_per_power)
-    value_fn = thrust_per_power
-    jax.block_until_ready(grad_fn(profile))  # compile
-    jax.block_until_ready(value_fn(profile))
-    t0 = time.perf_counter()
-    jax.block_until_ready(value_fn(profile))
-    t_value = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    jax.block_until_ready(grad_fn(profile))
-    t_grad = time.perf_counter() - t0
-    print(
-        f"forward solve over the period {t_solve:.1f} s; thrust/power from the converged orbit "
-        f"{t_value:.1f} s = {t_value / t_solve:.2f} solves; with its 32-entry profile gradient "
-        f"{t_grad:.1f} s = {t_grad / t_solve:.2f} solves (the gradient alone "
-        f"{(t_grad - t_value) / t_solve:.2f})"
-    )
     result = dict(
         n_beads=N,
         activity_number=ACTIVITY,
         rtol=rtol,
         tol=args.tol,
         period=float(period0),
-        observables=dict(zip(NAMES, np.asarray(value).tolist(), strict=True)),
-        multipliers_abs=np.abs(np.asarray(cycle0.multipliers[:8])).tolist(),
+        observables=dict(zip(NAMES, value.tolist(), strict=True)),
+        multipliers_abs=multipliers.tolist(),
         checks=rows,
-        forward_solve_s=t_solve,
-        value_s=t_value,
-        value_and_gradient_s=t_grad,
-        gradient_in_solves=(t_grad - t_value) / t_solve,
-        value_and_gradient_in_solves=t_grad / t_solve,
     )
     OUT.mkdir(exist_ok=True)
     (OUT / "cycle_gradients.json").write_text(json.dumps(result, indent=1))

@@ -50,11 +50,10 @@ def test_period_and_orbit_derivatives_match_the_closed_form():
 
     def observables(sys):
         cycle = jaxfil.limit_cycle(sys, guess, 4.0, tol=1e-10, n_phases=8)
-        return cycle.period, jnp.sum(cycle.positions[:2] ** 2), cycle.orbit
+        return (cycle.period, jnp.sum(cycle.positions[:2] ** 2), cycle.orbit), cycle
 
     sys = _system()
-    cycle = jaxfil.limit_cycle(sys, guess, 4.0, tol=1e-10, n_phases=8)
-    (d_period, d_radius2, d_orbit) = jax.jacrev(observables)(sys)
+    (d_period, d_radius2, d_orbit), cycle = jax.jacrev(observables, has_aux=True)(sys)
     mu, omega, gamma = 0.5, 2.0, 0.8
     freq = omega - gamma * mu
     # the orbit on its phase grid: z(t_k) = sqrt(mu) exp(i (theta_0 + 2 pi k / K)), the phase
@@ -75,7 +74,7 @@ def test_period_and_orbit_derivatives_match_the_closed_form():
     np.testing.assert_allclose(d_radius2.omega, 0.0, atol=1e-7)
     # forward mode gives the same
     _, (tangent, _, tangent_orbit) = jax.jvp(
-        lambda m: observables(eqx.tree_at(lambda s: s.mu, sys, m)), (sys.mu,), (1.0,)
+        lambda m: observables(eqx.tree_at(lambda s: s.mu, sys, m))[0], (sys.mu,), (1.0,)
     )
     np.testing.assert_allclose(tangent, d_period.mu, rtol=1e-8)
     np.testing.assert_allclose(tangent_orbit, d_orbit.mu, atol=1e-10)
