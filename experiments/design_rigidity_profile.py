@@ -1,0 +1,183 @@
+"""Optimal design of a beating filament: the bending-rigidity profile that pumps most per power.
+
+The tethered N = 32 filament at A_s = 200 (paper parameters) beats (Fig. 3). Its mean pumping
+force along the body axis (`CycleObservables.thrust`, bead forces plus the tether's constraint
+force, averaged over the limit cycle) and its mean dissipated power set an efficiency
+`eta = thrust / power`. Here the rigidity of every joint is free, at a fixed mean over the
+joints (so the activity number A_s = L mean(s0) / kappa stays 200):
+
+    kbar_j = kbar * exp(sum_k theta_k P_k(x_j)) / mean_j exp(...),   x_j in [-1, 1] base to tip,
+
+with Legendre polynomials P_1..P_K (K = `--modes`). Gradient ascent on `eta` (optax Adam),
+each gradient by `jax.grad` through `jaxfil.limit_cycle` (the discrete adjoint, a few period
+solves whatever the number of parameters), each step's orbit converged from the previous one.
+A step whose orbit does not converge (the beat lost, or Newton failing from too far) stops the
+run with an error: rerun with a smaller `--lr` (it resumes from the last accepted step).
+
+The design is then checked by a fresh run: `jaxfil.simulate` of the designed filament from a
+perturbed straight start through buckling into its beat, then `jaxfil.limit_cycle` from the
+run's last frame, whose efficiency must be the optimiser's.
+
+Resumable: every accepted step is appended to `experiments/output/design_rigidity/log.json`
+with its orbit (`orbit_<k>.npz`); a rerun continues from the last one.
+
+    python experiments/design_rigidity_profile.py [--steps 12] [--modes 4] [--lr 0.3]
+        [--verify-only]
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+import jaxfil
+
+OUT = pathlib.Path(__file__).resolve().parent / "output"
+DIR = OUT / "design_rigidity"
+ORBIT = OUT / "limit_cycle_seeds" / "tethered32_orbit.npz"
+N, ACTIVITY = 32, 200.0
+
+
+def legendre(x, k_max):
+    """`(k_max, len(x))` Legendre polynomials P_1..P_kmax at x."""
+    p_prev, p = np.ones_like(x), x
+    rows = [p]
+    for k in range(1, k_max):
+        p_prev, p = p, ((2 * k + 1) * x * p - k * p_prev) / (k + 1)
+        rows.append(p)
+    return np.stack(rows)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=12)
+    parser.add_argument("--modes", type=int, default=4)
+    parser.add_argument("--lr", type=float, default=0.3)
+    parser.add_argument("--rtol", type=float, default=1e-8)
+    parser.add_argument("--tol", type=float, default=1e-5)
+    parser.add_argument("--verify-only", action="store_true")
+    args = parser.parse_args()
+    DIR.mkdir(parents=True, exist_ok=True)
+    base = jaxfil.ActiveFilament.from_activity_number(ACTIVITY, n_beads=N, boundary="tethered")
+    k_ref = float(base.bending_rigidity)
+    x = np.linspace(-1.0, 1.0, N - 2)  # the joints, beads 2..N-1
+    basis = jnp.asarray(legendre(x, args.modes))
+    kw = dict(tol=args.tol, rtol=args.rtol, atol=args.rtol * 1e-2, method="dense", throw=False)
+
+    def rigidity(theta):
+        w = jnp.exp(theta @ basis)
+        joints = k_ref * w / jnp.mean(w)
+        return jnp.concatenate([jnp.full(1, k_ref), joints, jnp.full(1, k_ref)])
+
+    def model(theta):
+        return jaxfil.with_parameters(base, bending_rigidity=rigidity(theta))
+
+    log_path = DIR / "log.json"
+    log = json.loads(log_path.read_text()) if log_path.exists() else []
+    if log:
+        theta = jnp.asarray(log[-1]["theta"])
+        orbit = np.load(DIR / f"orbit_{len(log) - 1}.npz")
+        x0, period0 = jnp.asarray(orbit["positions"]), float(orbit["period"])
+    else:
+        theta = jnp.zeros(args.modes)
+        orbit = np.load(ORBIT)
+        x0, period0 = jnp.asarray(orbit["positions"]), float(orbit["period"])
+
+    def solve(theta, x_guess, t_guess, window):
+        fil = model(theta)
+        cycle = jaxfil.limit_cycle(fil, x_guess, t_guess, period_window=window, **kw)
+        obs = jaxfil.cycle_observables(fil, cycle)
+        return obs, cycle
+
+    def thrust_per_power(theta, x_guess, t_guess):
+        obs, cycle = solve(theta, x_guess, t_guess, None)
+        return obs.thrust / obs.power, (obs, cycle)
+
+    value_and_grad = jax.jit(jax.value_and_grad(thrust_per_power, has_aux=True))
+
+    if not args.verify_only:
+        optimizer = optax.adam(args.lr)
+        state = optimizer.init(theta)
+        # the efficiency counts the pumping force in the direction the first design pumps
+        sign = log[0]["sign"] if log else None
+        for entry in log:  # replay the optimiser over the logged steps, to the next design
+            updates, state = optimizer.update(-jnp.asarray(entry["grad"]), state)
+            theta = optax.apply_updates(jnp.asarray(entry["theta"]), updates)
+        while len(log) < args.steps:
+            t0 = time.perf_counter()
+            (value, (obs, cycle)), grad = value_and_grad(theta, x0, period0)
+            if int(cycle.status) != 0:
+                raise RuntimeError(
+                    f"the orbit at step {len(log)} did not converge (status {int(cycle.status)}, "
+                    f"residual {float(cycle.residual):.3g}); lower --lr and rerun"
+                )
+            if sign is None:
+                sign = 1.0 if float(value) > 0 else -1.0
+            value, grad = sign * value, sign * grad
+            entry = dict(
+                sign=sign,
+                step=len(log),
+                theta=np.asarray(theta).tolist(),
+                rigidity=np.asarray(rigidity(theta)).tolist(),
+                efficiency=float(value),
+                thrust=float(obs.thrust),
+                power=float(obs.power),
+                period=float(obs.period),
+                amplitude=float(obs.amplitude),
+                grad=np.asarray(grad).tolist(),
+                residual=float(cycle.residual),
+                stable=bool(cycle.stable),
+                multipliers_abs=np.abs(np.asarray(cycle.multipliers[:8])).tolist(),
+                seconds=time.perf_counter() - t0,
+            )
+            np.savez(
+                DIR / f"orbit_{len(log)}.npz",
+                positions=np.asarray(cycle.positions),
+                period=float(cycle.period),
+                orbit=np.asarray(cycle.orbit),
+            )
+            log.append(entry)
+            log_path.write_text(json.dumps(log, indent=1))
+            print(
+                f"step {entry['step']}: thrust/power {entry['efficiency']:.6e} (thrust "
+                f"{entry['thrust']:.5e}, power {entry['power']:.5f}, T {entry['period']:.6g}, "
+                f"amplitude {entry['amplitude']:.4g}), |grad| {np.linalg.norm(grad):.3e}, "
+                f"{entry['seconds']:.0f} s",
+                flush=True,
+            )
+            x0, period0 = cycle.positions, cycle.period
+            updates, state = optimizer.update(-grad, state)
+            theta = optax.apply_updates(theta, updates)
+
+    # the fresh-run check of the best design
+    best = max(log, key=lambda e: e["efficiency"])
+    fil = model(jnp.asarray(best["theta"]))
+    start = jaxfil.straight(N, float(fil.bond_length), perturbation=0.05, seed=0)
+    t0 = time.perf_counter()
+    run = jaxfil.simulate(fil, start, 3.0e6, n_saves=601, rtol=1e-8, atol=1e-10)
+    state = jaxfil.classify_run(fil, run.t, run.positions)
+    print(f"fresh run: {state.summary()}, {time.perf_counter() - t0:.0f} s", flush=True)
+    guess = float(state.period) if np.isfinite(state.period) else best["period"]
+    cycle = jaxfil.limit_cycle(fil, run.positions[-1], guess, **dict(kw, throw=True))
+    obs = jaxfil.cycle_observables(fil, cycle)
+    check = dict(
+        step=best["step"],
+        state=str(state.state),
+        efficiency_design=best["efficiency"],
+        efficiency_fresh=float(best["sign"] * obs.thrust / obs.power),
+        period_design=best["period"],
+        period_fresh=float(cycle.period),
+        amplitude_design=best["amplitude"],
+        amplitude_fresh=float(obs.amplitude),
+    )
+    (DIR / "fresh_run.json").write_text(json.dumps(check, indent=1))
+    print(check)
+
+
+if __name__ == "__main__":
+    main()
