@@ -88,6 +88,16 @@ def test_limit_cycle_reports_a_failed_newton_solve_and_bad_arguments():
         jaxfil.limit_cycle(sys, jnp.array([1.0, 0.0, 0.0]), -1.0)
     with pytest.raises(ValueError, match="`max_iterations`"):
         jaxfil.limit_cycle(sys, jnp.array([1.0, 0.0, 0.0]), 1.0, max_iterations=0)
+    with pytest.raises(ValueError, match="`max_recorded_steps`"):
+        jaxfil.limit_cycle(sys, jnp.array([1.0, 0.0, 0.0]), 1.0, max_recorded_steps=0)
+    # the derivative's recorded solve needs more steps than it may keep: an error naming the
+    # argument, not a truncated derivative
+    with pytest.raises(Exception, match="max_recorded_steps"):
+        jax.grad(
+            lambda s: (
+                jaxfil.limit_cycle(s, jnp.array([0.7, 0.0, 0.1]), 4.0, max_recorded_steps=3).period
+            )
+        )(sys)
     fil = jaxfil.ActiveFilament(n_beads=5, boundary="tethered")
     with pytest.raises(ValueError, match="positions"):
         jaxfil.limit_cycle(fil, jnp.zeros((4, 3)), 1.0)
