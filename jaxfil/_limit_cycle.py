@@ -252,21 +252,34 @@ def _vector_field(system):
     return _Field(system).vector_field
 
 
-def _flow(system, x0, period, rtol, atol, max_steps, solver, fractions=_FRACTIONS):
-    """phi_t(x0) at t = f T for the (sorted, static) `fractions` f, stacked:
-    `(len(fractions), *x0.shape)`; by default at T/3, T/2 and T."""
-    ts = period * jnp.asarray(fractions)
-    sol = diffrax.diffeqsolve(
+def _controller(rtol, atol):
+    """The step-size controller of every solve over a period."""
+    return diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
+
+
+def _solve_period(system, x0, period, solver, controller, saveat, max_steps, **kwargs):
+    """`diffeqsolve` of the system from `x0` over `[0, period]`."""
+    return diffrax.diffeqsolve(
         diffrax.ODETerm(_vector_field(system)),
         _without_placeholder_jacobian(solver),
         t0=0.0,
         t1=period,
         dt0=None,
         y0=x0,
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4),
+        saveat=saveat,
+        stepsize_controller=controller,
         max_steps=max_steps,
-        adjoint=diffrax.ForwardMode(),
+        **kwargs,
+    )
+
+
+def _flow(system, x0, period, rtol, atol, max_steps, solver, fractions=_FRACTIONS):
+    """phi_t(x0) at t = f T for the (sorted, static) `fractions` f, stacked:
+    `(len(fractions), *x0.shape)`; by default at T/3, T/2 and T."""
+    saveat = diffrax.SaveAt(ts=period * jnp.asarray(fractions))
+    controller = _controller(rtol, atol)
+    sol = _solve_period(
+        system, x0, period, solver, controller, saveat, max_steps, adjoint=diffrax.ForwardMode()
     )
     return sol.ys
 
@@ -280,21 +293,9 @@ def _record(system, x0, period, rtol, atol, n_record, solver, grid):
     step that ends on it. A solve that needs more than `n_record` steps is an error naming
     `max_recorded_steps`."""
     times = period * jnp.asarray(grid)
-    controller = diffrax.ClipStepSizeController(
-        diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4), step_ts=times
-    )
-    sol = diffrax.diffeqsolve(
-        diffrax.ODETerm(_vector_field(system)),
-        _without_placeholder_jacobian(solver),
-        t0=0.0,
-        t1=period,
-        dt0=None,
-        y0=x0,
-        saveat=diffrax.SaveAt(t0=True, steps=True),
-        stepsize_controller=controller,
-        max_steps=n_record,
-        throw=False,
-    )
+    controller = diffrax.ClipStepSizeController(_controller(rtol, atol), step_ts=times)
+    saveat = diffrax.SaveAt(t0=True, steps=True)
+    sol = _solve_period(system, x0, period, solver, controller, saveat, n_record, throw=False)
     ts = eqx.error_if(
         sol.ts,
         sol.result != diffrax.RESULTS.successful,
@@ -335,8 +336,7 @@ def _replay_tangents(system_of, values, d_values, record, solver, rtol, atol):
     and pulls the cotangent back through it, whatever the number of parameters, storing only
     the record."""
     t0s, t1s, y0s, valid, ends = record
-    controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
-    solver = _with_step_tolerances(_without_placeholder_jacobian(solver), controller)
+    solver = _with_step_tolerances(_without_placeholder_jacobian(solver), _controller(rtol, atol))
 
     @jax.checkpoint
     def body(d_y, step_data):
