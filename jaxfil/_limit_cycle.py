@@ -1168,16 +1168,16 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
                 full[i] = leaf
             return rebuild(full)
 
-        # the flow's derivatives with respect to the start point at every phase of the grid,
-        # by forward mode through one solve (3N tangents, no parameter tangents); the last
-        # phase (T) gives the monodromy matrix
-        def flow_of(z):
-            saves = _flow(system, z.reshape(shape), t, rtol, atol, max_steps, solver, grid)
-            return saves.reshape(n_phases, n3)
-
+        # the flow's derivatives with respect to the start point at every phase of the grid
+        # (the last phase, T, gives the monodromy matrix)
         if opts.method == "dense":  # Newton's last pass evaluated them at x
             jac_x = sens[jnp.asarray(opts.grid_index, dtype=int)]
-        else:
+        else:  # by forward mode through one solve (3N tangents, no parameter tangents)
+
+            def flow_of(z):
+                saves = _flow(system, z.reshape(shape), t, rtol, atol, max_steps, solver, grid)
+                return saves.reshape(n_phases, n3)
+
             jac_x = jax.lax.stop_gradient(jax.jacfwd(flow_of)(x.reshape(-1)))  # (K, 3N, 3N)
         m = jac_x[-1]
         if opts.relative:  # at the orbit phi_T(x) = g x (to tol), so V(g x) stands for V(end)
@@ -1186,7 +1186,9 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
             jac = _relative_system(system, x, eta, center, moved, m)[1]
         else:  # at the orbit phi_T(x) = x (to tol)
             jac = _bordered(system, x, x, m)
-        inverse = jax.lax.stop_gradient(-_lstsq(jac, jnp.eye(jac.shape[0], dtype=x.dtype), rcond))
+        # -J^+ restricted to the rows of the flow residual, where the parameters enter
+        unit = jnp.eye(jac.shape[0], n3, dtype=x.dtype)
+        inverse = jax.lax.stop_gradient(-_lstsq(jac, unit, rcond))
         # the flow's derivative along the parameter tangent at every grid phase, by replaying
         # the recorded steps of one more solve: linear in the tangent, and transposed by JAX
         # into one backward pass for reverse mode
@@ -1196,7 +1198,7 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         d_flow = _replay_tangents(system_of, values, d_values, record, solver, rtol, atol)
         d_flow = d_flow.reshape(n_phases, n3)
         # d(x, T, eta) = -J^+ (d phi_T / dp dp; 0)
-        d = inverse[:, :n3] @ d_flow[-1]
+        d = inverse @ d_flow[-1]
         d_x, d_t = d[:n3], d[n3]
         # the orbit's phase k at t_k = (k / K) T moves with x, with p and, through t_k, with T
         rates = jax.vmap(lambda y: _rate(system, y))(orbit[1:]).reshape(n_phases - 1, n3)
