@@ -207,6 +207,48 @@ class LimitCycle(eqx.Module):
         and $\\mathbf{c}$ this."""
         return _exp_rigid(self.rigid_motion)[1]
 
+    def at(self, t) -> jax.Array:
+        r"""The states on the orbit at any times, by trigonometric interpolation of `orbit`.
+
+        $\varphi_t(\mathbf{x})$ for `positions` $\mathbf{x}$ at $t = 0$, from the $K$ phases
+        of `orbit` as a Fourier series in $t/T$ (exact for the harmonics below $K/2$; the
+        Nyquist term is split evenly, so the series is real and interpolates the samples).
+        For a relative orbit the series is that of the orbit seen from the frame moving with
+        $e^{(t/T)\xi}$, which is periodic, mapped back to the lab: any $t$, negative or beyond
+        one period, is on the orbit. Differentiable in `t` and, through `orbit`, `period` and
+        `rigid_motion`, in the filament's parameters: frames at the times of a movie of a beat,
+        for fitting by `limit_cycle` rather than by time-domain solves.
+
+        **Arguments:** `t`: `(...)` times from `positions` (time).
+
+        **Returns:** `(..., N, 3)` positions (length); for a general system, `(..., *y.shape)`.
+        """
+        t = jnp.asarray(t, self.period.dtype)
+        k = self.orbit.shape[0]
+        # a filament's states (N, 3) may move rigidly; a general system's never do
+        rigid = self.orbit.ndim == 3 and self.orbit.shape[-1] == 3
+        moving = self.orbit
+        if rigid:
+            moving = jax.vmap(lambda s, x: _act(self.rigid_motion, x, self.rigid_center, -s))(
+                jnp.arange(k) / k, self.orbit
+            )
+        coef = jnp.fft.rfft(moving, axis=0) / k  # (k // 2 + 1, ...)
+        weights = jnp.full(coef.shape[0], 2.0).at[0].set(1.0)
+        if k % 2 == 0:
+            weights = weights.at[-1].set(1.0)  # the Nyquist term's real part, cos(pi k s)
+        s = t / self.period
+        modes = jnp.arange(coef.shape[0])
+        phase = jnp.exp(2j * jnp.pi * s[..., None] * modes[(None,) * s.ndim])
+        coef = coef * weights.reshape(-1, *(1,) * (coef.ndim - 1))
+        states = jnp.tensordot(phase, coef, axes=1).real  # (..., *state)
+        if not rigid:
+            return states
+        flat = states.reshape(-1, *states.shape[-2:])
+        mapped = jax.vmap(lambda s_, x: _act(self.rigid_motion, x, self.rigid_center, s_))(
+            s.reshape(-1), flat
+        )
+        return mapped.reshape(states.shape)
+
     @property
     def frequency(self) -> jax.Array:
         """$2\\pi/T$ (1 / time)."""

@@ -26,6 +26,25 @@ if _FAST_COMPILE and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FL
         os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false"
     ).strip()
 
+# Each pytest-xdist worker its own share of the cores (one each on a 2-core machine). XLA:CPU
+# sizes its thread pool by the cores a process may run on, and two workers each running every
+# program on all the cores contend for them. Measured on 2 cores with a period solve of the
+# tethered N = 32 beat: 20.7 s alone on both cores, 20.9 s alone on one, 20.5 s and 20.9 s for
+# two processes at once each pinned to its own core (two unpinned processes thrash: several
+# times slower each). `JAXFIL_TEST_PIN=off` leaves the affinity alone.
+_WORKER = os.environ.get("PYTEST_XDIST_WORKER", "")
+if (
+    _WORKER.startswith("gw")
+    and hasattr(os, "sched_setaffinity")
+    and os.environ.get("JAXFIL_TEST_PIN", "").lower() != "off"
+):
+    _CPUS = sorted(os.sched_getaffinity(0))
+    _N_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0") or 0)
+    if 1 < _N_WORKERS <= len(_CPUS):
+        _SHARE = len(_CPUS) // _N_WORKERS
+        _INDEX = int(_WORKER[2:]) % _N_WORKERS
+        os.sched_setaffinity(0, set(_CPUS[_INDEX * _SHARE : (_INDEX + 1) * _SHARE]))
+
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 

@@ -282,3 +282,58 @@ def test_a_rigidly_turning_filament_is_a_relative_equilibrium_whose_turn_per_per
         jaxfil.limit_cycle(fil, x0, period, relative=True, method="krylov")
     with pytest.raises(ValueError, match="`relative=True` needs an ActiveFilament"):
         jaxfil.limit_cycle(_system(), jnp.array([0.7, 0.0, 0.1]), 4.0, relative=True)
+
+
+class VanDerPol(eqx.Module):
+    r"""$\ddot x - \mu(1 - x^2)\dot x + x = 0$: a limit cycle rich in harmonics."""
+
+    mu: jax.Array
+
+    def __call__(self, y):
+        x, v = y
+        return jnp.stack([v, self.mu * (1.0 - x * x) * v - x])
+
+
+def test_states_between_the_saved_phases_are_those_of_the_flow():
+    """`LimitCycle.at` (a Fourier series through the K saved phases) against a direct solve,
+    at times between the phases, before the first and beyond one period; and its derivative
+    in time is the vector field."""
+    import diffrax
+
+    sys = VanDerPol(jnp.asarray(1.0))
+    cycle = jaxfil.limit_cycle(sys, jnp.array([2.0, 0.0]), 6.6, tol=1e-10, n_phases=64)
+    period = float(cycle.period)
+    np.testing.assert_allclose(period, 6.6632868593, rtol=1e-8)  # the known vdP(1) period
+    times = jnp.array([0.0, 0.1234, 0.37, 0.81, 1.0, 1.61, 2.5]) * period
+    sol = diffrax.diffeqsolve(
+        diffrax.ODETerm(lambda t, y, args: sys(y)),
+        diffrax.Tsit5(),
+        0.0,
+        float(times[-1]),
+        0.01,
+        cycle.positions,
+        saveat=diffrax.SaveAt(ts=times),
+        stepsize_controller=diffrax.PIDController(rtol=1e-11, atol=1e-12),
+        max_steps=100_000,
+    )
+    np.testing.assert_allclose(cycle.at(times), sol.ys, atol=2e-6)
+    np.testing.assert_allclose(cycle.at(-0.3 * period), cycle.at(0.7 * period), atol=1e-12)
+    np.testing.assert_allclose(cycle.at(jnp.arange(64) * period / 64), cycle.orbit, atol=1e-12)
+    rate = jax.jacfwd(cycle.at)(jnp.asarray(0.37 * period))
+    np.testing.assert_allclose(rate, sys(sol.ys[2]), atol=1e-4)
+
+
+def test_states_of_a_relative_orbit_turn_with_it_beyond_one_period():
+    """On the rigid rotation of the tethered N = 16 filament (a relative orbit whose shape does
+    not change), `at(t)` is the saved state turned by Omega t, as a run gives it."""
+    import pathlib
+
+    data = pathlib.Path(__file__).parent / "data"
+    x0 = jnp.asarray(np.load(data / "tethered_N16_A200_rotating.npy"))
+    fil = jaxfil.ActiveFilament.from_activity_number(200.0, n_beads=16, boundary="tethered")
+    cycle = jaxfil.limit_cycle(
+        fil, x0, 2000.0, relative=True, tol=1e-6, rtol=1e-9, atol=1e-11, throw=False
+    )
+    times = jnp.array([750.0, 2000.0, 4500.0])  # saves 3, 8, 18 of the run
+    run = jaxfil.simulate(fil, cycle.positions, 4500.0, n_saves=19, rtol=1e-9, atol=1e-11)
+    np.testing.assert_allclose(cycle.at(times), run.positions[jnp.array([3, 8, 18])], atol=1e-4)
