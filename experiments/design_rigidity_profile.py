@@ -21,7 +21,7 @@ run's last frame, whose efficiency must be the optimiser's.
 Resumable: every accepted step is appended to `experiments/output/design_rigidity/log.json`
 with its orbit (`orbit_<k>.npz`); a rerun continues from the last one.
 
-    python experiments/design_rigidity_profile.py [--steps 12] [--modes 4] [--lr 0.3]
+    python experiments/design_rigidity_profile.py [--steps 12] [--modes 4] [--lr 0.08]
         [--verify-only]
 """
 
@@ -57,7 +57,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=12)
     parser.add_argument("--modes", type=int, default=4)
-    parser.add_argument("--lr", type=float, default=0.3)
+    parser.add_argument("--lr", type=float, default=0.08)
     parser.add_argument("--rtol", type=float, default=1e-8)
     parser.add_argument("--tol", type=float, default=1e-5)
     parser.add_argument("--verify-only", action="store_true")
@@ -67,7 +67,14 @@ def main():
     k_ref = float(base.bending_rigidity)
     x = np.linspace(-1.0, 1.0, N - 2)  # the joints, beads 2..N-1
     basis = jnp.asarray(legendre(x, args.modes))
-    kw = dict(tol=args.tol, rtol=args.rtol, atol=args.rtol * 1e-2, method="dense", throw=False)
+    kw = dict(
+        tol=args.tol,
+        rtol=args.rtol,
+        atol=args.rtol * 1e-2,
+        method="dense",
+        throw=False,
+        max_iterations=5,
+    )
 
     def rigidity(theta):
         w = jnp.exp(theta @ basis)
@@ -111,6 +118,26 @@ def main():
         while len(log) < args.steps:
             t0 = time.perf_counter()
             (value, (obs, cycle)), grad = value_and_grad(theta, x0, period0)
+            if int(cycle.status) != 0:
+                # Newton from the last orbit failed: let the new filament settle from it for
+                # two periods, find its period by the first-return scan, and try again
+                print(f"step {len(log)}: Newton from the last orbit failed; relaxing", flush=True)
+                fil = model(theta)
+                run = jaxfil.simulate(
+                    fil,
+                    x0,
+                    2 * float(period0),
+                    n_saves=2,
+                    rtol=args.rtol,
+                    atol=args.rtol * 1e-2,
+                    max_steps=1_000_000,
+                )
+                relaxed = jaxfil.limit_cycle(
+                    fil, run.positions[-1], float(period0), **dict(kw, period_window=(0.7, 1.4))
+                )
+                (value, (obs, cycle)), grad = value_and_grad(
+                    theta, relaxed.positions, relaxed.period
+                )
             if int(cycle.status) != 0:
                 raise RuntimeError(
                     f"the orbit at step {len(log)} did not converge (status {int(cycle.status)}, "
