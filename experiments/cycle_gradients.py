@@ -12,16 +12,19 @@ On the tethered N = 32 beat at A_s = 200 (paper parameters; the seed of
    adjoint of `limit_cycle`);
 3. central differences of converged orbits along a direction of parameter space that changes
    both profiles (a non-uniform stresslet change and a rigidity change stiffening the base and
-   softening the tip; `--directions separate`: one direction for each), at steps h and h/2,
-   each orbit re-converged from the base orbit moved by the first-order prediction (forward
-   mode), and their Richardson extrapolation (4 D(h/2) - D(h)) / 3, whose truncation error is
-   O(h^4).
+   softening the tip; `--directions separate`: one direction for each), at steps h, h/2, h/4
+   (`--levels`), each orbit re-converged from the base orbit moved by the first-order
+   prediction (forward mode), and their Richardson table: level j removes the h^2 .. h^(2j)
+   terms of the truncation error. The ratio (D(h) - IFT) / (D(h/2) - IFT) says which power of
+   h the difference's error follows when the IFT value is exact (4 for h^2, 16 for h^4).
+   Central differences already computed are kept in `cycle_gradients_differences.json`, so
+   a rerun with one more level computes only the new step.
 
 Writes `experiments/output/cycle_gradients.json`. The cost of a gradient is measured by
 `experiments/bench_cycle_gradient.py`.
 
     python experiments/cycle_gradients.py [--rtol 1e-9] [--tol 1e-7] [--step 2e-3]
-        [--directions combined|separate]
+        [--levels 3] [--directions combined|separate]
 """
 
 import argparse
@@ -37,6 +40,7 @@ import jaxfil
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
 SEED = OUT / "limit_cycle_seeds" / "tethered32.npz"
+CACHE = OUT / "cycle_gradients_differences.json"  # central differences already computed
 N, ACTIVITY = 32, 200.0
 NAMES = ("period", "power", "thrust", "amplitude", "wave_speed", "tip_angle_amplitude")
 
@@ -60,6 +64,9 @@ def main():
     parser.add_argument("--rtol", type=float, default=1e-9)
     parser.add_argument("--tol", type=float, default=1e-7, help="Newton tolerance (length)")
     parser.add_argument("--step", type=float, default=2e-3, help="relative central-difference step")
+    parser.add_argument(
+        "--levels", type=int, default=3, help="steps h, h/2, ..., h/2^(levels-1), >= 2"
+    )
     parser.add_argument(
         "--directions",
         choices=("combined", "separate"),
@@ -130,6 +137,7 @@ def main():
             "rigidity profile 1 - 2n/(N-1) (stiff base, soft tip)": (0.0 * n, dk),
         }
     rows = []
+    cache = json.loads(CACHE.read_text()) if CACHE.exists() else {}
     for label, (ds, dk) in directions.items():
         predicted = np.asarray(d_s @ ds + d_k @ dk)
         # the first-order move of the orbit point and the period (forward mode)
@@ -148,39 +156,57 @@ def main():
             return np.asarray(observables(fil, cycle)), float(cycle.residual)
 
         t0 = time.perf_counter()
+        steps = [args.step / 2**k for k in range(args.levels)]
         diffs, residuals = {}, []
-        for h in (args.step, args.step / 2):
-            (plus, r_plus), (minus, r_minus) = converged(h), converged(-h)
-            diffs[h] = (plus - minus) / (2 * h)
-            residuals += [r_plus, r_minus]
-        d_h, d_h2 = diffs[args.step], diffs[args.step / 2]
+        for h in steps:
+            key = f"{label} | h = {h:.6g} | rtol {rtol:g}"
+            if key not in cache:
+                (plus, r_plus), (minus, r_minus) = converged(h), converged(-h)
+                cache[key] = dict(d=((plus - minus) / (2 * h)).tolist(), res=[r_plus, r_minus])
+                CACHE.write_text(json.dumps(cache, indent=1))
+            diffs[h] = np.asarray(cache[key]["d"])
+            residuals += cache[key]["res"]
+        # Richardson's table: level j removes the h^2 .. h^(2j) terms
+        table = [[diffs[h] for h in steps]]
+        for j in range(1, len(steps)):
+            prev = table[-1]
+            table.append(
+                [(4**j * prev[i + 1] - prev[i]) / (4**j - 1) for i in range(len(prev) - 1)]
+            )
+        best = table[-1][0]
+        d_h, d_h2 = diffs[steps[0]], diffs[steps[1]]
         richardson = (4.0 * d_h2 - d_h) / 3.0
 
         def rel(a, predicted=predicted):
             return np.abs(a - predicted) / np.maximum(np.abs(a), 1e-300)
 
         print(
-            f"{label}: central differences (h = {args.step:g}, h/2) in "
+            f"{label}: central differences (h = {args.step:g} / 2^k, k < {args.levels}) in "
             f"{time.perf_counter() - t0:.0f} s"
         )
         for i, name in enumerate(NAMES):
+            errs = ", ".join(f"{rel(diffs[h])[i]:.1e}" for h in steps)
+            ratio = (diffs[steps[0]][i] - predicted[i]) / (diffs[steps[1]][i] - predicted[i])
             print(
-                f"  d{name:20s} IFT {predicted[i]: .8e}  Richardson {richardson[i]: .8e}  "
-                f"relative: h {rel(d_h)[i]:.1e}, h/2 {rel(d_h2)[i]:.1e}, "
-                f"Richardson {rel(richardson)[i]:.1e}",
+                f"  d{name:20s} IFT {predicted[i]: .8e}  extrapolated {best[i]: .8e}  "
+                f"relative: steps {errs}; extrapolated {rel(best)[i]:.1e}; "
+                f"(D(h) - IFT) / (D(h/2) - IFT) = {ratio:.2f}",
                 flush=True,
             )
         rows.append(
             dict(
                 direction=label,
-                step=args.step,
+                steps=steps,
                 ift_reverse=predicted.tolist(),
-                central_h=d_h.tolist(),
-                central_h2=d_h2.tolist(),
+                central=[diffs[h].tolist() for h in steps],
+                relative_error_central=[rel(diffs[h]).tolist() for h in steps],
                 richardson=richardson.tolist(),
-                relative_error_h=rel(d_h).tolist(),
-                relative_error_h2=rel(d_h2).tolist(),
                 relative_error_richardson=rel(richardson).tolist(),
+                extrapolated=best.tolist(),
+                relative_error_extrapolated=rel(best).tolist(),
+                error_ratio_h_h2=(
+                    (diffs[steps[0]] - predicted) / (diffs[steps[1]] - predicted)
+                ).tolist(),
                 residuals=residuals,
             )
         )

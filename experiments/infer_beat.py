@@ -286,9 +286,12 @@ class Route:
 
         def of_params(lp):
             frames, cycle = self.frames_of(lp, nuis[0], guess)
-            return self.residuals(frames, nuis, aux), cycle
+            point = (cycle.positions, cycle.period) if cycle is not None else (lp, lp)
+            return (self.residuals(frames, nuis, aux), *point), cycle
 
-        r, jp, cycle = _jacfwd_aux(of_params, jnp.asarray(logp))
+        (r, *point), (jp, *d_point), cycle = _jacfwd_aux(of_params, jnp.asarray(logp))
+        # the orbit's first-order move with the parameters: the guess for the trial steps
+        self.predict = lambda d: (point[0] + d_point[0] @ d, point[1] + d_point[1] @ d)
         if self.kind == "limit-cycle":
 
             def of_nuis(nu):
@@ -347,9 +350,8 @@ def levenberg_marquardt(route, logp0, guess, max_iterations, log):
             if big > MAX_STEP:  # a trust region on the log parameters
                 step *= MAX_STEP / big
             trial = logp + step[: logp.size]
-            trial_value, trial_cycle, trial_prof = route.loss(
-                trial, nuis + step[logp.size :] if cycle_j is not None else nuis, aux, guess
-            )
+            trial_guess = route.predict(jnp.asarray(step[: logp.size]))
+            trial_value, trial_cycle, trial_prof = route.loss(trial, nuis, aux, trial_guess)
             if trial_value < value:
                 lam = max(lam / 3.0, 1e-7)
                 break
@@ -451,20 +453,31 @@ def main():
             # Newton from the run's end with the first-return scan
             fil = problem.model(jnp.asarray(start))
             period_guess = problem.t_orbit * float(np.exp(truth[0] - start[0]))
-            run = jaxfil.simulate(
-                fil,
-                problem.x_orbit,
-                2 * period_guess,
-                n_saves=2,
-                rtol=args.rtol,
-                atol=args.rtol * 1e-2,
-                max_steps=1_000_000,
-            )
-            cycle = jaxfil.limit_cycle(
-                fil, run.positions[-1], period_guess, **dict(problem.kw, period_window=(0.7, 1.4))
-            )
-            if int(cycle.status) != 0:
-                raise RuntimeError(f"no orbit at the start (status {int(cycle.status)})")
+            cached = DIR / f"start_orbit_{args.start}_{args.rtol:g}.npz"
+            if cached.exists():
+                c = np.load(cached)
+                cycle = problem.cycle(
+                    jnp.asarray(start), (jnp.asarray(c["positions"]), float(c["period"]))
+                )
+            else:
+                run = jaxfil.simulate(
+                    fil,
+                    problem.x_orbit,
+                    2 * period_guess,
+                    n_saves=2,
+                    rtol=args.rtol,
+                    atol=args.rtol * 1e-2,
+                    max_steps=1_000_000,
+                )
+                cycle = jaxfil.limit_cycle(
+                    fil,
+                    run.positions[-1],
+                    period_guess,
+                    **dict(problem.kw, period_window=(0.7, 1.4)),
+                )
+                if int(cycle.status) != 0:
+                    raise RuntimeError(f"no orbit at the start (status {int(cycle.status)})")
+                np.savez(cached, positions=np.asarray(cycle.positions), period=float(cycle.period))
             log(f"orbit at the start: T = {float(cycle.period):.6g} (truth {problem.t_orbit:.6g})")
             guess = (cycle.positions, cycle.period)
         result = levenberg_marquardt(route, start, guess, args.max_iterations, log)

@@ -563,15 +563,26 @@ def _report(opts, it, err, t, evals):
 
 
 def _bordered(system, x, end, monodromy, rigid=None):
-    """The Newton matrix of shooting: rows `M - I | V(end)` and the phase row `V(x)^T | 0`;
-    with `rigid = (S, A, gens)` (a relative orbit, residual phi_T(x) - g x), the rows
-    `M - S | V(end) | -A`, the phase row and one row per symmetry generator `gens` `(m, 3N)`."""
+    """The Newton matrix of shooting: rows `M - I | V(end)`, the phase row `V(x)^T | 0` and one
+    row `g^T | 0` per symmetry generator g at x (unit norm); with `rigid = (S, A, gens)` (a
+    relative orbit, residual phi_T(x) - g x), the rows `M - S | V(end) | -A`, the phase row
+    and one row per symmetry generator `gens` `(m, 3N)`.
+
+    The generator rows keep each Newton step off the symmetry directions. Away from the orbit
+    these are not null directions of `M - I`: a turn about the pivot maps the residual r to a
+    turned residual, so `(M - I) g = g(phi_T(x)) - g(x)` is of the size of r, and a
+    least-squares step without the rows takes components of size O(1) along them (a turn by
+    about a radian, applied linearly: every bond stretched), measured to blow the tethered
+    N = 32 beat up from a residual of 0.13 after one step."""
     n3 = x.size
     v_end = _rate(system, end).reshape(-1)
     v_ref = _rate(system, x).reshape(-1)
     if rigid is None:
         top = jnp.concatenate([monodromy - jnp.eye(n3), v_end[:, None]], axis=1)
-        bottom = jnp.concatenate([v_ref, jnp.zeros(1)])[None, :]
+        gens = _generators(system, x).reshape(-1, n3)
+        gens = gens / jnp.maximum(jnp.linalg.norm(gens, axis=1, keepdims=True), 1e-300)
+        phase = jnp.concatenate([v_ref[None, :], gens])
+        bottom = jnp.concatenate([phase, jnp.zeros((phase.shape[0], 1), x.dtype)], axis=1)
         return jnp.concatenate([top, bottom], axis=0)
     s_mat, a_mat, gens = rigid
     m = a_mat.shape[1]

@@ -337,3 +337,31 @@ def test_states_of_a_relative_orbit_turn_with_it_beyond_one_period():
     times = jnp.array([750.0, 2000.0, 4500.0])  # saves 3, 8, 18 of the run
     run = jaxfil.simulate(fil, cycle.positions, 4500.0, n_saves=19, rtol=1e-9, atol=1e-11)
     np.testing.assert_allclose(cycle.at(times), run.positions[jnp.array([3, 8, 18])], atol=1e-4)
+
+
+@pytest.mark.parametrize("boundary", ["tethered", "clamped", "free"])
+def test_newton_steps_stay_off_the_symmetry_directions_away_from_the_orbit(boundary):
+    """Away from an orbit a symmetry direction g is not null for M - I: (M - I) g is of the
+    size of the residual. The Newton matrix's generator rows keep the least-squares step off
+    g; without them the step along g is residual / |(M - I) g|, of order one (a turn of about
+    a radian applied linearly, every bond stretched), which blew the tethered N = 32 beat up
+    from a residual of 0.13. Here M - I is -1 off the generators and eps on them."""
+    from jaxfil._limit_cycle import _bordered, _generators, _lstsq
+
+    n = 8
+    fil = jaxfil.ActiveFilament.from_activity_number(200.0, n_beads=n, boundary=boundary)
+    rng = np.random.default_rng(3)
+    x = jnp.asarray(jaxfil.straight(n, 4.0, perturbation=0.3, seed=2))
+    end = x + 0.01 * jnp.asarray(rng.standard_normal(x.shape))
+    gens = np.asarray(_generators(fil, x)).reshape(-1, 3 * n)
+    q = np.linalg.qr(gens.T)[0]  # orthonormal basis of the symmetry directions
+    eps = 1e-6
+    m = np.eye(3 * n) - (np.eye(3 * n) - q @ q.T) + eps * q @ q.T  # M, so M - I as above
+    jac = _bordered(fil, x, end, jnp.asarray(m))
+    r = end - x
+    rhs = -jnp.concatenate([r.reshape(-1), jnp.zeros(jac.shape[0] - 3 * n)])
+    step = np.asarray(_lstsq(jac, rhs, 1e-9))[: 3 * n]
+    assert np.max(np.abs(q.T @ step)) < 1e-4 * float(jnp.linalg.norm(r))
+    # off the generators the step is the residual's part there (up to the flow direction)
+    assert np.linalg.norm(step) < 2.0 * float(jnp.linalg.norm(r))
+    assert jac.shape == (3 * n + 1 + gens.shape[0], 3 * n + 1)
