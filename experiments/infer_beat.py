@@ -327,7 +327,7 @@ def levenberg_marquardt(route, logp0, guess, max_iterations, log):
     step. Returns the estimate, its Laplace covariance (marginal over the nuisance) and the
     history."""
     logp = jnp.asarray(logp0)
-    lam = 1e-3
+    lam, radius = 1e-3, MAX_STEP
     t0 = time.perf_counter()
     value, cycle, prof = route.loss(
         logp, jnp.zeros(7 if route.data_kind == "positions" else 2), {}, guess
@@ -347,16 +347,18 @@ def levenberg_marquardt(route, logp0, guess, max_iterations, log):
         while True:
             step = np.linalg.solve(h + lam * np.diag(np.diag(h)), -g)
             big = np.max(np.abs(step[: logp.size]))
-            if big > MAX_STEP:  # a trust region on the log parameters
-                step *= MAX_STEP / big
+            if big > radius:  # a trust region on the log parameters
+                step *= radius / big
             trial = logp + step[: logp.size]
             trial_guess = route.predict(jnp.asarray(step[: logp.size]))
             trial_value, trial_cycle, trial_prof = route.loss(trial, nuis, aux, trial_guess)
             if trial_value < value:
-                lam = max(lam / 3.0, 1e-7)
+                lam, radius = max(lam / 3.0, 1e-7), min(1.5 * radius, MAX_STEP)
                 break
-            lam *= 4.0
-            if lam > 1e6:
+            # no orbit there (Newton from the prediction failed) or no decrease: shorter
+            lam, radius = 4.0 * lam, 0.5 * radius
+            log(f"  trial rejected ({trial_value:.6g}); radius {radius:.3g}, lambda {lam:.1e}")
+            if lam > 1e6 or radius < 1e-6:
                 break
         if not trial_value < value:
             log(f"iteration {it}: no decrease (lambda {lam:.1e}); stop")
