@@ -573,7 +573,11 @@ def _bordered(system, x, end, monodromy, rigid=None):
     turned residual, so `(M - I) g = g(phi_T(x)) - g(x)` is of the size of r, and a
     least-squares step without the rows takes components of size O(1) along them (a turn by
     about a radian, applied linearly: every bond stretched), measured to blow the tethered
-    N = 32 beat up from a residual of 0.13 after one step."""
+    N = 32 beat up from a residual of 0.13 after one step. At the orbit the same directions
+    are singular only to the orbit's tolerance, and the implicit-function rule's
+    pseudo-inverse, without the rows, amplified that tolerance into the derivatives of the
+    orbit's shape (1.4 % off for the mean thrust of that beat, against central differences of
+    converged orbits)."""
     n3 = x.size
     v_end = _rate(system, end).reshape(-1)
     v_ref = _rate(system, x).reshape(-1)
