@@ -33,6 +33,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from numpy.polynomial.legendre import legvander
 
 import jaxfil
 
@@ -40,14 +41,6 @@ OUT = pathlib.Path(__file__).resolve().parent / "output"
 DIR = OUT / "design_activity"
 ORBIT = OUT / "limit_cycle_seeds" / "tethered32_orbit.npz"
 N, ACTIVITY = 32, 200.0
-
-
-def legendre(x, k_max):
-    """`(k_max + 1, len(x))` Legendre polynomials P_0..P_kmax at x."""
-    rows = [np.ones_like(x), x]
-    for k in range(1, k_max):
-        rows.append(((2 * k + 1) * x * rows[-1] - k * rows[-2]) / (k + 1))
-    return np.stack(rows[: k_max + 1])
 
 
 def main():
@@ -64,7 +57,7 @@ def main():
     DIR.mkdir(parents=True, exist_ok=True)
     base = jaxfil.ActiveFilament.from_activity_number(ACTIVITY, n_beads=N, boundary="tethered")
     s_ref = float(base.stresslet)
-    basis = jnp.asarray(legendre(np.linspace(-1.0, 1.0, N), args.modes))
+    basis = jnp.asarray(legvander(np.linspace(-1.0, 1.0, N), args.modes).T)  # P_0..P_K
     kw = dict(tol=args.tol, rtol=args.rtol, atol=args.rtol * 1e-2, method="dense", throw=False)
 
     def profile(theta):

@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from numpy.polynomial.legendre import legvander
 
 import jaxfil
 
@@ -42,16 +43,6 @@ OUT = pathlib.Path(__file__).resolve().parent / "output"
 DIR = OUT / "design_rigidity"
 ORBIT = OUT / "limit_cycle_seeds" / "tethered32_orbit.npz"
 N, ACTIVITY = 32, 200.0
-
-
-def legendre(x, k_max):
-    """`(k_max, len(x))` Legendre polynomials P_1..P_kmax at x."""
-    p_prev, p = np.ones_like(x), x
-    rows = [p]
-    for k in range(1, k_max):
-        p_prev, p = p, ((2 * k + 1) * x * p - k * p_prev) / (k + 1)
-        rows.append(p)
-    return np.stack(rows)
 
 
 def shape_change(orbit):
@@ -73,7 +64,7 @@ def main():
     base = jaxfil.ActiveFilament.from_activity_number(ACTIVITY, n_beads=N, boundary="tethered")
     k_ref = float(base.bending_rigidity)
     x = np.linspace(-1.0, 1.0, N - 2)  # the joints, beads 2..N-1
-    basis = jnp.asarray(legendre(x, args.modes))
+    basis = jnp.asarray(legvander(x, args.modes)[:, 1:].T)  # P_1..P_K at the joints
     kw = dict(
         tol=args.tol,
         rtol=args.rtol,

@@ -51,6 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxfil
+from jaxfil._fitting import _kabsch_rotation
 from jaxfil._limit_cycle import _exp_rigid
 from jaxfil._observables import best_fit_plane
 
@@ -142,7 +143,7 @@ class Problem:
         seen = clean @ rot.T + shift
         positions = seen + self.args.noise * rng.standard_normal(seen.shape)
         # the kymograph: tangent angles in the beat plane, seen rotated by an unknown angle
-        _, normal, e1, e2 = best_fit_plane(clean)
+        _, _, e1, e2 = best_fit_plane(clean)
         angle0 = rng.uniform(-np.pi, np.pi)
         kymo = _wrap(_plane_angles(jnp.asarray(clean), e1, e2) + angle0)
         kymo = kymo + self.args.angle_noise * rng.standard_normal(kymo.shape)
@@ -193,12 +194,10 @@ def kymograph_residuals(frames, nuis, data, plane, mirror, sigma):
     return (_wrap(mirror * psi + nuis[1] - data) / sigma).ravel()
 
 
-def _kabsch(x, y):
+def _rigid_fit(x, y):
     """R, c minimising |x R^T + c - y|^2 over stacked points (M, 3)."""
     xm, ym = x.mean(0), y.mean(0)
-    u, _, vt = np.linalg.svd((y - ym).T @ (x - xm))
-    d = np.sign(np.linalg.det(u @ vt))
-    rot = u @ np.diag([1.0, 1.0, d]) @ vt
+    rot = np.asarray(_kabsch_rotation(jnp.asarray(y - ym), jnp.asarray(x - xm)))
     return rot, ym - xm @ rot.T
 
 
@@ -242,7 +241,7 @@ class Route:
             return position_residuals(frames, nuis, self.data, aux["rot0"], self.sigma)
         return kymograph_residuals(frames, nuis, self.data, aux["plane"], aux["mirror"], self.sigma)
 
-    def profile(self, cycle, logp, nuis, aux):
+    def profile(self, cycle, nuis, aux):
         """Re-fit the nuisance at fixed parameters: a grid over the phase with the closed-form
         rigid fit, then Gauss-Newton on all of it."""
         if self.kind == "time-domain":
@@ -255,7 +254,7 @@ class Route:
         for t0 in np.linspace(0.0, period, 128, endpoint=False):
             frames = np.asarray(_at(cycle, t0 + self.times))
             if self.data_kind == "positions":
-                rot, c = _kabsch(frames.reshape(-1, 3), data.reshape(-1, 3))
+                rot, c = _rigid_fit(frames.reshape(-1, 3), data.reshape(-1, 3))
                 candidates.append((dict(rot0=jnp.asarray(rot)), [t0, 0, 0, 0, *c], frames))
                 continue
             psi = np.asarray(_plane_angles(jnp.asarray(frames), e1, e2))
@@ -308,7 +307,7 @@ class Route:
         if cycle is not None:
             if int(cycle.status) != 0:
                 return np.inf, cycle, (nuis, aux)
-            nuis, aux = self.profile(cycle, logp, nuis, aux)
+            nuis, aux = self.profile(cycle, nuis, aux)
             frames = _at(cycle, nuis[0] + self.times)
         r = self.residuals(frames, nuis, aux)
         return 0.5 * float(np.sum(np.asarray(r) ** 2)), cycle, (nuis, aux)
@@ -334,7 +333,7 @@ def levenberg_marquardt(route, logp0, guess, max_iterations, log):
     )
     if not np.isfinite(value):
         raise RuntimeError("no orbit at the start")
-    nuis, aux = prof if prof is not None else (jnp.zeros(1), {})
+    nuis, aux = prof
     if cycle is not None:
         guess = (cycle.positions, cycle.period)
     history = [dict(logp=np.asarray(logp).tolist(), loss=value, s=time.perf_counter() - t0)]
