@@ -8,8 +8,10 @@ $$\mathbf{G}(\mathbf{x}, T;\,\mathbf{p}) = \varphi_T(\mathbf{x};\,\mathbf{p}) - 
 with $\varphi_T$ the flow over a time $T$, taken with phase conditions: the correction
 $\delta\mathbf{x}$ of each Newton step is orthogonal to the flow direction
 $\mathbf{V}(\mathbf{x})$ (a Poincare section through the iterate) and to the generators of the
-model's continuous symmetries, which carry orbits to orbits (rotations about a tethered bead,
-about the clamp axis, rigid motions of a free filament). The linearisation
+model's continuous symmetries, which carry orbits to orbits (translations of the whole chain,
+pivot included, for which a tethered or clamped chain's correction holds bead 1 fixed
+instead; rotations about a tethered bead, about the clamp axis, or of a free filament). The
+linearisation
 
 $$(\mathbf{M} - \mathbf{I})\,\delta\mathbf{x} + \mathbf{V}(\varphi_T(\mathbf{x}))\,\delta T =
   -\mathbf{G},\qquad \mathbf{M} = \partial\varphi_T/\partial\mathbf{x}
@@ -401,22 +403,28 @@ def _replay_tangents(system_of, values, d_values, record, solver, rtol, atol):
 
 def _generators(system, x, center=None):
     """`(m, *x.shape)`: the infinitesimal symmetries at `x` (orbits through `x + eps g` are the
-    orbit moved rigidly): rotations about a tethered bead 1, the rotation about a clamp's axis,
-    translations and rotations of a free filament (about `center`, `(3,)`, default the
-    centroid of `x`); none for a general system."""
+    orbit moved rigidly): the translations of the whole chain, and the rotations about a
+    tethered bead 1, the rotation about a clamp's axis, or the rotations of a free filament
+    (about `center`, `(3,)`, default the centroid of `x`); none for a general system.
+
+    The translations are symmetries of a tethered or clamped filament too: the pivot is bead
+    1, part of the state, whose velocity is held at zero wherever it is (and the clamp's ghost
+    bead sits behind bead 1), so a translated state is a state of the same model, and the
+    monodromy matrix has three more multipliers 1 (measured on the tethered N = 32 beat: seven
+    within 5e-8 of 1). They are not motions the filament makes (its pivot never moves: see
+    `_rigid_basis`)."""
     if not isinstance(system, ActiveFilament):
         return jnp.zeros((0,) + x.shape, x.dtype)
     eye = jnp.eye(3, dtype=x.dtype)
+    shifts = jnp.broadcast_to(eye[:, None, :], (3,) + x.shape)
     if system.boundary == "free":
         center = jnp.mean(x, axis=0) if center is None else center
-        rel = x - center[None, :]
-        shifts = jnp.broadcast_to(eye[:, None, :], (3,) + x.shape)
-        turns = jnp.cross(eye[:, None, :], rel[None])
-        return jnp.concatenate([shifts, turns])
-    rel = x - x[:1]
-    if system.boundary == "tethered":
-        return jnp.cross(eye[:, None, :], rel[None])
-    return jnp.cross(system.clamp_direction[None, :], rel)[None]
+        turns = jnp.cross(eye[:, None, :], (x - center[None, :])[None])
+    elif system.boundary == "tethered":
+        turns = jnp.cross(eye[:, None, :], (x - x[:1])[None])
+    else:
+        turns = jnp.cross(system.clamp_direction[None, :], x - x[:1])[None]
+    return jnp.concatenate([shifts, turns])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -543,7 +551,7 @@ def _relative_system(system, x, eta, center, end, monodromy):
     `end = phi_T(x)`), the bordered matrix, and the monodromy matrix seen from the moving
     frame `S^T M`."""
     moved, s_mat, a_mat = _rigid_linearisation(system, x, eta, center)
-    gens = _generators(system, x, center).reshape(a_mat.shape[1], x.size)
+    gens = _generators(system, x, center).reshape(-1, x.size)
     jac = _bordered(system, x, end, monodromy, (s_mat, a_mat, gens))
     return end - moved, jac, s_mat.T @ monodromy
 
@@ -577,22 +585,30 @@ def _bordered(system, x, end, monodromy, rigid=None):
     are singular only to the orbit's tolerance, and the implicit-function rule's
     pseudo-inverse, without the rows, amplified that tolerance into the derivatives of the
     orbit's shape (1.4 % off for the mean thrust of that beat, against central differences of
-    converged orbits)."""
+    converged orbits). The translations of a tethered or clamped chain are null for `M - I`
+    everywhere, but only to the solve's tolerance: without rows for them the step along them
+    is that error amplified by the least-squares cut-off. Their rows pin bead 1 (the pivot
+    stays where the guess has it, and a relative orbit's turns stay about it)."""
     n3 = x.size
     v_end = _rate(system, end).reshape(-1)
     v_ref = _rate(system, x).reshape(-1)
+    gens = _generators(system, x).reshape(-1, n3) if rigid is None else rigid[2]
+    if isinstance(system, ActiveFilament) and system.boundary != "free":
+        # the translations' rows hold the pivot where it is (delta x_1 = 0) rather than the
+        # centroid: either removes their null directions, this one keeps the tether point
+        pin = jnp.zeros((3,) + x.shape, x.dtype).at[:, 0, :].set(jnp.eye(3, dtype=x.dtype))
+        gens = jnp.concatenate([pin.reshape(3, n3), gens[3:]])
+    gens = gens / jnp.maximum(jnp.linalg.norm(gens, axis=1, keepdims=True), 1e-300)
+    rows = jnp.concatenate([v_ref[None, :], gens])
     if rigid is None:
         top = jnp.concatenate([monodromy - jnp.eye(n3), v_end[:, None]], axis=1)
-        gens = _generators(system, x).reshape(-1, n3)
-        gens = gens / jnp.maximum(jnp.linalg.norm(gens, axis=1, keepdims=True), 1e-300)
-        phase = jnp.concatenate([v_ref[None, :], gens])
-        bottom = jnp.concatenate([phase, jnp.zeros((phase.shape[0], 1), x.dtype)], axis=1)
+        bottom = jnp.concatenate([rows, jnp.zeros((rows.shape[0], 1), x.dtype)], axis=1)
         return jnp.concatenate([top, bottom], axis=0)
-    s_mat, a_mat, gens = rigid
+    s_mat, a_mat, _ = rigid
     m = a_mat.shape[1]
     top = jnp.concatenate([monodromy - s_mat, v_end[:, None], -a_mat], axis=1)
-    phase = jnp.concatenate([jnp.concatenate([v_ref[None, :], gens]), jnp.zeros((m + 1, 1 + m))], 1)
-    return jnp.concatenate([top, phase], axis=0)
+    bottom = jnp.concatenate([rows, jnp.zeros((rows.shape[0], 1 + m), x.dtype)], axis=1)
+    return jnp.concatenate([top, bottom], axis=0)
 
 
 def _first_return(system, x, period, opts):

@@ -186,7 +186,7 @@ def test_the_phase_directions_are_symmetries_whose_images_under_the_flow_are_exa
         return _flow(fil, y, time, 1e-9, 1e-11, 10**5, default_solver())[-1]
 
     gens = _generators(fil, x)
-    assert gens.shape[0] == {"free": 6, "tethered": 3, "clamped": 1}[boundary]
+    assert gens.shape[0] == {"free": 6, "tethered": 6, "clamped": 4}[boundary]
     # one solve carries every tangent: the generators, the velocity, and the end time
     d_x = jnp.concatenate([gens, fil.velocity(x)[None], jnp.zeros_like(x)[None]])
     d_t = jnp.zeros(len(d_x)).at[-1].set(1.0)
@@ -345,7 +345,9 @@ def test_newton_steps_stay_off_the_symmetry_directions_away_from_the_orbit(bound
     size of the residual. The Newton matrix's generator rows keep the least-squares step off
     g; without them the step along g is residual / |(M - I) g|, of order one (a turn of about
     a radian applied linearly, every bond stretched), which blew the tethered N = 32 beat up
-    from a residual of 0.13. Here M - I is -1 off the generators and eps on them."""
+    from a residual of 0.13. The translations of a tethered or clamped chain (the pivot is part
+    of the state) are null everywhere, to the solve's tolerance only: their rows pin the
+    pivot. Here M - I is -1 off the generators and eps on them."""
     from jaxfil._limit_cycle import _bordered, _generators, _lstsq
 
     n = 8
@@ -357,11 +359,20 @@ def test_newton_steps_stay_off_the_symmetry_directions_away_from_the_orbit(bound
     q = np.linalg.qr(gens.T)[0]  # orthonormal basis of the symmetry directions
     eps = 1e-6
     m = np.eye(3 * n) - (np.eye(3 * n) - q @ q.T) + eps * q @ q.T  # M, so M - I as above
+    if boundary != "free":  # the pivot never moves: its rows of M are those of I
+        end = end.at[0].set(x[0])
+        m[:3] = np.eye(3 * n)[:3]
     jac = _bordered(fil, x, end, jnp.asarray(m))
     r = end - x
     rhs = -jnp.concatenate([r.reshape(-1), jnp.zeros(jac.shape[0] - 3 * n)])
     step = np.asarray(_lstsq(jac, rhs, 1e-9))[: 3 * n]
-    assert np.max(np.abs(q.T @ step)) < 1e-4 * float(jnp.linalg.norm(r))
+    if boundary == "free":
+        assert np.max(np.abs(q.T @ step)) < 1e-4 * float(jnp.linalg.norm(r))
+    else:  # the translations' rows hold the pivot instead; off the turns all the same
+        assert np.max(np.abs(step[:3])) < 1e-3 * float(jnp.linalg.norm(r))
+        turns = np.linalg.qr(gens[3:].T)[0]
+        assert np.max(np.abs(turns.T @ step)) < 1e-4 * float(jnp.linalg.norm(r))
     # off the generators the step is the residual's part there (up to the flow direction)
-    assert np.linalg.norm(step) < 2.0 * float(jnp.linalg.norm(r))
+    off = step - q @ (q.T @ step)
+    assert np.linalg.norm(off) < 2.0 * float(jnp.linalg.norm(r))
     assert jac.shape == (3 * n + 1 + gens.shape[0], 3 * n + 1)
