@@ -10,9 +10,10 @@ becomes a profile along the chain,
 extensile), and the targets are T = (1 - `--faster`) T0 and the same amplitude A0. The residuals
 log(T / T*), log(A / A*) and a small ridge sqrt(lambda) theta_k (k >= 1: of the profiles that
 meet the targets, the least shaped) are solved by Gauss-Newton with a trust region on the
-predicted change of log T (`--max-step`, so that each orbit is converged by Newton from the
-previous one), the Jacobian of (T, A) by forward mode through `jaxfil.limit_cycle` (the
-implicit function theorem: K + 1 tangents replayed along one recorded period).
+predicted change of log T (`--max-step`), the Jacobian of (T, A) by forward mode through
+`jaxfil.limit_cycle` (the implicit function theorem: K + 1 tangents replayed along one
+recorded period). The same tangents give the orbit's first-order move, from which Newton
+starts at the next design.
 
 The design is then checked by a fresh run: `jaxfil.simulate` of the designed filament from a
 perturbed straight start through buckling into its beat, then `jaxfil.limit_cycle` from the
@@ -73,32 +74,53 @@ def main():
         fil = model(theta)
         cycle = jaxfil.limit_cycle(fil, x_guess, t_guess, period_window=None, **kw)
         obs = jaxfil.cycle_observables(fil, cycle)
-        return jnp.log(jnp.stack([obs.period, obs.amplitude])), cycle
+        logs = jnp.log(jnp.stack([obs.period, obs.amplitude]))
+        return (logs, cycle.positions, cycle.period), cycle
 
     @jax.jit
     def value_and_jacobian(theta, x_guess, t_guess):
+        """log (T, A), its Jacobian, the orbit point's first-order move and the orbit."""
         y, f_jvp, cycle = jax.linearize(
             lambda th: observe(th, x_guess, t_guess), theta, has_aux=True
         )
-        jac = jax.vmap(f_jvp, out_axes=-1)(jnp.eye(theta.size))
-        return y, jac, cycle
+        d = jax.vmap(f_jvp, out_axes=-1)(jnp.eye(theta.size))
+        return y[0], d[0], ((y[1], d[1]), (y[2], d[2])), cycle
+
+    def predicted(point, step):
+        (x, dx), (t, dt) = point
+        return x + dx @ step, t + dt @ step
 
     log_path = DIR / "log.json"
     log = json.loads(log_path.read_text()) if log_path.exists() else []
     theta = jnp.zeros(args.modes + 1)
+    target, first, last_step = None, None, None
     if log:
         theta = jnp.asarray(log[-1]["next_theta"])
         last = np.load(DIR / f"orbit_{len(log) - 1}.npz")
-        x0, period0 = jnp.asarray(last["positions"]), float(last["period"])
+        last_point = tuple((jnp.asarray(last[k]), jnp.asarray(last[f"d_{k}"])) for k in "xt")
+        last_theta = jnp.asarray(log[-1]["theta"])
+        last_step = theta - last_theta
+        x0, period0 = predicted(last_point, last_step)
         target = np.asarray(log[0]["target_log"])
-    else:
-        y0, _, cycle0 = value_and_jacobian(theta, x0, period0)
-        target = np.asarray(y0) + np.array([np.log(1.0 - args.faster), 0.0])
+    elif not args.verify_only:
+        first = value_and_jacobian(theta, x0, period0)
+        target = np.asarray(first[0]) + np.array([np.log(1.0 - args.faster), 0.0])
     ridge = np.sqrt(args.ridge)
 
     while not args.verify_only and len(log) < args.steps:
         t0 = time.perf_counter()
-        y, jac, cycle = value_and_jacobian(theta, x0, period0)
+        if first is None:
+            first = value_and_jacobian(theta, x0, period0)
+        y, jac, point, cycle = first
+        first = None
+        for _ in range(4):  # a step whose orbit Newton cannot reach is halved
+            if int(cycle.status) == 0 or last_step is None:
+                break
+            print(f"step {len(log)}: no orbit (status {int(cycle.status)}); halving", flush=True)
+            last_step = 0.5 * last_step
+            theta = last_theta + last_step
+            x0, period0 = predicted(last_point, last_step)
+            y, jac, point, cycle = value_and_jacobian(theta, x0, period0)
         if int(cycle.status) != 0:
             raise RuntimeError(
                 f"the orbit at step {len(log)} did not converge (status {int(cycle.status)}); "
@@ -108,9 +130,9 @@ def main():
         r = np.concatenate([y - target, ridge * np.asarray(theta[1:])])
         j = np.concatenate([jac, ridge * np.eye(theta.size)[1:]])
         step = np.linalg.lstsq(j, -r, rcond=None)[0]
-        predicted = abs(float(jac[0] @ step))
-        if predicted > args.max_step:
-            step *= args.max_step / predicted
+        change = abs(float(jac[0] @ step))
+        if change > args.max_step:
+            step *= args.max_step / change
         entry = dict(
             step=len(log),
             theta=np.asarray(theta).tolist(),
@@ -130,6 +152,10 @@ def main():
             positions=np.asarray(cycle.positions),
             period=float(cycle.period),
             orbit=np.asarray(cycle.orbit),
+            x=np.asarray(point[0][0]),
+            d_x=np.asarray(point[0][1]),
+            t=np.asarray(point[1][0]),
+            d_t=np.asarray(point[1][1]),
         )
         log.append(entry)
         log_path.write_text(json.dumps(log, indent=1))
@@ -139,8 +165,9 @@ def main():
             f"{np.round(np.asarray(theta), 4)}, {entry['seconds']:.0f} s",
             flush=True,
         )
-        x0, period0 = cycle.positions, cycle.period
-        theta = theta + jnp.asarray(step)
+        last_theta, last_step, last_point = theta, jnp.asarray(step), point
+        theta = theta + last_step
+        x0, period0 = predicted(point, last_step)
         if np.max(np.abs(y - target)) < 1e-4:
             break
 

@@ -8,12 +8,15 @@ joints (so the activity number A_s = L mean(s0) / kappa stays 200):
 
     kbar_j = kbar * exp(sum_k theta_k P_k(x_j)) / mean_j exp(...),   x_j in [-1, 1] base to tip,
 
-with Legendre polynomials P_1..P_K (K = `--modes`). Gradient ascent on `eta` (optax Adam),
-each gradient by `jax.grad` through `jaxfil.limit_cycle` (the discrete adjoint, a few period
-solves whatever the number of parameters), each step's orbit converged from the previous one.
-A step whose orbit does not converge, or whose orbit is a rigid rotation rather than a beat
-(the beat lost: measured by `shape_change`), is halved up to four times; then the run stops
-with an error: rerun with a smaller `--lr` (it resumes from the last accepted step).
+with Legendre polynomials P_1..P_K (K = `--modes`). Gradient ascent on `eta` (optax Adam).
+Each step linearises `theta -> (eta, orbit point, period)` through `jaxfil.limit_cycle` (the
+implicit function theorem; K forward tangents, which for K = 4 cost what one adjoint does):
+the gradient of `eta`, and the orbit's first-order move, from which Newton starts at the next
+design. (From the last orbit itself Newton did not converge in six passes after an Adam step
+of 0.03, the orbit having moved too far.) A step whose orbit does not converge, or whose orbit
+is a rigid rotation rather than a beat (the beat lost: measured by `shape_change`), is halved
+up to four times; then the run stops: rerun with a smaller `--lr` (it resumes from the last
+accepted step).
 
 The design is then checked by a fresh run: `jaxfil.simulate` of the designed filament from a
 perturbed straight start through buckling into its beat, then `jaxfil.limit_cycle` from the
@@ -103,23 +106,40 @@ def main():
         # the first-return scan over (0.9, 1.1) of the last period (one plain solve) takes
         # the period's change from the last design, which Newton alone corrects slowly
         obs, cycle = solve(theta, x_guess, t_guess, (0.9, 1.1))
-        return obs.thrust / obs.power, (obs, cycle)
+        return (obs.thrust / obs.power, cycle.positions, cycle.period), (obs, cycle)
 
-    value_and_grad = jax.jit(jax.value_and_grad(thrust_per_power, has_aux=True))
+    @jax.jit
+    def linearised(theta, x_guess, t_guess):
+        """eta, d eta / d theta, (x, dx/dtheta), (T, dT/dtheta) and the orbit."""
+        y, f_jvp, aux = jax.linearize(
+            lambda th: thrust_per_power(th, x_guess, t_guess), theta, has_aux=True
+        )
+        d = jax.vmap(f_jvp, out_axes=-1)(jnp.eye(theta.size, dtype=theta.dtype))
+        return y[0], d[0], (y[1], d[1]), (y[2], d[2]), aux
+
+    def predicted(point, d_theta):
+        (x, dx), (t, dt) = point
+        return x + dx @ d_theta, t + dt @ d_theta
 
     if not args.verify_only:
         optimizer = optax.adam(args.lr)
         state = optimizer.init(theta)
         # the efficiency counts the pumping force in the direction the first design pumps
         sign = log[0]["sign"] if log else None
-        previous = theta
+        previous, last_point = theta, None
         for entry in log:  # replay the optimiser over the logged steps, to the next design
             updates, state = optimizer.update(-jnp.asarray(entry["grad"]), state)
             previous = jnp.asarray(entry["theta"])
             theta = optax.apply_updates(previous, updates)
+        if log:
+            last = np.load(DIR / f"orbit_{len(log) - 1}.npz")
+            last_point = tuple(
+                (jnp.asarray(last[k]), jnp.asarray(last[f"d_{k}"])) for k in ("positions", "period")
+            )
+            x0, period0 = predicted(last_point, theta - previous)
         while len(log) < args.steps:
             t0 = time.perf_counter()
-            (value, (obs, cycle)), grad = value_and_grad(theta, x0, period0)
+            value, grad, *point, (obs, cycle) = linearised(theta, x0, period0)
             for _ in range(4):
                 # a step that loses the beat (Newton from the last orbit fails, or the orbit
                 # found does not change shape: a rigid rotation, which pumps nothing) is
@@ -132,7 +152,9 @@ def main():
                     flush=True,
                 )
                 theta = previous + 0.5 * (theta - previous)
-                (value, (obs, cycle)), grad = value_and_grad(theta, x0, period0)
+                if last_point is not None:
+                    x0, period0 = predicted(last_point, theta - previous)
+                value, grad, *point, (obs, cycle) = linearised(theta, x0, period0)
             if sign is None:
                 sign = 1.0 if float(value) > 0 else -1.0
             value, grad = sign * value, sign * grad
@@ -157,6 +179,8 @@ def main():
                 positions=np.asarray(cycle.positions),
                 period=float(cycle.period),
                 orbit=np.asarray(cycle.orbit),
+                d_positions=np.asarray(point[0][1]),
+                d_period=np.asarray(point[1][1]),
             )
             log.append(entry)
             log_path.write_text(json.dumps(log, indent=1))
@@ -167,10 +191,11 @@ def main():
                 f"{entry['seconds']:.0f} s",
                 flush=True,
             )
-            x0, period0 = cycle.positions, cycle.period
-            previous = theta
+            previous, last_point = theta, point
             updates, state = optimizer.update(-grad, state)
             theta = optax.apply_updates(theta, updates)
+            # Newton starts at the next design from the orbit's first-order move
+            x0, period0 = predicted(point, theta - previous)
 
     # the fresh-run check of the best design
     best = max(log, key=lambda e: e["efficiency"])
