@@ -13,10 +13,11 @@ Each step linearises `theta -> (eta, orbit point, period)` through `jaxfil.limit
 implicit function theorem; K forward tangents, which for K = 4 cost what one adjoint does):
 the gradient of `eta`, and the orbit's first-order move, from which Newton starts at the next
 design. (From the last orbit itself Newton did not converge in six passes after an Adam step
-of 0.03, the orbit having moved too far.) A step whose orbit does not converge, or whose orbit
-is a rigid rotation rather than a beat (the beat lost: measured by `shape_change`), is halved
-up to four times; then the run stops: rerun with a smaller `--lr` (it resumes from the last
-accepted step).
+of 0.03, the orbit having moved too far.) A step whose orbit does not converge, whose orbit
+is a rigid rotation rather than a beat (the beat lost: measured by `shape_change`), or whose
+period is more than 2 % from the predicted one (Newton went to another orbit: one step did
+reach a state with no thrust at all) is halved up to four times; then the run stops: rerun
+with a smaller `--lr` (it resumes from the last accepted step).
 
 The design is then checked by a fresh run: `jaxfil.simulate` of the designed filament from a
 perturbed straight start through buckling into its beat, then `jaxfil.limit_cycle` from the
@@ -46,6 +47,7 @@ OUT = pathlib.Path(__file__).resolve().parent / "output"
 DIR = OUT / "design_rigidity"
 ORBIT = OUT / "limit_cycle_seeds" / "tethered32_orbit.npz"
 N, ACTIVITY = 32, 200.0
+BRANCH_TOL = 0.02  # an orbit whose period is further than this from the prediction is another
 
 
 def shape_change(orbit):
@@ -103,9 +105,9 @@ def main():
         return obs, cycle
 
     def thrust_per_power(theta, x_guess, t_guess):
-        # the first-return scan over (0.9, 1.1) of the last period (one plain solve) takes
-        # the period's change from the last design, which Newton alone corrects slowly
-        obs, cycle = solve(theta, x_guess, t_guess, (0.9, 1.1))
+        # Newton from the predicted orbit and period (no first-return scan: the prediction
+        # has the period's change to second order, and the scan may pick another orbit)
+        obs, cycle = solve(theta, x_guess, t_guess, None)
         return (obs.thrust / obs.power, cycle.positions, cycle.period), (obs, cycle)
 
     @jax.jit
@@ -144,11 +146,18 @@ def main():
                 # a step that loses the beat (Newton from the last orbit fails, or the orbit
                 # found does not change shape: a rigid rotation, which pumps nothing) is
                 # halved: the design follows the beating branch by continuation
-                if int(cycle.status) == 0 and float(shape_change(cycle.orbit)) > 1.0:
+                # (and one whose orbit is not the predicted one: another branch)
+                off = abs(float(cycle.period) / float(period0) - 1.0)
+                if (
+                    int(cycle.status) == 0
+                    and float(shape_change(cycle.orbit)) > 1.0
+                    and off < BRANCH_TOL
+                ):
                     break
                 print(
-                    f"step {len(log)}: no beat at this step (status {int(cycle.status)}, shape "
-                    f"change {float(shape_change(cycle.orbit)):.3g}); halving it",
+                    f"step {len(log)}: not the beat followed (status {int(cycle.status)}, shape "
+                    f"change {float(shape_change(cycle.orbit)):.3g}, period {off:.2%} off the "
+                    "prediction); halving it",
                     flush=True,
                 )
                 theta = previous + 0.5 * (theta - previous)

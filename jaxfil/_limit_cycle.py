@@ -962,7 +962,7 @@ def limit_cycle(
     picard_tol: float = 0.05,
     reuse_rate: float = 0.1,
     n_multipliers: int = 12,
-    n_phases: int = 64,
+    n_phases: int = 256,
     relative: bool = False,
     period_window: tuple[float, float] | None = (0.8, 1.2),
     throw: bool = True,
@@ -1018,7 +1018,15 @@ def limit_cycle(
       come from a Krylov space built at the returned point (one more round of tangent solves);
       0 skips it and returns none.
     - `n_phases`: the size $K$ of the phase grid of `LimitCycle.orbit`, >= 2 (saved by
-      interpolation from the solves Newton makes anyway).
+      interpolation from the solves Newton makes anyway). The time averages of
+      `jaxfil.cycle_observables` are means over it, exact for the harmonics below $K$ only:
+      the beat's higher harmonics alias into them, by an amount that depends on where on the
+      orbit `positions` lies, and so into their derivatives (the base point moves along the
+      orbit with the parameters). Measured on the tethered N = 32 beat at A_s = 200, the mean
+      thrust over K = 32, 64, 128, 256, 512 phases: 1.7 %, 0.12 %, 0.018 %, 3e-6, 7e-9 off
+      its converged value, and varying by as much with the grid's offset. With K = 64 its
+      derivative in a rigidity mode came out with the wrong sign against central
+      differences.
     - `relative`: look for a relative periodic orbit, periodic only up to a rigid motion that
       the model allows, $\varphi_T(\mathbf{x}) = g\,\mathbf{x}$ (a free filament swimming or
       circling while it beats; a tethered beat whose plane turns about the pivot; a clamped
