@@ -182,16 +182,32 @@ def main():
     guess = float(state.period) if np.isfinite(state.period) else best["period"]
     cycle = jaxfil.limit_cycle(fil, run.positions[-1], guess, **dict(kw, throw=True))
     obs = jaxfil.cycle_observables(fil, cycle)
+
+    def remeasured(theta, step):
+        # an orbit of the log re-converged and measured on the phase grid of this run's
+        # `limit_cycle` (the log's may be coarser: see `limit_cycle`'s `n_phases`)
+        saved = np.load(DIR / f"orbit_{step}.npz")
+        f = model(jnp.asarray(theta))
+        c = jaxfil.limit_cycle(
+            f, jnp.asarray(saved["positions"]), float(saved["period"]), **dict(kw, throw=True)
+        )
+        return jaxfil.cycle_observables(f, c)
+
+    original = remeasured(log[0]["theta"], 0)
+    designed = remeasured(best["theta"], best["step"])
     check = dict(
         step=best["step"],
         state=str(state.state),
-        period_original=float(np.exp(log[0]["target_log"][0]) / (1.0 - args.faster)),
+        n_phases=int(cycle.orbit.shape[0]),
+        period_original=float(original.period),
         period_target=float(np.exp(best["target_log"][0])),
-        period_design=best["period"],
+        period_design=float(designed.period),
         period_fresh=float(cycle.period),
+        amplitude_original=float(original.amplitude),
         amplitude_target=float(np.exp(best["target_log"][1])),
-        amplitude_design=best["amplitude"],
+        amplitude_design=float(designed.amplitude),
         amplitude_fresh=float(obs.amplitude),
+        amplitude_design_log=best["amplitude"],
         stable_fresh=bool(cycle.stable),
     )
     (DIR / "fresh_run.json").write_text(json.dumps(check, indent=1))
