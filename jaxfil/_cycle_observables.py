@@ -128,9 +128,9 @@ def cycle_observables(
 
     Means over `cycle.orbit`'s uniform phase grid (see the module docstring): spectrally
     accurate for a smooth orbit, once the grid resolves its harmonics (see `limit_cycle`'s
-    `n_phases`: a beat's mean thrust needs about 256 phases for 1e-5). Differentiable: `jax.grad` of a function of the result with
-    respect to the filament's parameters goes through `limit_cycle`'s implicit-function
-    derivative, e.g.
+    `n_phases`: a beat's mean thrust needs about 256 phases for 1e-5). Differentiable:
+    `jax.grad` of a function of the result with respect to the filament's parameters goes
+    through `limit_cycle`'s implicit-function derivative, e.g.
 
     ```python
     def thrust_per_power(fil):
