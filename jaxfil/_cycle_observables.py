@@ -15,9 +15,13 @@ filament's parameters comes from the implicit function theorem in `limit_cycle`.
 rigidity profile costs one solve over the period with forward tangents, in either mode.
 
 The body frame of a beat: origin at the pivot (tethered, clamped) or at the orbit's mean
-centroid (free); $\mathbf{e}_1$ the principal axis of all the orbit's beads about the origin
-(the mean filament axis, pointing from bead 1 towards the last bead); $\mathbf{e}_3$ the normal
-of the best-fit plane (the axis of least spread); $\mathbf{e}_2 = \mathbf{e}_3\times\mathbf{e}_1$,
+centroid (free); $\mathbf{e}_3$ the normal of the best-fit plane of all the orbit's beads about
+the origin (the axis of least spread); $\mathbf{e}_1$ the cycle mean of the end-to-end vector
+$\mathbf{R}_N - \mathbf{R}_1$ (from the pivot to the tip, for a tethered or clamped chain),
+projected onto that plane and normalised: the mean filament axis, a smooth function of the
+orbit also for a beat that sweeps wider than it is long (where the principal axis in the plane
+turns by 90 degrees); undefined for a state whose mean end-to-end vector vanishes (a tethered
+filament turning whole turns); $\mathbf{e}_2 = \mathbf{e}_3\times\mathbf{e}_1$,
 with the sign of $\mathbf{e}_3$ chosen so that the tip at phase 0 lies on the $+\mathbf{e}_2$
 side of its mean position. For a relative periodic orbit (`limit_cycle(..., relative=True)`)
 the shape-dependent quantities (body frame, waveform, amplitude) are those of the orbit seen
@@ -103,11 +107,15 @@ def _body_frame(filament, orbit):
         origin = jnp.mean(orbit[:, 0], axis=0)  # the pivot (fixed, up to the orbit's tolerance)
     rel = (orbit - origin[None, None, :]).reshape(-1, 3)
     _, vecs = jnp.linalg.eigh(rel.T @ rel)  # ascending eigenvalues
-    e1, e3 = vecs[:, 2], vecs[:, 0]
+    e3 = vecs[:, 0]  # the normal of the beat plane: its eigenvalue is well apart from the others
+    # e1 along the mean end-to-end vector, not the principal axis: a wide beat's two in-plane
+    # eigenvalues cross, where the principal axis turns by 90 degrees (and its derivative
+    # diverges as 1 / (lambda_1 - lambda_2) on the way there)
     axis = jnp.mean(orbit[:, -1] - orbit[:, 0], axis=0)
-    e1 = e1 * jnp.sign(e1 @ axis)
+    axis = axis - (axis @ e3) * e3
+    e1 = axis / jnp.linalg.norm(axis)
     tip = orbit[0, -1] - jnp.mean(orbit[:, -1], axis=0)
-    e3 = e3 * jnp.sign(jnp.cross(e3, e1) @ tip)
+    e3 = jnp.where(jnp.cross(e3, e1) @ tip < 0, -e3, e3)  # (not jnp.sign: 0 at a turning point)
     e2 = jnp.cross(e3, e1)
     return origin, jnp.stack([e1, e2, e3])
 

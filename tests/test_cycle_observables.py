@@ -20,12 +20,12 @@ AMPLITUDE, PERIOD = 0.3, 5.0e4
 WAVE_NUMBER = 1.5 * np.pi / ((N - 1) * B)  # three quarters of a wave along the filament
 
 
-def _wave_orbit(rotation=None, shift=None):
+def _wave_orbit(rotation=None, shift=None, amplitude=AMPLITUDE):
     """A tethered filament whose bond j has the tangent angle A cos(k s_j - 2 pi t / T) at the
     phases t_k = kT/K (s_j = (j + 1/2) b): a bending wave running from base to tip."""
     s = (np.arange(N - 1) + 0.5) * B
     t = np.arange(K) / K * PERIOD
-    psi = AMPLITUDE * np.cos(WAVE_NUMBER * s[None, :] - 2 * np.pi * t[:, None] / PERIOD)
+    psi = amplitude * np.cos(WAVE_NUMBER * s[None, :] - 2 * np.pi * t[:, None] / PERIOD)
     bonds = B * np.stack([np.cos(psi), np.sin(psi), np.zeros_like(psi)], axis=-1)
     orbit = np.concatenate([np.zeros((K, 1, 3)), np.cumsum(bonds, axis=1)], axis=1)
     rotation = np.eye(3) if rotation is None else rotation
@@ -79,6 +79,29 @@ def test_the_waveform_of_a_travelling_wave_has_its_amplitude_wave_number_and_spe
     backward = np.concatenate([orbit[:1], orbit[1:][::-1]])
     obs_back = jaxfil.cycle_observables(filament, _cycle(backward))
     np.testing.assert_allclose(obs_back.wave_number, -WAVE_NUMBER, rtol=1e-12)
+
+
+def test_the_body_axis_is_the_mean_end_to_end_vector_also_for_a_beat_wider_than_long(filament):
+    """A wave of angle amplitude 1.8 rad sweeps wider than it is long: the gyration tensor's
+    principal axis is lateral. The body axis stays the mean end-to-end vector, along which the
+    filament pumps; the principal axis, where the two in-plane eigenvalues cross, would turn
+    by 90 degrees to the direction in which the mean force vanishes by symmetry."""
+    rotation = np.linalg.qr(np.random.default_rng(5).normal(size=(3, 3)))[0]
+    rotation *= np.linalg.det(rotation)
+    for amplitude, lateral in ((0.3, False), (1.8, True)):
+        orbit, _ = _wave_orbit(rotation, np.array([1.0, 2.0, -3.0]), amplitude=amplitude)
+        rel = (orbit - orbit[:, :1]).reshape(-1, 3)
+        principal = np.linalg.eigh(rel.T @ rel)[1][:, 2]
+        assert (abs(principal @ rotation[:, 1]) > 0.99) == lateral  # the case being tested
+        obs = jaxfil.cycle_observables(filament, _cycle(orbit))
+        axis = np.mean(orbit[:, -1] - orbit[:, 0], axis=0)
+        np.testing.assert_allclose(obs.body_frame[0], axis / np.linalg.norm(axis), atol=1e-12)
+        np.testing.assert_allclose(obs.body_frame[0], rotation[:, 0], atol=1e-12)
+        np.testing.assert_allclose(obs.body_frame @ obs.body_frame.T, np.eye(3), atol=1e-12)
+        np.testing.assert_allclose(np.abs(obs.body_frame[2] @ rotation[:, 2]), 1.0, rtol=1e-12)
+        np.testing.assert_allclose(obs.thrust, obs.fluid_force @ rotation[:, 0], rtol=1e-12)
+        lateral_force = obs.fluid_force @ rotation[:, 1]
+        assert abs(float(obs.thrust)) > 100 * abs(float(lateral_force))  # pumps along e1
 
 
 def test_cycle_averages_are_the_means_of_the_frame_observables_and_do_not_see_rigid_motions(
