@@ -24,7 +24,8 @@ perturbed straight start through buckling into its beat, then `jaxfil.limit_cycl
 run's last frame, whose efficiency must be the optimiser's.
 
 Resumable: every accepted step is appended to `experiments/output/design_rigidity/log.json`
-with its orbit (`orbit_<k>.npz`); a rerun continues from the last one.
+with its orbit (`orbit_<k>.npz`) and the learning rate of the Adam step that reached it; a
+rerun continues from the last one (with its own `--lr`: Adam's moments do not depend on it).
 
     python experiments/design_rigidity_profile.py [--steps 12] [--modes 4] [--lr 0.03]
         [--verify-only]
@@ -170,6 +171,7 @@ def main():
             entry = dict(
                 sign=sign,
                 step=len(log),
+                lr=args.lr,  # of the step that led here (a resumed run may change it)
                 theta=np.asarray(theta).tolist(),
                 rigidity=np.asarray(rigidity(theta)).tolist(),
                 efficiency=float(value),

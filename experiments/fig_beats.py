@@ -1,0 +1,124 @@
+"""Pictures of the designed beats at the paper's size (the README's), from the experiments' logs.
+
+Reads, without solving anything:
+
+- `experiments/output/design_activity/` (`design_activity_profile.py`): the tethered N = 32 beat
+  at A_s = 200 with the uniform activity and with the designed profile s0(n) (25 % shorter
+  period at equal tip amplitude): their kymographs on a common time axis, and the profile;
+- `experiments/output/design_rigidity/` (`design_rigidity_profile.py`): the uniform and the
+  best rigidity profile (thrust per power), their waveforms in the body frame, and the
+  efficiency over the design steps;
+- `experiments/output/bench_limit_cycle.json` (`bench_limit_cycle.py`): the leading Floquet
+  multipliers of the N = 32 beat, dense and Newton-Picard routes.
+
+Writes `experiments/output/beats_design.png`.
+
+    python experiments/fig_beats.py
+"""
+
+import json
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+OUT = pathlib.Path(__file__).resolve().parent / "output"
+
+
+def body_frame(orbit):
+    """Orbit `(K, N, 3)` in its body frame (pivot at the origin, e1 the mean end-to-end
+    vector, e2 in the beat plane), as `jaxfil.cycle_observables` defines it."""
+    rel = (orbit - orbit[:, :1].mean(axis=0, keepdims=True)).reshape(-1, 3)
+    e3 = np.linalg.eigh(rel.T @ rel)[1][:, 0]
+    axis = np.mean(orbit[:, -1] - orbit[:, 0], axis=0)
+    axis -= (axis @ e3) * e3
+    e1 = axis / np.linalg.norm(axis)
+    e2 = np.cross(e3, e1)
+    return rel.reshape(orbit.shape) @ np.stack([e1, e2, e3]).T
+
+
+def tangent_angles(orbit):
+    """`(K, N - 1)` bond angles in the body frame's (e1, e2) plane (rad)."""
+    b = np.diff(body_frame(orbit), axis=1)
+    return np.unwrap(np.arctan2(b[..., 1], b[..., 0]), axis=1)
+
+
+def kymograph(ax, orbit, period, title, vmax):
+    psi = tangent_angles(orbit)
+    psi = np.concatenate([psi, psi[:1]])  # close the period
+    ax.imshow(
+        psi.T,
+        aspect="auto",
+        origin="lower",
+        cmap="RdBu_r",
+        vmin=-vmax,
+        vmax=vmax,
+        extent=(0, period, 0.5, orbit.shape[1] - 0.5),
+    )
+    ax.set(xlabel="time", ylabel="bond (pivot at 1)", title=title)
+
+
+def main():
+    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
+    multipliers = axes[0, 2].inset_axes([0.12, 0.3, 0.35, 0.45])
+    activity = OUT / "design_activity" / "log.json"
+    if activity.exists():
+        log = json.loads(activity.read_text())
+        first, last = log[0], log[-1]
+        orbits = [
+            np.load(OUT / "design_activity" / f"orbit_{e['step']}.npz") for e in (first, last)
+        ]
+        vmax = max(np.abs(tangent_angles(o["orbit"])).max() for o in orbits)
+        for ax, o, e, label in zip(
+            axes[0, :2], orbits, (first, last), ("uniform s0", "designed s0(n)"), strict=True
+        ):
+            kymograph(ax, o["orbit"], e["period"], f"{label}: T = {e['period']:.4g}", vmax)
+            ax.set_xlim(0, first["period"])
+        s_ref = first["stresslet"][0]
+        axes[0, 2].plot(np.asarray(first["stresslet"]) / s_ref, "k--", label="uniform")
+        axes[0, 2].plot(np.asarray(last["stresslet"]) / s_ref, "o-", ms=3, label="designed")
+        axes[0, 2].set(
+            xlabel="bead (pivot at 0)",
+            ylabel="s0(n) / s0",
+            title=f"activity for T x {last['period'] / first['period']:.3f}, amplitude "
+            f"{first['amplitude']:.4g} -> {last['amplitude']:.4g}",
+        )
+        axes[0, 2].legend(loc="lower right")
+    rigidity = OUT / "design_rigidity" / "log.json"
+    if rigidity.exists():
+        log = json.loads(rigidity.read_text())
+        first, best = log[0], max(log, key=lambda e: e["efficiency"])
+        for e, style, label in ((first, "k", "uniform"), (best, "C3", f"step {best['step']}")):
+            orbit = body_frame(np.load(OUT / "design_rigidity" / f"orbit_{e['step']}.npz")["orbit"])
+            for k in range(0, orbit.shape[0], orbit.shape[0] // 8):
+                axes[1, 0].plot(orbit[k, :, 0], orbit[k, :, 1], color=style, lw=0.8, alpha=0.8)
+            axes[1, 0].plot([], [], color=style, label=label)
+        axes[1, 0].set_aspect("equal")
+        axes[1, 0].set(xlabel="e1", ylabel="e2", title="waveforms over a period (body frame)")
+        axes[1, 0].legend()
+        k_ref = first["rigidity"][0]
+        axes[1, 1].plot(np.asarray(first["rigidity"]) / k_ref, "k--", label="uniform")
+        axes[1, 1].plot(np.asarray(best["rigidity"]) / k_ref, "o-", ms=3, color="C3", label="best")
+        axes[1, 1].set(xlabel="bead (pivot at 0)", ylabel="kappa_n / kbar", title="rigidity")
+        axes[1, 1].legend()
+        ax = axes[1, 2]
+        ax.plot([e["step"] for e in log], [e["efficiency"] for e in log], "o-")
+        ax.set(xlabel="design step", ylabel="thrust / power", title="efficiency")
+    bench = OUT / "bench_limit_cycle.json"
+    if bench.exists():
+        for row, marker in zip(json.loads(bench.read_text()), "o+", strict=False):
+            mu = np.asarray(row["leading_multipliers"])
+            multipliers.semilogy(np.hypot(mu[:, 0], mu[:, 1]), marker, label=row["method"])
+        multipliers.set_title("uniform beat: |Floquet multipliers|", fontsize=8)
+        multipliers.tick_params(labelsize=7)
+        multipliers.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(OUT / "beats_design.png", dpi=100)
+    print(f"wrote {OUT / 'beats_design.png'}")
+
+
+if __name__ == "__main__":
+    main()
