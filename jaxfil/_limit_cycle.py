@@ -266,8 +266,8 @@ class LimitCycle(eqx.Module):
         m = self.multipliers
         if self.method == "krylov":
             tol, counted = 1e-4, self.multiplier_errors < 1e-3
-        else:
-            tol, counted = 1e-6, True
+        else:  # an array: `~True` would be the integer -2, and every multiplier "stable"
+            tol, counted = 1e-6, jnp.ones(m.shape, bool)
         return jnp.all((jnp.abs(m) < 1.0) | (jnp.abs(m - 1.0) < tol) | ~counted)
 
 

@@ -43,6 +43,14 @@ def test_limit_cycle_of_the_stuart_landau_oscillator_has_its_closed_form_period_
     np.testing.assert_allclose(np.abs(cycle.multipliers), expected, rtol=1e-5, atol=1e-9)
     assert bool(cycle.stable)
     np.testing.assert_allclose(cycle.frequency, omega - gamma * mu, rtol=1e-7)
+    # with the transverse coordinate growing (lambda < 0) the same orbit is a saddle: Newton
+    # converges on it all the same, and it is reported unstable
+    saddle = jaxfil.limit_cycle(
+        _system(lam=-lam), jnp.array([0.75, 0.1, 0.05]), 1.1 * period, tol=1e-9
+    )
+    np.testing.assert_allclose(saddle.period, period, rtol=1e-7)
+    np.testing.assert_allclose(np.abs(saddle.multipliers[0]), np.exp(lam * period), rtol=1e-5)
+    assert not bool(saddle.stable)
 
 
 def test_period_and_orbit_derivatives_match_the_closed_form():
