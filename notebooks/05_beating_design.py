@@ -172,18 +172,18 @@ def planar_start(seed):
     return r.at[:, 2].set(0.0)
 
 
+def settle_from(fil, seed):
+    """A run of `fil` from `planar_start(seed)` to T_SETTLE, and the classification of its
+    second half."""
+    run = jaxfil.simulate(
+        fil, planar_start(seed), T_SETTLE, n_saves=601, rtol=1e-7, atol=1e-9, max_steps=200_000
+    )
+    half = run.t.shape[0] // 2
+    return run, jaxfil.classify_run(fil, run.t[half:], run.positions[half:])
+
+
 t0 = time.perf_counter()
-settle = jaxfil.simulate(
-    TRUTH,
-    planar_start(0),
-    T_SETTLE,
-    n_saves=601,
-    rtol=1e-7,
-    atol=1e-9,
-    max_steps=200_000,
-)
-half = settle.t.shape[0] // 2
-state = jaxfil.classify_run(TRUTH, settle.t[half:], settle.positions[half:])
+settle, state = settle_from(TRUTH, 0)
 print(f"run to t = {T_SETTLE:g} in {time.perf_counter() - t0:.1f} s: {state.summary()}")
 assert state.state == "oscillating", state.summary()
 
@@ -470,16 +470,7 @@ assert best["eta"] > designs[0]["eta"]
 # %%
 p_best = jnp.concatenate([P_TRUE[:2], jnp.asarray(best["theta"])])
 fil_best = model(p_best)
-fresh = jaxfil.simulate(
-    fil_best,
-    planar_start(3),
-    T_SETTLE,
-    n_saves=601,
-    rtol=1e-7,
-    atol=1e-9,
-    max_steps=200_000,
-)
-fresh_state = jaxfil.classify_run(fil_best, fresh.t[half:], fresh.positions[half:])
+fresh, fresh_state = settle_from(fil_best, 3)
 fresh_cycle = orbit_of(p_best, (fresh.positions[-1], float(fresh_state.period)))
 fresh_obs = jaxfil.cycle_observables(fil_best, fresh_cycle)
 eta_fresh = float(jnp.abs(fresh_obs.thrust) / fresh_obs.power)
