@@ -22,28 +22,31 @@ import pathlib
 import matplotlib
 
 matplotlib.use("Agg")
+import jax
+import jax.numpy as jnp
 import matplotlib.pyplot as plt
 import numpy as np
+
+import jaxfil
+from jaxfil._cycle_observables import _body_frame, _tangent_angles
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
 
 
+# the body frame and tangent angles of `jaxfil.cycle_observables`, on orbits read from disk
+TETHERED = jaxfil.ActiveFilament.from_activity_number(200.0, n_beads=32, boundary="tethered")
+
+
 def body_frame(orbit):
-    """Orbit `(K, N, 3)` in its body frame (pivot at the origin, e1 the mean end-to-end
-    vector, e2 in the beat plane), as `jaxfil.cycle_observables` defines it."""
-    rel = (orbit - orbit[:, :1].mean(axis=0, keepdims=True)).reshape(-1, 3)
-    e3 = np.linalg.eigh(rel.T @ rel)[1][:, 0]
-    axis = np.mean(orbit[:, -1] - orbit[:, 0], axis=0)
-    axis -= (axis @ e3) * e3
-    e1 = axis / np.linalg.norm(axis)
-    e2 = np.cross(e3, e1)
-    return rel.reshape(orbit.shape) @ np.stack([e1, e2, e3]).T
+    """Orbit `(K, N, 3)` in its body frame (`jaxfil.cycle_observables`' definition)."""
+    origin, frame = _body_frame(TETHERED, jnp.asarray(orbit))
+    return (np.asarray(orbit) - np.asarray(origin)) @ np.asarray(frame).T
 
 
 def tangent_angles(orbit):
     """`(K, N - 1)` bond angles in the body frame's (e1, e2) plane (rad)."""
-    b = np.diff(body_frame(orbit), axis=1)
-    return np.unwrap(np.arctan2(b[..., 1], b[..., 0]), axis=1)
+    _, frame = _body_frame(TETHERED, jnp.asarray(orbit))
+    return np.asarray(jax.vmap(lambda r: _tangent_angles(frame, r))(jnp.asarray(orbit)))
 
 
 def kymograph(ax, orbit, period, title, vmax):
