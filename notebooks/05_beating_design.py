@@ -68,10 +68,17 @@ if TEST_MODE:
 else:
     RTOL, TOL = 1e-9, 1e-7
     FIT_ITERATIONS, DESIGN_STEPS = 15, 12
-KW = dict(rtol=RTOL, atol=RTOL * 1e-2, tol=TOL, method="dense")
 # Newton from the last orbit, at nearby parameters: no first-return scan, a failure reported in
 # `status` (and a step that loses the orbit shortened) rather than raised, after few passes
-NEAR = dict(KW, period_window=None, throw=False, max_iterations=6)
+NEAR = dict(
+    rtol=RTOL,
+    atol=RTOL * 1e-2,
+    tol=TOL,
+    method="dense",
+    period_window=None,
+    throw=False,
+    max_iterations=6,
+)
 TRUTH = jaxfil.ActiveFilament.from_activity_number(A_S, n_beads=N, boundary="clamped")
 print(f"clamped N = {N}, A_s = {A_S}: s0 = {float(TRUTH.stresslet):.6g}, ", end="")
 print(f"kbar = {float(TRUTH.bending_rigidity):.6g}, b0 = {float(TRUTH.bond_length):g}")
@@ -286,7 +293,7 @@ movie = jaxfil.simulate(
     TRUTH, cycle.at(T_FIRST), float(TIMES[-1]), n_saves=F, rtol=1e-10, atol=1e-12
 ).positions
 rotvec = rng.normal(size=3)
-Q_TRUE = np.asarray(expm(jnp.cross(jnp.eye(3), jnp.asarray(rotvec))))
+Q_TRUE = np.asarray(expm(skew(jnp.asarray(rotvec))))
 DATA = jnp.asarray(
     np.asarray(movie) @ Q_TRUE.T
     + rng.normal(scale=30.0, size=3)
