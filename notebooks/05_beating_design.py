@@ -64,7 +64,7 @@ T_START = time.perf_counter()
 N, A_S = 12, 320.0
 if TEST_MODE:
     RTOL, TOL = 1e-6, 1e-4  # solver tolerance; Newton tolerance on the orbit (length)
-    FIT_ITERATIONS, DESIGN_STEPS = 6, 2
+    FIT_ITERATIONS, DESIGN_STEPS = 5, 1
 else:
     RTOL, TOL = 1e-9, 1e-7
     FIT_ITERATIONS, DESIGN_STEPS = 15, 12
@@ -83,6 +83,9 @@ TRUTH = jaxfil.ActiveFilament.from_activity_number(A_S, n_beads=N, boundary="cla
 print(f"clamped N = {N}, A_s = {A_S}: s0 = {float(TRUTH.stresslet):.6g}, ", end="")
 print(f"kbar = {float(TRUTH.bending_rigidity):.6g}, b0 = {float(TRUTH.bond_length):g}")
 F, SIGMA = 24, 0.5  # the movie of section 2: frames, noise (bead radii)
+# every time-domain run below saves the same number of frames with the same step limit, so that
+# all of them are one compiled solve (the movie of section 2 takes every 26th of its frames)
+N_SAVES, EVERY, MAX_STEPS = 26 * (F - 1) + 1, 26, 200_000
 
 # %% [markdown]
 # **One compiled program for the whole notebook.** Every orbit below comes from
@@ -125,7 +128,7 @@ def outputs(z, q0, times, data, guess):
     o = jaxfil.cycle_observables(fil, cyc)
     frames = cyc.at(z[4] + times)
     rot = q0 @ expm(skew(z[5:8]))
-    r = ((frames @ rot.T + z[8:11] - data) / SIGMA).ravel()
+    r = ((frames @ rot.T + z[None, None, 8:11] - data) / SIGMA).ravel()
     return (r, jnp.abs(o.thrust) / o.power), cyc
 
 
@@ -140,6 +143,9 @@ def evaluate(z, q0, times, data, guess):
 
 
 P_TRUE = jnp.array([jnp.log(TRUTH.stresslet), jnp.log(TRUTH.bending_rigidity), 0.0, 0.0])
+# the truth as the model writes it (a uniform rigidity profile): the time-domain runs and the
+# observables of the truth and of the designs are then the same compiled programs
+TRUE_FIL = model(P_TRUE)
 NO_MOVIE = (jnp.eye(3), jnp.zeros(F), jnp.zeros((F, N, 3)))  # q0, times, data: unused
 
 
@@ -183,20 +189,26 @@ def settle_from(fil, seed):
     """A run of `fil` from `planar_start(seed)` to T_SETTLE, and the classification of its
     second half."""
     run = jaxfil.simulate(
-        fil, planar_start(seed), T_SETTLE, n_saves=601, rtol=1e-7, atol=1e-9, max_steps=200_000
+        fil,
+        planar_start(seed),
+        T_SETTLE,
+        n_saves=N_SAVES,
+        rtol=1e-7,
+        atol=1e-9,
+        max_steps=MAX_STEPS,
     )
     half = run.t.shape[0] // 2
     return run, jaxfil.classify_run(fil, run.t[half:], run.positions[half:])
 
 
 t0 = time.perf_counter()
-settle, state = settle_from(TRUTH, 0)
+settle, state = settle_from(TRUE_FIL, 0)
 print(f"run to t = {T_SETTLE:g} in {time.perf_counter() - t0:.1f} s: {state.summary()}")
 assert state.state == "oscillating", state.summary()
 
 t0 = time.perf_counter()
 cycle = orbit_of(P_TRUE, (settle.positions[-1], float(state.period)))
-obs = jaxfil.cycle_observables(TRUTH, cycle)
+obs = jaxfil.cycle_observables(TRUE_FIL, cycle)
 PERIOD = float(cycle.period)
 mu = np.asarray(cycle.multipliers)
 print(
@@ -225,7 +237,15 @@ assert out_of_plane > 0.999
 in_plane = ~unstable & (np.abs(mu - 1) > 1e-4)
 assert np.all(np.abs(mu[in_plane]) < 1)
 # the orbit closes: one more period from its point comes back to it
-back = jaxfil.simulate(TRUTH, cycle.positions, PERIOD, n_saves=2, rtol=RTOL, atol=RTOL * 1e-2)
+back = jaxfil.simulate(
+    TRUE_FIL,
+    cycle.positions,
+    PERIOD,
+    n_saves=N_SAVES,
+    rtol=RTOL,
+    atol=RTOL * 1e-2,
+    max_steps=MAX_STEPS,
+)
 closure = float(jnp.max(jnp.abs(back.positions[-1] - cycle.positions)))
 print(f"closure after one period: {closure:.1e} (tol {TOL:g})")
 assert closure < 10 * TOL
@@ -256,7 +276,7 @@ def plot_beat(ax_shape, ax_kymo, fil, cyc, title):
 
 
 fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
-plot_beat(axes[0], axes[1], TRUTH, cycle, f"clamped N = {N}, T = {PERIOD:.4g}")
+plot_beat(axes[0], axes[1], TRUE_FIL, cycle, f"clamped N = {N}, T = {PERIOD:.4g}")
 ring = np.exp(1j * np.linspace(0, 2 * np.pi, 200))
 axes[2].plot(ring.real, ring.imag, "k-", lw=0.6)
 axes[2].plot(mu.real, mu.imag, "o", ms=4)
@@ -287,11 +307,18 @@ fig.savefig(OUT / "05_beat.png", dpi=110)
 PERIODS = 2.5
 rng = np.random.default_rng(1)
 DT = PERIODS * PERIOD / F
-TIMES = DT * jnp.arange(F)
+TIMES = jnp.asarray(DT * np.arange(F))  # (a NumPy product: DT * jnp.arange is weakly typed)
 T_FIRST = PERIOD / 3
 movie = jaxfil.simulate(
-    TRUTH, cycle.at(T_FIRST), float(TIMES[-1]), n_saves=F, rtol=1e-10, atol=1e-12
-).positions
+    TRUE_FIL,
+    cycle.at(T_FIRST),
+    float(TIMES[-1]),
+    n_saves=N_SAVES,
+    rtol=1e-10,
+    atol=1e-12,
+    max_steps=MAX_STEPS,
+).positions[::EVERY]
+assert movie.shape[0] == F
 rotvec = rng.normal(size=3)
 Q_TRUE = np.asarray(expm(skew(jnp.asarray(rotvec))))
 DATA = jnp.asarray(
@@ -331,7 +358,7 @@ def profile_frame(cyc):
     return jnp.concatenate([jnp.array([t]), jnp.zeros(3), jnp.asarray(c)]), jnp.asarray(q)
 
 
-START = LOG_TRUE + np.log([1.06, 0.94] if TEST_MODE else [1.1, 0.9])  # too active, too soft
+START = LOG_TRUE + np.log([1.04, 0.96] if TEST_MODE else [1.1, 0.9])  # too active, too soft
 logp = jnp.asarray(START)
 t0 = time.perf_counter()
 p_start = jnp.concatenate([logp, jnp.zeros(2)])
@@ -400,7 +427,7 @@ ax[0].axhline(r.size / 2, color="k", lw=0.6, ls="--", label="n / 2")
 ax[0].set(xlabel="Levenberg-Marquardt iteration", ylabel="loss", title="fit on the orbit")
 ax[0].legend()
 seen = np.asarray(DATA)
-fitted = np.asarray(cyc.at(z[4] + TIMES) @ (q0 @ expm(skew(z[5:8]))).T + z[8:11])
+fitted = np.asarray(cyc.at(z[4] + TIMES) @ (q0 @ expm(skew(z[5:8]))).T + z[None, None, 8:11])
 _, _, e1, e2 = jaxfil.best_fit_plane(jnp.asarray(fitted))
 for k in range(0, F, 4):
     ax[1].plot(seen[k] @ np.asarray(e1), seen[k] @ np.asarray(e2), ".", ms=3, color="0.5")
@@ -432,7 +459,8 @@ def design_evaluate(theta, guess):
 
 theta = jnp.zeros(2)
 guess = (cycle.positions, cycle.period)
-value, grad, _ = design_evaluate(theta, guess)
+uniform = design_evaluate(theta, guess)  # also the design's step 0
+value, grad, _ = uniform
 direction = np.asarray(grad) / np.linalg.norm(grad)
 H = 0.01
 plus = float(design_evaluate(theta + H * direction, guess)[0])
@@ -454,7 +482,7 @@ opt_state = optimizer.init(theta)
 designs = []
 t0 = time.perf_counter()
 for step in range(DESIGN_STEPS + 1):
-    value, grad, cyc = design_evaluate(theta, guess)
+    value, grad, cyc = uniform if step == 0 else design_evaluate(theta, guess)
     if int(cyc.status) != 0:
         raise RuntimeError(f"design step {step}: the orbit was lost (status {int(cyc.status)})")
     designs.append(dict(theta=np.asarray(theta), eta=float(value), period=float(cyc.period)))

@@ -25,6 +25,11 @@ if _FAST_COMPILE and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FL
     os.environ["XLA_FLAGS"] = (
         os.environ.get("XLA_FLAGS", "") + " --xla_cpu_use_fusion_emitters=false"
     ).strip()
+# The `jaxfil` processes that tests start (the CLI's runs, resumes and cache checks) compile
+# the same way, -O0 included (JAX reads the variable at import): a tiny `jaxfil run` 16.7 s ->
+# 13.9 s. A test marked `optimized` changes only its own process.
+if _FAST_COMPILE:
+    os.environ.setdefault("JAX_DISABLE_MOST_OPTIMIZATIONS", "1")
 
 # Each pytest-xdist worker its own share of the cores (one each on a 2-core machine). XLA:CPU
 # sizes its thread pool by the cores a process may run on, and two workers each running every

@@ -11,9 +11,8 @@ import jaxfil
 from jaxfil._cli import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-# notebook 05 (beats) runs for about ten minutes in test mode, most of it compiling its
-# limit-cycle program: not in the suite until that is cut (it would go in a file of its own,
-# so that pytest-xdist's `--dist loadfile` can give it a worker)
+# notebook 05 (beats) runs for minutes in test mode: it is tested in a file of its own
+# (tests/test_notebook_beating.py), so that pytest-xdist's `--dist loadfile` gives it a worker
 _OWN_FILE = {"05_beating_design"}
 NOTEBOOKS = [
     p for p in sorted((ROOT / "notebooks").glob("[0-9][0-9]_*.py")) if p.stem not in _OWN_FILE
