@@ -65,8 +65,8 @@ def kymograph(ax, orbit, period, title, vmax):
 
 
 def main():
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
-    multipliers = axes[0, 2].inset_axes([0.12, 0.3, 0.35, 0.45])
+    fig, axes = plt.subplots(2, 4, figsize=(20, 8))
+    multipliers = axes[0, 3]
     activity = OUT / "design_activity" / "log.json"
     if activity.exists():
         log = json.loads(activity.read_text())
@@ -110,14 +110,24 @@ def main():
         ax = axes[1, 2]
         ax.plot([e["step"] for e in log], [e["efficiency"] for e in log], "o-")
         ax.set(xlabel="design step", ylabel="thrust / power", title="efficiency")
+        orbit = np.load(OUT / "design_rigidity" / f"orbit_{best['step']}.npz")["orbit"]
+        kymograph(
+            axes[1, 3],
+            orbit,
+            best["period"],
+            f"rigidity design, step {best['step']}: T = {best['period']:.4g}",
+            np.abs(tangent_angles(orbit)).max(),
+        )
     bench = OUT / "bench_limit_cycle.json"
     if bench.exists():
+        ring = np.exp(1j * np.linspace(0.0, 2.0 * np.pi, 256))
+        multipliers.plot(ring.real, ring.imag, "k-", lw=0.6)
         for row, marker in zip(json.loads(bench.read_text()), "o+", strict=False):
             mu = np.asarray(row["leading_multipliers"])
-            multipliers.semilogy(np.hypot(mu[:, 0], mu[:, 1]), marker, label=row["method"])
-        multipliers.set_title("uniform beat: |Floquet multipliers|", fontsize=8)
-        multipliers.tick_params(labelsize=7)
-        multipliers.legend(fontsize=7)
+            multipliers.plot(mu[:, 0], mu[:, 1], marker, ms=8, label=row["method"])
+        multipliers.set_aspect("equal")
+        multipliers.set(xlabel="Re", ylabel="Im", title="uniform beat: leading Floquet multipliers")
+        multipliers.legend(loc="lower left")
     fig.tight_layout()
     fig.savefig(OUT / "beats_design.png", dpi=100)
     print(f"wrote {OUT / 'beats_design.png'}")

@@ -102,7 +102,7 @@ class Problem:
             max_iterations=4,
         )
         self.dt = args.periods * self.t_orbit / args.frames
-        self.times = self.dt * jnp.arange(args.frames)
+        self.times = jnp.asarray(self.dt * np.arange(args.frames))  # float64, not weakly typed
         self._clean = None
 
     def model(self, logp):
