@@ -228,6 +228,8 @@ def main():
         period_fresh=float(cycle.period),
         amplitude_design=best["amplitude"],
         amplitude_fresh=float(obs.amplitude),
+        multipliers_abs_design=best["multipliers_abs"],
+        multipliers_abs_fresh=np.abs(np.asarray(cycle.multipliers[:8])).tolist(),
     )
     (DIR / "fresh_run.json").write_text(json.dumps(check, indent=1))
     print(check)
