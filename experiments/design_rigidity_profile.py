@@ -28,7 +28,10 @@ with its orbit (`orbit_<k>.npz`) and the learning rate of the Adam step that rea
 rerun continues from the last one (with its own `--lr`: Adam's moments do not depend on it).
 
     python experiments/design_rigidity_profile.py [--steps 12] [--modes 4] [--lr 0.03]
-        [--verify-only]
+        [--verify-only] [--verify-step K]
+
+The fresh-run check (after the steps, or alone with `--verify-only`) is of the best logged
+design, or of step K; it writes `fresh_run_step<K>.json`.
 """
 
 import argparse
@@ -65,6 +68,7 @@ def main():
     parser.add_argument("--rtol", type=float, default=1e-8)
     parser.add_argument("--tol", type=float, default=1e-5)
     parser.add_argument("--verify-only", action="store_true")
+    parser.add_argument("--verify-step", type=int, default=None)
     args = parser.parse_args()
     DIR.mkdir(parents=True, exist_ok=True)
     base = jaxfil.ActiveFilament.from_activity_number(ACTIVITY, n_beads=N, boundary="tethered")
@@ -209,13 +213,28 @@ def main():
             x0, period0 = predicted(point, theta - previous)
 
     # the fresh-run check of the best design
-    best = max(log, key=lambda e: e["efficiency"])
+    if args.verify_step is None:
+        best = max(log, key=lambda e: e["efficiency"])
+    else:
+        best = log[args.verify_step]
     fil = model(jnp.asarray(best["theta"]))
     start = jaxfil.straight(N, float(fil.bond_length), perturbation=0.05, seed=0)
     t0 = time.perf_counter()
     run = jaxfil.simulate(fil, start, 3.0e6, n_saves=601, rtol=1e-8, atol=1e-10)
     state = jaxfil.classify_run(fil, run.t, run.positions)
     print(f"fresh run: {state.summary()}, {time.perf_counter() - t0:.0f} s", flush=True)
+    if str(state.state) != "oscillating":  # the straight start does not reach a beat
+        check = dict(
+            step=best["step"],
+            state=str(state.state),
+            summary=state.summary(),
+            efficiency_design=best["efficiency"],
+            period_design=best["period"],
+            multipliers_abs_design=best["multipliers_abs"],
+        )
+        (DIR / f"fresh_run_step{best['step']}.json").write_text(json.dumps(check, indent=1))
+        print(check)
+        return
     guess = float(state.period) if np.isfinite(state.period) else best["period"]
     cycle = jaxfil.limit_cycle(fil, run.positions[-1], guess, **dict(kw, throw=True))
     obs = jaxfil.cycle_observables(fil, cycle)
@@ -231,7 +250,7 @@ def main():
         multipliers_abs_design=best["multipliers_abs"],
         multipliers_abs_fresh=np.abs(np.asarray(cycle.multipliers[:8])).tolist(),
     )
-    (DIR / "fresh_run.json").write_text(json.dumps(check, indent=1))
+    (DIR / f"fresh_run_step{best['step']}.json").write_text(json.dumps(check, indent=1))
     print(check)
 
 
