@@ -6,7 +6,8 @@ Reads, without solving anything:
   at A_s = 200 with the uniform activity and with the designed profile s0(n) (25 % shorter
   period at equal tip amplitude): their kymographs on a common time axis, and the profile;
 - `experiments/output/design_rigidity/` (`design_rigidity_profile.py`): the uniform and the
-  best rigidity profile (thrust per power), their waveforms in the body frame, and the
+  best rigidity profile (thrust per power) among the steps that a fresh run from a perturbed
+  straight start reaches (`fresh_run_step<K>.json`), their waveforms in the body frame, and the
   efficiency over the design steps;
 - `experiments/output/bench_limit_cycle.json` (`bench_limit_cycle.py`): the leading Floquet
   multipliers of the N = 32 beat, dense and Newton-Picard routes.
@@ -93,7 +94,13 @@ def main():
     rigidity = OUT / "design_rigidity" / "log.json"
     if rigidity.exists():
         log = json.loads(rigidity.read_text())
-        first, best = log[0], max(log, key=lambda e: e["efficiency"])
+        checks = [
+            json.loads(f.read_text())
+            for f in sorted((OUT / "design_rigidity").glob("fresh_run_step*.json"))
+        ]
+        reached = {c["step"] for c in checks if c["state"] == "oscillating"}
+        verified = [e for e in log if e["step"] in reached] or log
+        first, best = log[0], max(verified, key=lambda e: e["efficiency"])
         for e, style, label in ((first, "k", "uniform"), (best, "C3", f"step {best['step']}")):
             orbit = body_frame(np.load(OUT / "design_rigidity" / f"orbit_{e['step']}.npz")["orbit"])
             for k in range(0, orbit.shape[0], orbit.shape[0] // 8):
@@ -109,7 +116,21 @@ def main():
         axes[1, 1].legend()
         ax = axes[1, 2]
         ax.plot([e["step"] for e in log], [e["efficiency"] for e in log], "o-")
+        for c in checks:
+            ok = c["state"] == "oscillating"
+            ax.plot(
+                c["step"],
+                c["efficiency_design"],
+                "s" if ok else "x",
+                ms=11,
+                mfc="none",
+                color="C2" if ok else "C3",
+                label=f"fresh run: {'the beat' if ok else c['state']}",
+            )
         ax.set(xlabel="design step", ylabel="thrust / power", title="efficiency")
+        handles, labels = ax.get_legend_handles_labels()
+        unique = dict(zip(labels, handles, strict=True))
+        ax.legend(unique.values(), unique.keys())
         orbit = np.load(OUT / "design_rigidity" / f"orbit_{best['step']}.npz")["orbit"]
         kymograph(
             axes[1, 3],
