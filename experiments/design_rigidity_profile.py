@@ -21,7 +21,10 @@ with a smaller `--lr` (it resumes from the last accepted step).
 
 The design is then checked by a fresh run: `jaxfil.simulate` of the designed filament from a
 perturbed straight start through buckling into its beat, then `jaxfil.limit_cycle` from the
-run's last frame, whose efficiency must be the optimiser's.
+run's last frame, whose efficiency must be the optimiser's. A design can be a stable beat that
+the straight start does not reach: from step 10 (lr 0.05-0.1) on, the efficiency rises
+steeply towards a bifurcation of the beat (the leading non-unit multiplier 2e-5, 0.069, 0.59
+at steps 9-11), and the step-11 filament, started straight, settles into a rigid rotation.
 
 Resumable: every accepted step is appended to `experiments/output/design_rigidity/log.json`
 with its orbit (`orbit_<k>.npz`) and the learning rate of the Adam step that reached it; a
