@@ -226,33 +226,26 @@ def main():
     run = jaxfil.simulate(fil, start, 3.0e6, n_saves=601, rtol=1e-8, atol=1e-10)
     state = jaxfil.classify_run(fil, run.t, run.positions)
     print(f"fresh run: {state.summary()}, {time.perf_counter() - t0:.0f} s", flush=True)
-    if str(state.state) != "oscillating":  # the straight start does not reach a beat
-        check = dict(
-            step=best["step"],
-            state=str(state.state),
-            summary=state.summary(),
-            efficiency_design=best["efficiency"],
-            period_design=best["period"],
-            multipliers_abs_design=best["multipliers_abs"],
-        )
-        (DIR / f"fresh_run_step{best['step']}.json").write_text(json.dumps(check, indent=1))
-        print(check)
-        return
-    guess = float(state.period) if np.isfinite(state.period) else best["period"]
-    cycle = jaxfil.limit_cycle(fil, run.positions[-1], guess, **dict(kw, throw=True))
-    obs = jaxfil.cycle_observables(fil, cycle)
     check = dict(
         step=best["step"],
         state=str(state.state),
         efficiency_design=best["efficiency"],
-        efficiency_fresh=float(best["sign"] * obs.thrust / obs.power),
         period_design=best["period"],
-        period_fresh=float(cycle.period),
-        amplitude_design=best["amplitude"],
-        amplitude_fresh=float(obs.amplitude),
         multipliers_abs_design=best["multipliers_abs"],
-        multipliers_abs_fresh=np.abs(np.asarray(cycle.multipliers[:8])).tolist(),
     )
+    if check["state"] != "oscillating":  # the straight start does not reach a beat
+        check["summary"] = state.summary()
+    else:
+        guess = float(state.period) if np.isfinite(state.period) else best["period"]
+        cycle = jaxfil.limit_cycle(fil, run.positions[-1], guess, **dict(kw, throw=True))
+        obs = jaxfil.cycle_observables(fil, cycle)
+        check.update(
+            efficiency_fresh=float(best["sign"] * obs.thrust / obs.power),
+            period_fresh=float(cycle.period),
+            amplitude_design=best["amplitude"],
+            amplitude_fresh=float(obs.amplitude),
+            multipliers_abs_fresh=np.abs(np.asarray(cycle.multipliers[:8])).tolist(),
+        )
     (DIR / f"fresh_run_step{best['step']}.json").write_text(json.dumps(check, indent=1))
     print(check)
 

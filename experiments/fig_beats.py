@@ -50,8 +50,11 @@ def tangent_angles(orbit):
     return np.asarray(jax.vmap(lambda r: _tangent_angles(frame, r))(jnp.asarray(orbit)))
 
 
-def kymograph(ax, orbit, period, title, vmax):
+def kymograph(ax, orbit, period, title, vmax=None):
+    """The tangent-angle kymograph of an orbit over one period; the colour scale +-vmax
+    (default: the orbit's own largest angle)."""
     psi = tangent_angles(orbit)
+    vmax = np.abs(psi).max() if vmax is None else vmax
     psi = np.concatenate([psi, psi[:1]])  # close the period
     ax.imshow(
         psi.T,
@@ -137,7 +140,6 @@ def main():
             orbit,
             best["period"],
             f"rigidity design, step {best['step']}: T = {best['period']:.4g}",
-            np.abs(tangent_angles(orbit)).max(),
         )
     bench = OUT / "bench_limit_cycle.json"
     if bench.exists():

@@ -85,7 +85,8 @@ print(f"kbar = {float(TRUTH.bending_rigidity):.6g}, b0 = {float(TRUTH.bond_lengt
 F, SIGMA = 24, 0.5  # the movie of section 2: frames, noise (bead radii)
 # every time-domain run below saves the same number of frames with the same step limit, so that
 # all of them are one compiled solve (the movie of section 2 takes every 26th of its frames)
-N_SAVES, EVERY, MAX_STEPS = 26 * (F - 1) + 1, 26, 200_000
+EVERY, MAX_STEPS = 26, 200_000
+N_SAVES = EVERY * (F - 1) + 1
 
 # %% [markdown]
 # **One compiled program for the whole notebook.** Every orbit below comes from
