@@ -4,36 +4,43 @@ The truth is the tethered N = 32 filament at A_s = 200 (paper parameters), beati
 The "microscopy": `--frames` frames (default 24) spread over `--periods` (2.5) periods, seen in
 an unknown rotated and shifted frame, starting at an unknown phase, each bead coordinate with
 Gaussian noise of `--noise` (0.5) bead radii. The data are made by `jaxfil.simulate` from a
-point of the true orbit (the model below uses `jaxfil.limit_cycle` instead: two routes to the
-same states). A second data set, `--data kymograph`: only the tangent angles of the 31 bonds
-in the beat plane (as a 2D microscope sees it), at an unknown in-plane rotation and phase, with
-noise of `--angle-noise` (0.1) rad.
+point of the true orbit (the limit-cycle model below uses `jaxfil.limit_cycle` instead: two
+routes to the same states). A second data set, `--data kymograph`: only the tangent angles of
+the 31 bonds in the beat plane (as a 2D microscope sees it), at an unknown in-plane rotation
+and phase, with noise of `--angle-noise` (0.1) rad.
 
 Parameters, fitted in log space: the stresslet s0, the bending rigidity kbar and the spring
-constant k (weakly identifiable: the springs barely stretch). Nuisance: the time offset of the
-first frame on the orbit, and the rigid motion of the frame (rotation vector, shift; for the
-kymograph the in-plane angle and the mirror image), re-fitted at every iterate (a grid over the
-phase, Kabsch, then Gauss-Newton) and kept in the Jacobian, so the Laplace covariance
-sigma^2 (J^T J)^-1 is marginal over them.
+constant k. Nuisance: the time t0 of the first frame on the orbit and the rigid motion of the
+frame, `Q0 exp([w]x) x + c` (for the kymograph the in-plane angle alpha, with the mirror image
+chosen once). Their start comes from a grid of 128 phases over the period with the closed-form
+fit at each (Kabsch; the circular mean for the angles); from there Levenberg-Marquardt fits the
+parameters and the nuisance together, so that the Laplace covariance (J^T J)^-1 of the
+whitened residuals is marginal over the nuisance.
 
 Routes:
 
 - `limit-cycle` (the default): the model frames are `LimitCycle.at(t0 + t_k)` of the orbit of
-  the current parameters, converged from the previous iterate's orbit; the Jacobian by forward
-  mode through `limit_cycle` (the implicit function theorem, three tangents).
+  the current parameters, Newton started from the orbit of the last accepted iterate moved to
+  first order with the step; the Jacobian by forward mode through `limit_cycle` (the implicit
+  function theorem, three tangents).
 - `time-domain`: the model frames are a `jaxfil.simulate` run from the first (noisy) frame, in
-  the data's own frame (the pivot is bead 1 of that frame); the Jacobian by forward mode through
-  the solve (`diffrax.ForwardMode`).
+  the data's own frame (the pivot is bead 1 of that frame), so no nuisance; the Jacobian by
+  forward mode through the solve (`diffrax.ForwardMode`, three tangents).
 
-Both use the same Levenberg-Marquardt loop. `--part landscape` evaluates both losses along the
-line from the truth to the start (how wide each basin is); `--part coverage` refits the
-limit-cycle route for `--seeds` noise realisations from the truth and counts how often the
-truth lies inside the 95 % Laplace intervals.
+Each route is one compiled program (`evaluate`), compiled once and called at every iterate:
+compiling a limit-cycle solve with its tangents takes minutes, and a program rebuilt for each
+call would spend most of the fit compiling.
 
     python experiments/infer_beat.py --part fit [--route limit-cycle|time-domain]
-        [--data positions|kymograph] [--start 1.3,0.75,1.0]
+        [--data positions|kymograph] [--start 1.25,1.1,1.5]
     python experiments/infer_beat.py --part landscape
     python experiments/infer_beat.py --part coverage --seeds 10
+
+`--part landscape` evaluates both routes' losses along the line from the truth to 1.5 times
+the start (the width of each basin, and the cost of one evaluation); `--part coverage` refits
+the limit-cycle route from the truth for `--seeds` noise realisations (the truth's orbit and
+its tangents are shared: computed once) and counts how often the truth lies inside the 95 %
+Laplace intervals.
 
 Writes `experiments/output/infer_beat/<part>_<route>_<data>.json` (coverage: one entry per
 seed, resumable).
@@ -49,10 +56,10 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.scipy.linalg import expm
 
 import jaxfil
 from jaxfil._fitting import _kabsch_rotation
-from jaxfil._limit_cycle import _exp_rigid
 from jaxfil._observables import best_fit_plane
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
@@ -60,7 +67,9 @@ DIR = OUT / "infer_beat"
 ORBIT = OUT / "limit_cycle_seeds" / "tethered32_orbit.npz"
 N, ACTIVITY = 32, 200.0
 NAMES = ("stresslet", "bending_rigidity", "spring_constant")
+N_GRID = 128  # phases of the nuisance's starting grid
 MAX_STEP = 0.1  # the largest change of a log parameter in one step
+GN_DECREASE = 1e-3  # convergence: the decrease of chi^2 / 2 a full Gauss-Newton step predicts
 
 
 def parse():
@@ -75,14 +84,29 @@ def parse():
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--seeds", type=int, default=10)
     p.add_argument("--start", default="1.25,1.1,1.5", help="start / truth factors for s0, kbar, k")
+    p.add_argument("--fractions", default="0,0.25,0.5,0.75,1,1.25,1.5", help="landscape points")
     p.add_argument("--rtol", type=float, default=1e-7)
     p.add_argument("--tol", type=float, default=1e-4, help="limit-cycle tolerance (length)")
     p.add_argument("--max-iterations", type=int, default=15)
     return p.parse_args()
 
 
+def _wrap(a):
+    return jnp.angle(jnp.exp(1j * a))
+
+
+def _plane_angles(frames, e1, e2):
+    """Bond angles `(..., N - 1)` in the plane spanned by e1, e2."""
+    b = frames[..., 1:, :] - frames[..., :-1, :]
+    return jnp.arctan2(b @ e2, b @ e1)
+
+
+def _skew(w):
+    return jnp.cross(jnp.eye(3), w)  # [w]_x: skew(w) @ v = w x v
+
+
 class Problem:
-    """The truth, the data and the two model routes."""
+    """The truth, the data, and the compiled model programs of both routes."""
 
     def __init__(self, args):
         self.args = args
@@ -91,19 +115,28 @@ class Problem:
         )
         self.truth = np.log([float(getattr(self.base, name)) for name in NAMES])  # log parameters
         orbit = np.load(ORBIT)
-        self.x_orbit, self.t_orbit = jnp.asarray(orbit["positions"]), float(orbit["period"])
-        # a trial step too far for Newton from the last orbit fails fast (and is shortened)
-        self.kw = dict(
+        self.true_guess = (
+            jnp.asarray(orbit["positions"], jnp.float64),
+            jnp.asarray(float(orbit["period"]), jnp.float64),
+        )
+        self.t_orbit = float(orbit["period"])
+        self.dt = args.periods * self.t_orbit / args.frames
+        self.times = jnp.asarray(self.dt * np.arange(args.frames))  # float64, not weakly typed
+        self.near = dict(
             tol=args.tol,
             rtol=args.rtol,
             atol=args.rtol * 1e-2,
             method="dense",
+            period_window=None,
             throw=False,
-            max_iterations=4,
+            max_iterations=4,  # a trial step too far fails fast (and is shortened)
         )
-        self.dt = args.periods * self.t_orbit / args.frames
-        self.times = jnp.asarray(self.dt * np.arange(args.frames))  # float64, not weakly typed
         self._clean = None
+        # the compiled programs (one each, whatever the data)
+        self.cycle_tangents = jax.jit(self._cycle_tangents)
+        self.residual_jacobian = jax.jit(self._residual_jacobian, static_argnames="kind")
+        self.time_domain = jax.jit(self._time_domain)
+        self.grid_frames = jax.jit(lambda cyc, t: cyc.at(t))
 
     def model(self, logp):
         values = dict(zip(NAMES, jnp.exp(logp), strict=True))
@@ -115,244 +148,241 @@ class Problem:
         point (the first frame is at 3 dt, about 0.3 periods on: the unknown phase)."""
         cache = DIR / f"clean_{self.args.frames}_{self.args.periods:g}.npz"
         if self._clean is None and cache.exists():
-            self._clean = (np.load(cache)["frames"], 3 * self.dt)
+            self._clean = np.load(cache)["frames"]
         if self._clean is None:
             f = self.args.frames
             run = jaxfil.simulate(
                 self.base,
-                self.x_orbit,
+                self.true_guess[0],
                 (f + 2) * self.dt,
                 n_saves=f + 3,
                 rtol=1e-10,
                 atol=1e-12,
                 max_steps=1_000_000,
             )
-            self._clean = (np.asarray(run.positions[3:]), 3 * self.dt)
-            np.savez(cache, frames=self._clean[0])
+            self._clean = np.asarray(run.positions[3:])
+            np.savez(cache, frames=self._clean)
         return self._clean
 
     def data(self, seed):
         """`(positions (F, N, 3), kymograph (F, N - 1))` seen in the lab, with noise; and the
         true nuisance."""
-        clean, t_first = self.clean_frames()
+        clean = self.clean_frames()
         rng = np.random.default_rng(seed)
         rotvec = rng.normal(size=3)
         rotvec *= 2.0 / np.linalg.norm(rotvec)
-        rot = np.asarray(_exp_rigid(jnp.concatenate([jnp.asarray(rotvec), jnp.zeros(3)]))[0])
+        rot = np.asarray(expm(_skew(jnp.asarray(rotvec))))
         shift = rng.normal(scale=50.0, size=3)
         seen = clean @ rot.T + shift
         positions = seen + self.args.noise * rng.standard_normal(seen.shape)
         # the kymograph: tangent angles in the beat plane, seen rotated by an unknown angle
         _, _, e1, e2 = best_fit_plane(clean)
         angle0 = rng.uniform(-np.pi, np.pi)
-        kymo = _wrap(_plane_angles(jnp.asarray(clean), e1, e2) + angle0)
+        kymo = np.asarray(_plane_angles(jnp.asarray(clean), e1, e2)) + angle0
         kymo = kymo + self.args.angle_noise * rng.standard_normal(kymo.shape)
-        return (
-            jnp.asarray(positions),
-            jnp.asarray(_wrap(kymo)),
-            dict(t_first=t_first, rotvec=rotvec.tolist(), shift=shift.tolist(), angle=angle0),
-        )
+        truth = dict(t_first=3 * self.dt, rotvec=rotvec.tolist(), shift=shift.tolist())
+        return jnp.asarray(positions), jnp.asarray(_wrap(kymo)), dict(truth, angle=angle0)
 
-    # -- the model frames ------------------------------------------------------------------------
-    def cycle(self, logp, guess):
-        x0, t0 = guess
-        return jaxfil.limit_cycle(self.model(logp), x0, t0, period_window=None, **self.kw)
+    # -- the limit-cycle route -------------------------------------------------------------------
+    def _cycle_tangents(self, logp, guess):
+        """The orbit at `logp` (Newton from `guess`), and the derivatives of its phase grid,
+        period and base point along each log parameter (forward mode through `limit_cycle`)."""
 
+        def f(lp):
+            cyc = jaxfil.limit_cycle(self.model(lp), *guess, **self.near)
+            return (cyc.orbit, cyc.period, cyc.positions), cyc
 
-@eqx.filter_jit
-def _at(cycle, t):
-    return cycle.at(t)
+        _, f_jvp, cyc = jax.linearize(f, logp, has_aux=True)
+        tangents = jax.vmap(f_jvp)(jnp.eye(logp.size, dtype=logp.dtype))
+        return cyc, tangents
 
+    def _residual_jacobian(self, cyc, tangents, nuis, fixed, data, sigma, kind):
+        """Whitened residuals and their Jacobian `[d/dlogp, d/dnuisance]` on the orbit `cyc`.
 
-def _wrap(a):
-    return jnp.angle(jnp.exp(1j * a))
+        `nuis`: positions `(t0, w (3), c (3))` with `fixed = Q0 (3, 3)`; kymograph
+        `(t0, alpha)` with `fixed = (e1, e2, mirror)`."""
 
+        def residuals(orbit, period, nu):
+            frames = eqx.tree_at(lambda c: (c.orbit, c.period), cyc, (orbit, period)).at(
+                nu[0] + self.times
+            )
+            if kind == "positions":
+                rot = fixed @ expm(_skew(nu[1:4]))
+                return ((frames @ rot.T + nu[None, None, 4:7] - data) / sigma).ravel()
+            e1, e2, mirror = fixed
+            psi = _plane_angles(frames, e1, e2)
+            return (_wrap(mirror * psi + nu[1] - data) / sigma).ravel()
 
-def _plane_angles(frames, e1, e2):
-    """Bond angles `(F, N - 1)` in the plane spanned by e1, e2."""
-    b = frames[:, 1:] - frames[:, :-1]
-    return jnp.arctan2(b @ jnp.asarray(e2), b @ jnp.asarray(e1))
+        r = residuals(cyc.orbit, cyc.period, nuis)
+        d_orbit, d_period, _ = tangents
 
+        def along(d_o, d_t):
+            return jax.jvp(lambda o, t: residuals(o, t, nuis), (cyc.orbit, cyc.period), (d_o, d_t))[
+                1
+            ]
 
-def _rotation(w):
-    return _exp_rigid(jnp.concatenate([w, jnp.zeros(3)]))[0]
+        jac_p = jax.vmap(along, out_axes=-1)(d_orbit, d_period)
+        jac_n = jax.jacfwd(lambda nu: residuals(cyc.orbit, cyc.period, nu))(nuis)
+        return r, jnp.concatenate([jac_p, jac_n], axis=1)
 
+    def start_nuisance(self, cyc, data, kind):
+        """The nuisance at its best on a grid of phases over the period, with the closed-form
+        rigid (or in-plane) fit at each."""
+        period = float(cyc.period)
+        grid = np.linspace(0.0, period, N_GRID, endpoint=False)
+        movies = np.asarray(self.grid_frames(cyc, jnp.asarray(grid[:, None]) + self.times))
+        data = np.asarray(data)
+        best = (np.inf, None, None)
+        if kind == "positions":
+            y = data.reshape(-1, 3)
+            for t0, frames in zip(grid, movies, strict=True):
+                x = frames.reshape(-1, 3)
+                xm, ym = x.mean(0), y.mean(0)
+                rot = np.asarray(_kabsch_rotation(jnp.asarray(y - ym), jnp.asarray(x - xm)))
+                c = ym - xm @ rot.T
+                loss = np.sum((x @ rot.T + c - y) ** 2)
+                if loss < best[0]:
+                    best = (loss, np.r_[t0, 0.0, 0.0, 0.0, c], jnp.asarray(rot))
+            return jnp.asarray(best[1]), best[2]
+        _, _, e1, e2 = best_fit_plane(np.asarray(cyc.orbit))
+        e1, e2 = jnp.asarray(e1), jnp.asarray(e2)
+        psis = np.asarray(_plane_angles(jnp.asarray(movies), e1, e2))
+        for t0, psi in zip(grid, psis, strict=True):
+            for mirror in (1.0, -1.0):
+                alpha = np.angle(np.mean(np.exp(1j * (data - mirror * psi))))
+                loss = np.sum(np.asarray(_wrap(jnp.asarray(mirror * psi + alpha - data))) ** 2)
+                if loss < best[0]:
+                    best = (loss, np.r_[t0, alpha], (e1, e2, jnp.asarray(mirror)))
+        return jnp.asarray(best[1]), best[2]
 
-# ----------------------------------------------------------------------------------------------
-# Residuals. `nuis` for positions: (t0, w (3), c (3)) with frames R0 exp(w) x + c; for the
-# kymograph: (t0, alpha) with angles mirror * psi + alpha, mirror = +-1 fixed.
+    # -- the time-domain route -------------------------------------------------------------------
+    def _time_domain(self, logp, data, sigma):
+        """Residuals of frames 1.. of a run from the data's first frame, and their Jacobian in
+        the log parameters (forward mode through the solve)."""
 
+        def residuals(lp):
+            run = jaxfil.simulate(
+                self.model(lp),
+                data[0],
+                self.times[-1],
+                n_saves=self.times.size,
+                rtol=self.args.rtol,
+                atol=self.args.rtol * 1e-2,
+                adjoint=diffrax.ForwardMode(),
+                max_steps=1_000_000,
+            )
+            return ((run.positions[1:] - data[1:]) / sigma).ravel()
 
-def position_residuals(frames, nuis, data, rot0, sigma):
-    rot = rot0 @ _rotation(nuis[1:4])
-    model = frames @ rot.T + nuis[4:7]
-    return ((model - data) / sigma).ravel()
-
-
-def kymograph_residuals(frames, nuis, data, plane, mirror, sigma):
-    psi = _plane_angles(frames, *plane)
-    return (_wrap(mirror * psi + nuis[1] - data) / sigma).ravel()
-
-
-def _rigid_fit(x, y):
-    """R, c minimising |x R^T + c - y|^2 over stacked points (M, 3)."""
-    xm, ym = x.mean(0), y.mean(0)
-    rot = np.asarray(_kabsch_rotation(jnp.asarray(y - ym), jnp.asarray(x - xm)))
-    return rot, ym - xm @ rot.T
+        r, f_jvp = jax.linearize(residuals, logp)
+        return r, jax.vmap(f_jvp, out_axes=-1)(jnp.eye(logp.size, dtype=logp.dtype))
 
 
 class Route:
-    """The residuals of one data set through one route, with the nuisance profiled at each
-    iterate."""
+    """One data set through one route: `evaluate(logp, nuis)` -> residuals, Jacobian in
+    `(logp, nuis)`, and whether the model exists there (an orbit was found, the solve ran)."""
 
     def __init__(self, problem, kind, data_kind, data, sigma):
         if kind == "time-domain" and data_kind != "positions":
             raise ValueError("the time-domain route needs positions (its initial state)")
         self.p, self.kind, self.data_kind = problem, kind, data_kind
-        self.data, self.sigma = data, sigma
-        self.times = problem.times
+        self.data, self.sigma = data, jnp.asarray(sigma, jnp.float64)
+        self.fixed = None
+        self.orbit = None  # (cycle, tangents) of the last accepted iterate
 
-    # model frames as a function of the log parameters (and the phase for the limit cycle)
-    def frames_of(self, logp, t0, guess):
-        if self.kind == "limit-cycle":
-            cycle = self.p.cycle(logp, guess)
-            return _at(cycle, t0 + self.times), cycle
-        first = self.data_first
-        run = jaxfil.simulate(
-            self.p.model(logp),
-            first,
-            float(self.times[-1]),
-            n_saves=self.times.size,
-            rtol=self.p.args.rtol,
-            atol=self.p.args.rtol * 1e-2,
-            adjoint=diffrax.ForwardMode(),
-            max_steps=1_000_000,
-        )
-        return run.positions, None
-
-    @property
-    def data_first(self):
-        return self.data[0]  # positions data only: the first frame is the initial state
-
-    def residuals(self, frames, nuis, aux):
-        if self.data_kind == "positions":
-            if self.kind == "time-domain":  # simulated in the data's frame: no nuisance
-                return ((frames[1:] - self.data[1:]) / self.sigma).ravel()
-            return position_residuals(frames, nuis, self.data, aux["rot0"], self.sigma)
-        return kymograph_residuals(frames, nuis, self.data, aux["plane"], aux["mirror"], self.sigma)
-
-    def profile(self, cycle, nuis, aux):
-        """Re-fit the nuisance at fixed parameters: a grid over the phase with the closed-form
-        rigid fit, then Gauss-Newton on all of it."""
+    def start(self, logp, guess, shared=None):
+        """Converge the orbit at `logp` (or take `shared` = (cycle, tangents) computed
+        already) and the nuisance's start. Returns the nuisance (empty for time-domain)."""
         if self.kind == "time-domain":
-            return nuis, aux
-        period = float(cycle.period)
-        data = np.asarray(self.data)
-        if self.data_kind == "kymograph":
-            _, _, e1, e2 = best_fit_plane(np.asarray(cycle.orbit))
-        candidates = []
-        for t0 in np.linspace(0.0, period, 128, endpoint=False):
-            frames = np.asarray(_at(cycle, t0 + self.times))
-            if self.data_kind == "positions":
-                rot, c = _rigid_fit(frames.reshape(-1, 3), data.reshape(-1, 3))
-                candidates.append((dict(rot0=jnp.asarray(rot)), [t0, 0, 0, 0, *c], frames))
-                continue
-            psi = np.asarray(_plane_angles(jnp.asarray(frames), e1, e2))
-            for mirror in (1.0, -1.0):
-                alpha = np.angle(np.mean(np.exp(1j * (data - mirror * psi))))
-                candidates.append((dict(plane=(e1, e2), mirror=mirror), [t0, alpha], frames))
-        losses = [
-            float(np.sum(np.asarray(self.residuals(jnp.asarray(f), jnp.asarray(nu), aux)) ** 2))
-            for aux, nu, f in candidates
-        ]
-        aux, nuis, _ = candidates[int(np.argmin(losses))]
-        nuis = jnp.asarray(nuis, jnp.float64)
+            return jnp.zeros(0)
+        cyc, tangents = self.p.cycle_tangents(logp, guess) if shared is None else shared
+        if int(cyc.status) != 0:
+            raise RuntimeError(f"no orbit at the start (status {int(cyc.status)})")
+        self.orbit = (cyc, tangents)
+        nuis, self.fixed = self.p.start_nuisance(cyc, self.data, self.data_kind)
+        return nuis
 
-        def res(nu):
-            return self.residuals(_at(cycle, nu[0] + self.times), nu, aux)
+    def advance(self, logp, step):
+        """(cycle, tangents) at `logp` by Newton from the accepted orbit moved to first order
+        by `step` (the change of logp since it); None where Newton finds no orbit."""
+        cyc, tangents = self.orbit
+        step = jnp.asarray(step)
+        guess = (
+            cyc.positions + jnp.tensordot(step, tangents[2], axes=1),
+            cyc.period + step @ tangents[1],
+        )
+        cyc, tangents = self.p.cycle_tangents(logp, guess)
+        return (cyc, tangents) if int(cyc.status) == 0 else None
 
-        jac = jax.jacfwd(res)
-        for _ in range(8):
-            r, j = res(nuis), jac(nuis)
-            step = np.linalg.lstsq(np.asarray(j), -np.asarray(r), rcond=None)[0]
-            nuis = nuis + step
-            if np.max(np.abs(step[1:])) < 1e-8 and abs(step[0]) < 1e-6 * period:
-                break
-        return nuis, aux
+    def evaluate(self, logp, nuis, step=None):
+        """Residuals, Jacobian and (cycle, tangents) at `logp`: on the orbit found by
+        `advance(logp, step)`, or on the accepted orbit itself when `step` is None. None where
+        there is no model (no orbit found, a failed solve)."""
+        if self.kind == "time-domain":
+            try:
+                r, jac = self.p.time_domain(logp, self.data, self.sigma)
+            except Exception as e:  # a failed solve: no model there
+                print(f"  time-domain solve failed: {str(e).splitlines()[0]}", flush=True)
+                return None
+            return np.asarray(r), np.asarray(jac), None
+        orbit = self.orbit if step is None else self.advance(logp, step)
+        if orbit is None:
+            return None
+        r, jac = self.p.residual_jacobian(
+            *orbit, nuis, self.fixed, self.data, self.sigma, kind=self.data_kind
+        )
+        return np.asarray(r), np.asarray(jac), orbit
 
-    def loss_and_jacobian(self, logp, nuis, aux, guess):
-        """0.5 |r|^2, r, J = [dr/dlogp, dr/dnuis] and the new orbit (limit-cycle route)."""
-
-        def of_params(lp):
-            frames, cycle = self.frames_of(lp, nuis[0], guess)
-            point = (cycle.positions, cycle.period) if cycle is not None else (lp, lp)
-            return (self.residuals(frames, nuis, aux), *point), cycle
-
-        (r, *point), (jp, *d_point), cycle = _jacfwd_aux(of_params, jnp.asarray(logp))
-        # the orbit's first-order move with the parameters: the guess for the trial steps
-        self.predict = lambda d: (point[0] + d_point[0] @ d, point[1] + d_point[1] @ d)
+    def loss(self, logp, step=None):
+        """0.5 |r|^2 at logp, the nuisance started afresh from its grid there (the landscape;
+        the limit-cycle route then keeps the orbit at logp as its accepted one)."""
         if self.kind == "limit-cycle":
-
-            def of_nuis(nu):
-                return self.residuals(_at(cycle, nu[0] + self.times), nu, aux)
-
-            jn = jax.jacfwd(of_nuis)(nuis)
-            jac = np.concatenate([np.asarray(jp), np.asarray(jn)], axis=1)
+            orbit = self.advance(logp, step)
+            if orbit is None:
+                return np.inf
+            nuis = self.start(logp, None, shared=orbit)
         else:
-            jac = np.asarray(jp)
-        return 0.5 * float(np.sum(r**2)), np.asarray(r), jac, cycle
-
-    def loss(self, logp, nuis, aux, guess):
-        frames, cycle = self.frames_of(logp, nuis[0] if nuis is not None else 0.0, guess)
-        if cycle is not None:
-            if int(cycle.status) != 0:
-                return np.inf, cycle, (nuis, aux)
-            nuis, aux = self.profile(cycle, nuis, aux)
-            frames = _at(cycle, nuis[0] + self.times)
-        r = self.residuals(frames, nuis, aux)
-        return 0.5 * float(np.sum(np.asarray(r) ** 2)), cycle, (nuis, aux)
+            nuis = None
+        out = self.evaluate(logp, nuis)
+        return np.inf if out is None else 0.5 * float(np.sum(out[0] ** 2))
 
 
-def _jacfwd_aux(f, x):
-    """f(x) -> (y, aux): y, dy/dx (forward mode, one tangent per entry of x) and aux."""
-
-    y, f_jvp, aux = jax.linearize(f, x, has_aux=True)
-    cols = jax.vmap(f_jvp, out_axes=-1)(jnp.eye(x.size, dtype=x.dtype))
-    return y, cols, aux
-
-
-def levenberg_marquardt(route, logp0, guess, max_iterations, log):
-    """Levenberg-Marquardt on (logp, nuisance), the nuisance re-profiled after every accepted
-    step. Returns the estimate, its Laplace covariance (marginal over the nuisance) and the
+def levenberg_marquardt(route, logp0, nuis0, max_iterations, log, first=None, lam=1e-3):
+    """Levenberg-Marquardt on (logp, nuisance) with a trust region on logp. `first`: the
+    evaluation at the start, if made already; `lam`: the first damping (relative to the
+    diagonal of J^T J; a start at the optimum's scale takes the Gauss-Newton step, lam ~ 0).
+    Returns the estimate, its Laplace covariance (marginal over the nuisance) and the
     history."""
-    logp = jnp.asarray(logp0)
-    lam, radius = 1e-3, MAX_STEP
-    t0 = time.perf_counter()
-    value, cycle, prof = route.loss(
-        logp, jnp.zeros(7 if route.data_kind == "positions" else 2), {}, guess
+    n_p = logp0.size
+    z = np.concatenate([np.asarray(logp0), np.asarray(nuis0)])
+    radius = MAX_STEP
+    t_start = time.perf_counter()
+    r, jac, orbit = (
+        route.evaluate(jnp.asarray(z[:n_p]), jnp.asarray(z[n_p:])) if first is None else first
     )
-    if not np.isfinite(value):
-        raise RuntimeError("no orbit at the start")
-    nuis, aux = prof
-    if cycle is not None:
-        guess = (cycle.positions, cycle.period)
-    history = [dict(logp=np.asarray(logp).tolist(), loss=value, s=time.perf_counter() - t0)]
-    log(f"start: loss {value:.6g}")
-    converged = False
+    value = 0.5 * float(np.sum(r**2))
+    history = [dict(logp=z[:n_p].tolist(), loss=value, s=time.perf_counter() - t_start)]
+    log(f"start: loss {value:.6g} for {r.size} residuals")
+    converged, evaluations = False, 1
     for it in range(max_iterations):
-        value, r, jac, cycle_j = route.loss_and_jacobian(logp, nuis, aux, guess)
-        g = jac.T @ r
-        h = jac.T @ jac
+        g, h = jac.T @ r, jac.T @ jac
+        # converged when the full Gauss-Newton step would lower chi^2 / 2 by less than
+        # GN_DECREASE: a step of Mahalanobis length sqrt(2 GN_DECREASE) = 0.045 standard
+        # deviations at most, which changes no interval
+        if 0.5 * g @ np.linalg.solve(h, g) < GN_DECREASE:
+            converged = True
+            log(f"iteration {it}: converged (Gauss-Newton decrease below {GN_DECREASE:g})")
+            break
         while True:
             step = np.linalg.solve(h + lam * np.diag(np.diag(h)), -g)
-            big = np.max(np.abs(step[: logp.size]))
+            big = np.max(np.abs(step[:n_p]))
             if big > radius:  # a trust region on the log parameters
                 step *= radius / big
-            trial = logp + step[: logp.size]
-            trial_guess = route.predict(jnp.asarray(step[: logp.size]))
-            trial_value, trial_cycle, trial_prof = route.loss(trial, nuis, aux, trial_guess)
+            trial = z + step
+            out = route.evaluate(jnp.asarray(trial[:n_p]), jnp.asarray(trial[n_p:]), step[:n_p])
+            evaluations += 1
+            trial_value = np.inf if out is None else 0.5 * float(np.sum(out[0] ** 2))
             if trial_value < value:
-                lam, radius = max(lam / 3.0, 1e-7), min(1.5 * radius, MAX_STEP)
+                lam, radius = max(lam / 3.0, 1e-9), min(1.5 * radius, MAX_STEP)
                 break
             # no orbit there (Newton from the prediction failed) or no decrease: shorter
             lam, radius = 4.0 * lam, 0.5 * radius
@@ -361,50 +391,43 @@ def levenberg_marquardt(route, logp0, guess, max_iterations, log):
                 break
         if not trial_value < value:
             log(f"iteration {it}: no decrease (lambda {lam:.1e}); stop")
-            converged = np.max(np.abs(step[: logp.size])) < 1e-5
+            converged = bool(np.max(np.abs(step[:n_p])) < 1e-5)
             break
         predicted = -(g @ step + 0.5 * step @ h @ step)
-        logp = trial
-        if trial_cycle is not None:
-            nuis, aux = trial_prof
-            guess = (trial_cycle.positions, trial_cycle.period)
+        z, (r, jac, orbit) = trial, out
+        if orbit is not None:
+            route.orbit = orbit
         history.append(
             dict(
-                logp=np.asarray(logp).tolist(),
+                logp=z[:n_p].tolist(),
                 loss=trial_value,
-                step=np.asarray(step[: logp.size]).tolist(),
-                s=time.perf_counter() - t0,
+                step=step[:n_p].tolist(),
+                s=time.perf_counter() - t_start,
             )
         )
         log(
             f"iteration {it}: loss {trial_value:.6g} (predicted decrease {predicted:.3g}, "
             f"actual {value - trial_value:.3g}), factors "
-            f"{np.round(np.exp(np.asarray(logp) - route.p.truth), 5)}, "
-            f"{time.perf_counter() - t0:.0f} s"
+            f"{np.round(np.exp(z[:n_p] - route.p.truth), 5)}, "
+            f"{time.perf_counter() - t_start:.0f} s"
         )
-        if (
-            value - trial_value < 1e-6 * max(value, 1.0)
-            and np.max(np.abs(step[: logp.size])) < 1e-4
-        ):
-            converged = True
-            break
-    # the Laplace covariance at the estimate (Gauss-Newton Hessian, r scaled by sigma)
-    value, r, jac, cycle_j = route.loss_and_jacobian(logp, nuis, aux, guess)
+        value = trial_value
+    # the Laplace covariance at the estimate (Gauss-Newton Hessian of the whitened residuals)
     cov = np.linalg.inv(jac.T @ jac)
-    n_p = logp.size
     return dict(
-        logp=np.asarray(logp).tolist(),
+        logp=z[:n_p].tolist(),
         std=np.sqrt(np.diag(cov)[:n_p]).tolist(),
         covariance=cov[:n_p, :n_p].tolist(),
         loss=value,
-        gradient=np.asarray(jac.T @ r)[:n_p].tolist(),
+        gradient=(jac.T @ r)[:n_p].tolist(),
         n_residuals=int(r.size),
         chi2_per_dof=2 * value / (r.size - jac.shape[1]),
-        nuisance=np.asarray(nuis).tolist(),
-        period=float(cycle_j.period) if cycle_j is not None else None,
-        converged=bool(converged),
+        nuisance=z[n_p:].tolist(),
+        period=float(orbit[0].period) if orbit is not None else None,
+        converged=converged,
         iterations=len(history) - 1,
-        seconds=time.perf_counter() - t0,
+        evaluations=evaluations,
+        seconds=time.perf_counter() - t_start,
         history=history,
     )
 
@@ -429,59 +452,61 @@ def table(result, truth):
     return rows
 
 
+def start_orbit(problem, start, log):
+    """The orbit at the start's parameters: two periods of a run of the start's filament from
+    the true orbit (the beat attracts fast: its leading multiplier is 0.002 a period), then
+    Newton from the run's end after a first-return scan. Cached."""
+    factors = ",".join(f"{f:g}" for f in np.exp(start - problem.truth))
+    cached = DIR / f"start_orbit_{factors}_{problem.args.rtol:g}.npz"
+    if cached.exists():
+        c = np.load(cached)
+        return jnp.asarray(c["positions"]), jnp.asarray(float(c["period"]), jnp.float64)
+    fil = problem.model(jnp.asarray(start))
+    period_guess = problem.t_orbit * float(np.exp(problem.truth[0] - start[0]))
+    run = jaxfil.simulate(
+        fil,
+        problem.true_guess[0],
+        2 * period_guess,
+        n_saves=2,
+        rtol=problem.args.rtol,
+        atol=problem.args.rtol * 1e-2,
+        max_steps=1_000_000,
+    )
+    cycle = jaxfil.limit_cycle(
+        fil, run.positions[-1], period_guess, **dict(problem.near, period_window=(0.7, 1.4))
+    )
+    if int(cycle.status) != 0:
+        raise RuntimeError(f"no orbit at the start (status {int(cycle.status)})")
+    np.savez(cached, positions=np.asarray(cycle.positions), period=float(cycle.period))
+    log(f"orbit at the start: T = {float(cycle.period):.6g} (truth {problem.t_orbit:.6g})")
+    return jnp.asarray(cycle.positions), jnp.asarray(float(cycle.period), jnp.float64)
+
+
 def main():
     args = parse()
     DIR.mkdir(parents=True, exist_ok=True)
     problem = Problem(args)
     positions, kymo, nuisance_true = problem.data(args.seed)
-    if args.data == "positions":
-        data, sigma = positions, args.noise
-    else:
-        data, sigma = kymo, args.angle_noise
+    sigma = args.noise if args.data == "positions" else args.angle_noise
+    data = positions if args.data == "positions" else kymo
     truth = problem.truth
-    guess = (problem.x_orbit, problem.t_orbit)
+    factors = np.array([float(f) for f in args.start.split(",")])
 
     def log(msg):
         print(msg, flush=True)
 
     if args.part == "fit":
         route = Route(problem, args.route, args.data, data, sigma)
-        factors = np.array([float(f) for f in args.start.split(",")])
         start = truth + np.log(factors)
-        if args.route == "limit-cycle" and np.any(factors != 1.0):
-            # the orbit at the start: two periods of a run of the start's filament from the
-            # true orbit (its multipliers are ~0.002 per period: it settles fast), then
-            # Newton from the run's end with the first-return scan
-            fil = problem.model(jnp.asarray(start))
-            period_guess = problem.t_orbit * float(np.exp(truth[0] - start[0]))
-            cached = DIR / f"start_orbit_{args.start}_{args.rtol:g}.npz"
-            if cached.exists():
-                c = np.load(cached)
-                cycle = problem.cycle(
-                    jnp.asarray(start), (jnp.asarray(c["positions"]), float(c["period"]))
-                )
-            else:
-                run = jaxfil.simulate(
-                    fil,
-                    problem.x_orbit,
-                    2 * period_guess,
-                    n_saves=2,
-                    rtol=args.rtol,
-                    atol=args.rtol * 1e-2,
-                    max_steps=1_000_000,
-                )
-                cycle = jaxfil.limit_cycle(
-                    fil,
-                    run.positions[-1],
-                    period_guess,
-                    **dict(problem.kw, period_window=(0.7, 1.4)),
-                )
-                if int(cycle.status) != 0:
-                    raise RuntimeError(f"no orbit at the start (status {int(cycle.status)})")
-                np.savez(cached, positions=np.asarray(cycle.positions), period=float(cycle.period))
-            log(f"orbit at the start: T = {float(cycle.period):.6g} (truth {problem.t_orbit:.6g})")
-            guess = (cycle.positions, cycle.period)
-        result = levenberg_marquardt(route, start, guess, args.max_iterations, log)
+        t0 = time.perf_counter()
+        nuis = jnp.zeros(0)
+        if args.route == "limit-cycle":
+            guess = (
+                problem.true_guess if np.all(factors == 1.0) else start_orbit(problem, start, log)
+            )
+            nuis = route.start(jnp.asarray(start), guess)
+        log(f"start ready in {time.perf_counter() - t0:.0f} s")
+        result = levenberg_marquardt(route, start, nuis, args.max_iterations, log)
         result.update(
             route=args.route,
             data=args.data,
@@ -497,11 +522,18 @@ def main():
     elif args.part == "coverage":
         path = DIR / f"coverage_{args.data}.json"
         entries = json.loads(path.read_text()) if path.exists() else []
+        t0 = time.perf_counter()
+        shared = problem.cycle_tangents(jnp.asarray(truth), problem.true_guess)
+        log(f"the truth's orbit and tangents in {time.perf_counter() - t0:.0f} s")
         for seed in range(len(entries), args.seeds):
             positions, kymo, _ = problem.data(1000 + seed)
             d = positions if args.data == "positions" else kymo
             route = Route(problem, "limit-cycle", args.data, d, sigma)
-            result = levenberg_marquardt(route, truth, guess, args.max_iterations, log)
+            nuis = route.start(jnp.asarray(truth), None, shared=shared)
+            first = route.evaluate(jnp.asarray(truth), nuis)
+            result = levenberg_marquardt(
+                route, truth, nuis, args.max_iterations, log, first, lam=1e-9
+            )
             rows = table(result, truth)
             entries.append(
                 dict(
@@ -509,6 +541,7 @@ def main():
                     table=rows,
                     converged=result["converged"],
                     chi2_per_dof=result["chi2_per_dof"],
+                    evaluations=result["evaluations"],
                     seconds=result["seconds"],
                 )
             )
@@ -516,25 +549,30 @@ def main():
             log(f"seed {seed}: z {[round(r['z'], 2) for r in rows]}")
         inside = np.array([[r["inside"] for r in e["table"]] for e in entries])
         log(f"coverage of the 95 % intervals over {len(entries)} seeds: {inside.mean(axis=0)}")
-    else:  # landscape: both losses along the line truth -> start
-        factors = np.array([float(f) for f in args.start.split(",")])
-        rows = []
+    else:  # landscape: both losses along the line truth -> 1.5 x start
+        path = DIR / "landscape.json"
+        rows = json.loads(path.read_text()) if path.exists() else []
+        done = {row["fraction"] for row in rows}
         lc = Route(problem, "limit-cycle", "positions", positions, args.noise)
         td = Route(problem, "time-domain", "positions", positions, args.noise)
-        g = guess
-        for frac in np.linspace(0.0, 1.5, 13):
-            lp = jnp.asarray(truth + frac * np.log(factors))
+        lc.orbit = problem.cycle_tangents(jnp.asarray(truth), problem.true_guess)
+        last = truth
+        for frac in (float(f) for f in args.fractions.split(",")):
+            lp = truth + frac * np.log(factors)
+            if frac in done:
+                continue
             t0 = time.perf_counter()
-            v_lc, cycle, _ = lc.loss(lp, jnp.zeros(7), {}, g)
+            v_lc = lc.loss(jnp.asarray(lp), lp - last)
             s_lc = time.perf_counter() - t0
-            if cycle is not None and int(cycle.status) == 0:
-                g = (cycle.positions, cycle.period)
+            if np.isfinite(v_lc):
+                last = lp
             t0 = time.perf_counter()
-            v_td, _, _ = td.loss(lp, None, {}, None)
+            v_td = td.loss(jnp.asarray(lp))
             s_td = time.perf_counter() - t0
             rows.append(
                 dict(
-                    fraction=float(frac),
+                    fraction=frac,
+                    factors=np.exp(lp - truth).tolist(),
                     limit_cycle=v_lc,
                     time_domain=v_td,
                     seconds_limit_cycle=s_lc,
@@ -545,7 +583,7 @@ def main():
                 f"{frac:.3f}: limit-cycle loss {v_lc:.6g} ({s_lc:.0f} s), time-domain "
                 f"{v_td:.6g} ({s_td:.0f} s)"
             )
-            (DIR / "landscape.json").write_text(json.dumps(rows, indent=1))
+            path.write_text(json.dumps(rows, indent=1))
 
 
 if __name__ == "__main__":

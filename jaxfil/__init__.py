@@ -85,6 +85,7 @@ from ._integrate import (  # noqa: E402
     SolveError as SolveError,
     Trajectory as Trajectory,
     brownian_dynamics as brownian_dynamics,
+    default_solver as default_solver,
     simulate as simulate,
 )
 from ._limit_cycle import LimitCycle as LimitCycle, limit_cycle as limit_cycle  # noqa: E402
@@ -117,6 +118,7 @@ from ._potentials import (  # noqa: E402
     self_avoidance_energy as self_avoidance_energy,
     self_avoidance_forces as self_avoidance_forces,
 )
+from ._rosenbrock import Rodas5P as Rodas5P  # noqa: E402
 from ._run import resume as resume, run as run  # noqa: E402
 from ._stability import (  # noqa: E402
     ScanResult as ScanResult,

@@ -1,0 +1,150 @@
+"""Rodas5P (linearly implicit, `jaxfil.Rodas5P`) against Kvaerno5 (implicit, chord Newton) on
+the project's benchmark problems, at equal tolerances, in one process.
+
+Problems (paper parameters: a = 1, b0 = 4, k = 1, kbar = 0.4, eta = 1/6, WCA):
+
+- `free32`, `free64`: the bench_solve problem, a free filament at s0 = 0.3 from a slightly
+  perturbed straight shape to t = 2.5e5 (it stays nearly straight and translates);
+- `tethered32`: tethered N = 32 at A_s = 200 from a perturbed straight shape to t = 1.5e6:
+  buckling, then two beats of the Fig. 3 state (period 6.6e5);
+- `free48`: free N = 48 at A_s = 480 from a perturbed straight shape to t = 1e6: the filament
+  curls and starts to swim and oscillate (Fig. 3).
+
+For each problem and tolerance (rtol, atol = rtol / 100), both solvers run the same
+`jaxfil.simulate` call (101 saves), compiled beforehand; reported: steps (accepted and
+rejected), wall time (best of `--repeats` calls) and the largest position error over the saves
+against a reference solve (Rodas5P at rtol 1e-11; for the free N = 32 and 64 problems also
+Kvaerno5 at rtol 1e-11, whose distance from it bounds the reference's own error). Per step
+Rodas5P evaluates eight right-hand sides, one Jacobian and one LU factorisation; Kvaerno5 one
+Jacobian and LU and 1 + 6 x (chord iterations) right-hand sides, about 13.
+
+    python experiments/bench_rosenbrock.py [--problems free32,tethered32] [--rtols 1e-6,1e-8]
+        [--repeats 2] [--json]
+
+Writes `experiments/output/bench_rosenbrock.json`.
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxfil
+from jaxfil._stage_tangents import StageTangentKvaerno5
+
+OUT = pathlib.Path(__file__).resolve().parent / "output"
+PROBLEMS = {
+    # name: (boundary, n_beads, activity number or None, stresslet, t_final)
+    "free32": ("free", 32, None, 0.3, 2.5e5),
+    "free64": ("free", 64, None, 0.3, 2.5e5),
+    "tethered32": ("tethered", 32, 200.0, None, 1.5e6),
+    "free48": ("free", 48, 480.0, None, 1.0e6),
+}
+SOLVERS = {"kvaerno5": StageTangentKvaerno5, "rodas5p": jaxfil.Rodas5P}
+
+
+def problem(name):
+    boundary, n, activity, s0, t_final = PROBLEMS[name]
+    if activity is None:
+        fil = jaxfil.ActiveFilament(n_beads=n, boundary=boundary, stresslet=s0)
+    else:
+        fil = jaxfil.ActiveFilament.from_activity_number(activity, n_beads=n, boundary=boundary)
+    r0 = jaxfil.straight(n, float(fil.bond_length), perturbation=0.1, seed=1)
+    return fil, r0, t_final
+
+
+def solve(fil, r0, t_final, solver, rtol, max_steps=2_000_000):
+    return jaxfil.simulate(
+        fil,
+        r0,
+        t_final,
+        n_saves=101,
+        rtol=rtol,
+        atol=rtol * 1e-2,
+        solver=solver,
+        max_steps=max_steps,
+    )
+
+
+def timed(fn, repeats, *args):
+    out = fn(*args)
+    jax.block_until_ready(out.positions)
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        jax.block_until_ready(out.positions)
+        best = min(best, time.perf_counter() - t0)
+    return out, best
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--problems", default="free32,tethered32,free48,free64")
+    parser.add_argument("--rtols", default="1e-6,1e-8,1e-10")
+    parser.add_argument("--reference-rtol", type=float, default=1e-11)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--json", action="store_true")
+    args = parser.parse_args()
+    path = OUT / "bench_rosenbrock.json"
+    rows = json.loads(path.read_text()) if path.exists() else []
+    for name in args.problems.split(","):
+        fil, r0, t_final = problem(name)
+        t0 = time.perf_counter()
+        ref = solve(fil, r0, t_final, jaxfil.Rodas5P(), args.reference_rtol)
+        ref_s = time.perf_counter() - t0
+        ref_check = None
+        if name.startswith("free") and name != "free48":
+            other = solve(fil, r0, t_final, StageTangentKvaerno5(), args.reference_rtol)
+            ref_check = float(jnp.max(jnp.abs(other.positions - ref.positions)))
+        print(
+            f"{name}: reference (Rodas5P, rtol {args.reference_rtol:g}) {ref.stats['num_steps']} "
+            f"steps in {ref_s:.0f} s; against Kvaerno5 at the same rtol: {ref_check}",
+            flush=True,
+        )
+        scale = float(jnp.max(jnp.abs(ref.positions[-1] - ref.positions[-1, 0])))
+        for rtol in (float(r) for r in args.rtols.split(",")):
+            results = {}
+            for label, cls in SOLVERS.items():
+                out, best = timed(solve, args.repeats, fil, r0, t_final, cls(), rtol)
+                err = float(jnp.max(jnp.abs(out.positions - ref.positions)))
+                results[label] = dict(
+                    steps=int(out.stats["num_steps"]),
+                    rejected=int(out.stats["num_rejected_steps"]),
+                    seconds=best,
+                    error=err,
+                    relative_error=err / scale,
+                )
+                print(
+                    f"  rtol {rtol:g} {label:9s}: {results[label]['steps']:7d} steps "
+                    f"({results[label]['rejected']} rejected), {best:8.2f} s, max error "
+                    f"{err:.2e} ({err / scale:.1e} of the size)",
+                    flush=True,
+                )
+            ratio = results["kvaerno5"]["seconds"] / results["rodas5p"]["seconds"]
+            print(f"  rtol {rtol:g}: Kvaerno5 / Rodas5P time {ratio:.2f}", flush=True)
+            rows = [r for r in rows if not (r["problem"] == name and r["rtol"] == rtol)]
+            rows.append(
+                dict(
+                    problem=name,
+                    rtol=rtol,
+                    t_final=t_final,
+                    reference_rtol=args.reference_rtol,
+                    reference_steps=int(ref.stats["num_steps"]),
+                    reference_check=ref_check,
+                    time_ratio=ratio,
+                    **results,
+                    date=time.strftime("%Y-%m-%d"),
+                )
+            )
+            path.write_text(json.dumps(rows, indent=1))
+    if args.json:
+        print(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()

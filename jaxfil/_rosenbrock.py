@@ -1,0 +1,259 @@
+r"""A linearly implicit (Rosenbrock) solver for stiff ODEs, as a diffrax solver.
+
+An implicit Runge-Kutta step (diffrax's `Kvaerno5`) solves a nonlinear system per stage by
+chord-Newton iterations: for the filament, two iterations of each of six implicit stages, 13
+right-hand sides a step, with the stage loop's bookkeeping. A Rosenbrock method replaces the
+Newton iterations by one linear solve per stage with a single matrix
+$\mathbf{W} = \mathbf{I}/(h\gamma) - \mathbf{J}$, $\mathbf{J} = \partial\mathbf{f}/\partial
+\mathbf{y}$ at the step's start: one Jacobian, one LU factorisation and one right-hand side per
+stage, no iterations, no convergence test that can fail.
+
+`Rodas5P` (Steinebach 2023, "Construction of Rosenbrock-Wanner method Rodas5P and numerical
+benchmarks within the Julia differential equations package", BIT 63:27) has eight stages, order
+5 with an embedded order-4 solution for the error estimate, is stiffly accurate and L-stable
+(its last stages are the solution, so the stiff components are damped as by implicit Euler),
+and has a dense output of order 4 from the stages. In the transformed variables of Hairer &
+Wanner (Solving ODEs II, Sec. IV.7), with $\mathbf{u}_i = h\sum_j\gamma_{ij}\mathbf{k}_j$,
+each stage is
+
+$$\Big(\frac{\mathbf{I}}{h\gamma} - \mathbf{J}\Big)\mathbf{u}_i
+  = \mathbf{f}\Big(t_0 + c_i h,\ \mathbf{y}_0 + \sum_{j<i} a_{ij}\mathbf{u}_j\Big)
+  + \sum_{j<i}\frac{C_{ij}}{h}\mathbf{u}_j + h\,d_i\,\partial_t\mathbf{f}(t_0, \mathbf{y}_0),$$
+
+and $\mathbf{y}_1 = \mathbf{y}_0 + \sum_j a_{8j}\mathbf{u}_j + \mathbf{u}_8$; the last
+increment $\mathbf{u}_8$ is the error estimate. The coefficients are those of the paper (as
+tabulated in OrdinaryDiffEq.jl).
+
+The Jacobian is the vector field's own structured one when the field is the bound
+`vector_field` of an object whose class defines `vector_field_jacobian` (as `ActiveFilament`
+does: exact, in closed form, about the cost of three right-hand sides at N = 32), otherwise
+`jax.jacfwd` of the field. The time derivative $\partial_t\mathbf{f}$ comes with the first
+stage's right-hand side by one `jax.jvp` (zero, and free, for an autonomous field).
+
+The step is differentiable by JAX like any other code, but its derivative needs the derivative
+of the Jacobian (second derivatives of the velocity); derivatives through solves are taken with
+`jaxfil._stage_tangents.StageTangentKvaerno5` instead (see `jaxfil.simulate`).
+"""
+
+from typing import ClassVar
+
+import diffrax
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import numpy as np
+from diffrax._term import WrapTerm
+
+__all__ = ["Rodas5P"]
+
+_GAMMA = 0.21193756319429014
+# a[i, j]: stage arguments y0 + sum_j a[i, j] u_j (stages 2-6; stages 7 and 8 add the previous
+# increment with weight 1, so that stage 8's argument is the embedded solution)
+_A = np.array(
+    [
+        [0.0, 0.0, 0.0, 0.0, 0.0],
+        [3.0, 0.0, 0.0, 0.0, 0.0],
+        [2.849394379747939, 0.45842242204463923, 0.0, 0.0, 0.0],
+        [-6.954028509809101, 2.489845061869568, -10.358996098473584, 0.0, 0.0],
+        [2.8029986275628964, 0.5072464736228206, -0.3988312541770524, -0.04721187230404641, 0.0],
+        [
+            -7.502846399306121,
+            2.561846144803919,
+            -11.627539656261098,
+            -0.18268767659942256,
+            0.030198172008377946,
+        ],
+    ]
+)
+# C[i, j] (i > j): the coupling of stage i to the earlier increments u_j, divided by h
+_C = np.zeros((8, 7))
+_C[1, :1] = [-14.155112264123755]
+_C[2, :2] = [-17.97296035885952, -2.859693295451294]
+_C[3, :3] = [147.12150275711716, -1.41221402718213, 71.68940251302358]
+_C[4, :4] = [165.43517024871676, -0.4592823456491126, 42.90938336958603, -5.961986721573306]
+_C[5, :5] = [
+    24.854864614690072,
+    -3.0009227002832186,
+    47.4931110020768,
+    5.5814197821558125,
+    -0.6610691825249471,
+]
+_C[6, :6] = [
+    30.91273214028599,
+    -3.1208243349937974,
+    77.79954646070892,
+    34.28646028294783,
+    -19.097331116725623,
+    -28.087943162872662,
+]
+_C[7, :7] = [
+    37.80277123390563,
+    -3.2571969029072276,
+    112.26918849496327,
+    66.9347231244047,
+    -40.06618937091002,
+    -54.66780262877968,
+    -9.48861652309627,
+]
+_c = np.array([0.0, 0.6358126895828704, 0.4095798393397535, 0.9769306725060716])
+_c = np.concatenate([_c, [0.4288403609558664, 1.0, 1.0, 1.0]])
+_d = np.array(
+    [
+        0.21193756319429014,
+        -0.42387512638858027,
+        -0.3384627126235924,
+        1.8046452872882734,
+        2.325825639765069,
+        0.0,
+        0.0,
+        0.0,
+    ]
+)
+# dense output: y(t0 + s h) = (1 - s) y0 + s (y1 + (1 - s) (q1 + s (q2 + s q3))), q = H u
+_H = np.array(
+    [
+        [
+            25.948786856663858,
+            -2.5579724845846235,
+            10.433815404888879,
+            -2.3679251022685204,
+            0.524948541321073,
+            1.1241088310450404,
+            0.4272876194431874,
+            -0.17202221070155493,
+        ],
+        [
+            -9.91568850695171,
+            -0.9689944594115154,
+            3.0438037242978453,
+            -24.495224566215796,
+            20.176138334709044,
+            15.98066361424651,
+            -6.789040303419874,
+            -6.710236069923372,
+        ],
+        [
+            11.419903575922262,
+            2.8879645146136994,
+            72.92137995996029,
+            80.12511834622643,
+            -52.072871366152654,
+            -59.78993625266729,
+            -0.15582684282751913,
+            4.883087185713722,
+        ],
+    ]
+)
+
+
+class _RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
+    """The dense output of a Rodas step: a quartic in s = (t - t0) / (t1 - t0)."""
+
+    t0: jax.Array
+    t1: jax.Array
+    y0: jax.Array
+    y1: jax.Array
+    q: jax.Array  # (3, *y.shape)
+
+    def evaluate(self, t0, t1=None, left=True):
+        del left
+        if t1 is not None:
+            return self.evaluate(t1) - self.evaluate(t0)
+        s = (t0 - self.t0) / (self.t1 - self.t0)
+        inner = self.q[0] + s * (self.q[1] + s * self.q[2])
+        return (1.0 - s) * self.y0 + s * (self.y1 + (1.0 - s) * inner)
+
+
+def _field_and_jacobian(terms, args):
+    """`(f(t, y), J(t, y))` of an ODE term: J from the field's own `vector_field_jacobian`
+    (see the module docstring), else `jax.jacfwd`."""
+    inner = terms.term if isinstance(terms, WrapTerm) else terms
+    direction = terms.direction if isinstance(terms, WrapTerm) else 1
+    vf = inner.vector_field
+    owner = getattr(vf, "__self__", None)
+    own = type(owner).__dict__
+
+    def field(t, y):
+        return terms.vf(t, y, args)
+
+    if "vector_field_jacobian" in own and getattr(vf, "__func__", None) is own.get("vector_field"):
+
+        def jacobian(t, y):
+            return owner.vector_field_jacobian(t * direction, y, args).reshape(y.size, y.size)
+    else:
+
+        def jacobian(t, y):
+            return jax.jacfwd(lambda z: field(t, z))(y).reshape(y.size, y.size)
+
+    return field, jacobian
+
+
+class Rodas5P(diffrax.AbstractAdaptiveSolver):
+    r"""Steinebach's Rodas5P: an L-stable, stiffly accurate Rosenbrock method of order 5(4)
+    with a dense output of order 4 (see `jaxfil._rosenbrock`).
+
+    Per step: one Jacobian of the vector field, one LU factorisation, eight right-hand sides and
+    eight triangular solves. Use it like any diffrax solver with a step-size controller, e.g.
+    `jaxfil.simulate(fil, r0, t, solver=jaxfil.Rodas5P())` or `diffrax.diffeqsolve(
+    diffrax.ODETerm(f), jaxfil.Rodas5P(), ..., stepsize_controller=diffrax.PIDController(...))`.
+    ODEs only (`diffrax.ODETerm`), on a single floating-point array state.
+    """
+
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = _RosenbrockInterpolation
+
+    def order(self, terms):
+        return 5
+
+    def init(self, terms, t0, t1, y0, args):
+        inner = terms.term if isinstance(terms, WrapTerm) else terms
+        if type(inner) is not diffrax.ODETerm:
+            raise ValueError(
+                f"Rodas5P solves ODEs given as one `diffrax.ODETerm`; got {type(inner).__name__}."
+            )
+        if not (isinstance(y0, jax.Array) and jnp.issubdtype(y0.dtype, jnp.floating)):
+            raise ValueError("Rodas5P needs the state `y0` as one floating-point array.")
+        return None
+
+    def func(self, terms, t0, y0, args):
+        return terms.vf(t0, y0, args)
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del solver_state, made_jump
+        field, jacobian = _field_and_jacobian(terms, args)
+        h = terms.contr(t0, t1)  # the signed step in the field's own time
+        dtype = y0.dtype
+        # the first stage's right-hand side and, with it, df/dt (zero for an autonomous field)
+        f0, f_t = jax.jvp(lambda t: field(t, y0), (t0,), (jnp.ones_like(t0),))
+        if isinstance(terms, WrapTerm):
+            f_t = terms.direction * f_t
+        n = y0.size
+        w = jnp.eye(n, dtype=dtype) / (h * _GAMMA) - jacobian(t0, y0)
+        lu = jsl.lu_factor(w)
+
+        def solve(rhs):
+            return jsl.lu_solve(lu, rhs.reshape(-1)).reshape(y0.shape)
+
+        a, cc = jnp.asarray(_A, dtype), jnp.asarray(_C, dtype) / h
+        us = []
+        point = y0
+        for i in range(8):
+            if i == 0:
+                rhs = f0
+            else:
+                if i < 6:
+                    point = y0 + sum(a[i, j] * us[j] for j in range(i))
+                else:  # stages 7 and 8: the previous stage's point plus its increment
+                    point = point + us[-1]
+                rhs = field(t0 + _c[i] * h, point) + sum(cc[i, j] * us[j] for j in range(i))
+            if _d[i] != 0.0:
+                rhs = rhs + (h * _d[i]) * f_t
+            us.append(solve(rhs))
+        y1 = point + us[-1]
+        y_error = us[-1]
+        stacked = jnp.stack(us)
+        q = jnp.tensordot(jnp.asarray(_H, dtype), stacked, axes=1)
+        dense_info = dict(y0=y0, y1=y1, q=q)
+        # a singular W or a blown-up stage gives a non-finite error estimate, which the
+        # step-size controller rejects (a shorter step)
+        return y1, y_error, dense_info, None, diffrax.RESULTS.successful
