@@ -19,6 +19,7 @@ from jax.sharding import Mesh, PartitionSpec
 
 from ._integrate import SolveError, Trajectory, simulate
 from ._model import ActiveFilament
+from ._rosenbrock import Rodas5P
 
 __all__ = ["simulate_ensemble", "stack_filaments"]
 
@@ -126,7 +127,10 @@ def simulate_ensemble(
       repeating the last member, and the padding is dropped from the result. `None`: the
       default device.
     - `simulate_kwargs`: passed to `jaxfil.simulate` (`n_saves`, `rtol`, `atol`, `solver`,
-      `temperature`, `dt`, `max_steps`, `t0`, ...). `progress` is not supported.
+      `temperature`, `dt`, `max_steps`, `t0`, ...). `progress` is not supported. The
+      deterministic default solver is `simulate`'s for a call on concrete values,
+      `jaxfil.Rodas5P()` (pass `solver=jaxfil.default_solver()` to differentiate through the
+      batch cheaply).
 
     **Returns:** a `Trajectory` whose fields have a leading batch axis: `t` `(B, T)`,
     `positions` `(B, T, N, 3)`, `stats` values `(B,)`, `result` `(B,)`.
@@ -136,6 +140,9 @@ def simulate_ensemble(
     """
     if simulate_kwargs.get("progress"):
         raise ValueError("`progress` is not supported by simulate_ensemble.")
+    if simulate_kwargs.get("solver") is None and not simulate_kwargs.get("temperature", 0.0):
+        # the solver of `simulate` called on concrete values (inside the vmap it is traced)
+        simulate_kwargs = dict(simulate_kwargs, solver=Rodas5P())
     if isinstance(filaments, ActiveFilament):
         filament, filament_batched = filaments, False
     else:

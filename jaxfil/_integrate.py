@@ -1,9 +1,12 @@
 r"""Time integration with diffrax: stiff deterministic solves and Brownian (Ito) SDE solves.
 
 The straight-filament dynamics is stiff (spring modes relax at rates ~1, the activity-driven
-instability grows at rates ~1e-5 at the paper's parameters), so deterministic runs default to the
-implicit, L-stable `diffrax.Kvaerno5` with a PID step-size controller (differentiated through an
-exact tangent rule batched over each step's stages, `jaxfil._stage_tangents`). Brownian runs
+instability grows at rates ~1e-5 at the paper's parameters), so deterministic runs use L-stable
+solvers with a PID step-size controller: the linearly implicit Rosenbrock method
+`jaxfil.Rodas5P` (`jaxfil._rosenbrock`) for runs on concrete values, and under a
+transformation (where a derivative may be taken) the implicit `diffrax.Kvaerno5`,
+differentiated through an exact tangent rule batched over each step's stages
+(`jaxfil._stage_tangents`). Brownian runs
 integrate the Ito SDE of paper Eq. (17),
 
 $$d\mathbf{R} = \left[\mathbf{V}(\mathbf{R}) + k_BT\,\nabla\cdot\mathbf{D}\right]dt
@@ -36,6 +39,7 @@ except ImportError:  # pragma: no cover - another diffrax layout
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
 from ._model import ActiveFilament
+from ._rosenbrock import Rodas5P
 from ._stage_tangents import StageTangentKvaerno5
 from ._validation import check_positive, is_concrete
 
@@ -307,7 +311,8 @@ def default_checkpoints(max_steps: int, n_values: int) -> int:
 
 
 def default_solver() -> diffrax.AbstractSolver:
-    """The default deterministic solver: `jaxfil._stage_tangents.StageTangentKvaerno5`,
+    """The default deterministic solver of differentiable solves (`simulate` under a
+    transformation, `limit_cycle`): `jaxfil._stage_tangents.StageTangentKvaerno5`,
     diffrax's `Kvaerno5` (same steps and results) differentiated by an exact tangent rule built
     from the stage Jacobians, batched over the stages.
 
@@ -434,8 +439,12 @@ def simulate(
     - `t_final`: duration (time), > 0.
     - `n_saves`: number of equally spaced save times, including both ends, >= 2.
     - `rtol`, `atol`: tolerances of the PID step-size controller (deterministic runs), > 0.
-    - `solver`: a diffrax solver; default diffrax's `Kvaerno5` with an exact, batched tangent
-      rule for its steps (deterministic; see `default_solver`), `Euler()` (Brownian).
+    - `solver`: a diffrax solver. Deterministic default: `jaxfil.Rodas5P()`, the
+      linearly implicit Rosenbrock method (one Jacobian and LU a step, no Newton iterations),
+      when the call runs on concrete values (no `jit`, `grad`, `vmap` around it, so no
+      derivative can be taken through it); under a transformation `default_solver()`,
+      diffrax's `Kvaerno5` with an exact, batched tangent rule for its steps, whose derivative
+      needs no second derivatives of the velocity. Brownian default: `Euler()`.
     - `temperature`: $k_BT$ (energy), >= 0.
     - `key`: `jax.random` key or int seed; required when `temperature > 0`.
     - `dt`: Brownian step (time); default $0.02\cdot 6\pi\eta a/k$, a fiftieth of the bond
@@ -471,7 +480,8 @@ def simulate(
     brownian = not (is_concrete(temperature) and float(temperature) == 0.0)
     if not brownian:
         traced = not is_concrete((filament, y0, t_final))
-        solver = default_solver() if solver is None else solver
+        if solver is None:  # no derivative can be taken through a call on concrete values
+            solver = default_solver() if traced else Rodas5P()
         # tolerances as arrays: a new rtol or atol is not a new compiled solve
         tol = jnp.asarray(rtol, jnp.float64), jnp.asarray(atol, jnp.float64)
         sol = _solve_ode(filament, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
