@@ -31,7 +31,8 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
   [initial]   shape ("straight" | "arc" | "helix"), perturbation (>= 0, random displacement
               scale), seed, radius and pitch (arc, helix); or positions_file (.npy, (N, 3))
   [run]       t_final (> 0), n_saves (>= 2 frames, both ends included), rtol, atol (> 0),
-              solver ("kvaerno5" | "kvaerno3" | "tsit5" | "dopri8"; "euler" when Brownian),
+              solver ("rodas5p", linearly implicit, the default | "kvaerno5" | "kvaerno3" |
+              "tsit5" | "dopri8"; "euler" when Brownian),
               chunks (1 to n_saves - 1, default min(10, n_saves - 1): the run is written to
               disk chunk by chunk), seed (noise), dt (Brownian, <= the save interval),
               root_find_kappa (in (0, 1), default 0.01) and root_find_max_steps (>= 1, default

@@ -32,7 +32,7 @@ DEFAULT_CONFIG = {
         "n_saves": 61,
         "rtol": 1e-6,
         "atol": 1e-8,
-        "solver": "kvaerno5",
+        "solver": "rodas5p",
         "chunks": 10,
         "seed": 0,
     },
@@ -44,6 +44,7 @@ _POSITIVE = ("positive", None)
 _PROFILES = (("activity", "stresslet"), ("filament", "bending_rigidity"))
 _NONNEG = ("nonnegative", None)
 _FINITE = ("finite", None)
+_SOLVER_NAMES = ("rodas5p", "kvaerno5", "kvaerno3", "tsit5", "dopri8", "euler")
 
 #: section -> key -> (type, constraint); `None` in DEFAULT_CONFIG means "optional, no default".
 _SCHEMA = {
@@ -83,7 +84,7 @@ _SCHEMA = {
         "n_saves": (int, ("min", 2)),
         "rtol": (float, _POSITIVE),
         "atol": (float, _POSITIVE),
-        "solver": (str, ("choice", ("kvaerno5", "kvaerno3", "tsit5", "dopri8", "euler"))),
+        "solver": (str, ("choice", _SOLVER_NAMES)),
         "chunks": (int, ("min", 1)),
         "seed": (int, ("min", 0)),
         "dt": (float, _POSITIVE),
@@ -223,7 +224,8 @@ def resolve_config(user: dict | None = None) -> dict:
     for key in ("root_find_kappa", "root_find_max_steps"):
         if key in run and run["solver"] not in ("kvaerno5", "kvaerno3"):
             raise ValueError(
-                f"`run.{key}` applies to the implicit solvers (kvaerno5, kvaerno3) only; "
+                f"`run.{key}` applies to the solvers with a Newton root find (kvaerno5, "
+                "kvaerno3) only; "
                 f"the solver is {run['solver']!r}{_solver_origin(config, given)}."
             )
     if run["chunks"] > run["n_saves"] - 1:

@@ -10,6 +10,7 @@ import numpy as np
 from ._h5md import append, create
 from ._integrate import simulate
 from ._io import build, chunk_edges, config_to_toml, resolve_config
+from ._rosenbrock import Rodas5P
 from ._suspension import Suspension, simulate_suspension
 
 __all__ = ["run", "resume"]
@@ -32,6 +33,8 @@ def _version():
 def _solver(run_cfg):
     import diffrax
 
+    if run_cfg["solver"] == "rodas5p":
+        return Rodas5P()
     cls = getattr(diffrax, _SOLVERS[run_cfg["solver"]])
     if "root_find_kappa" not in run_cfg and "root_find_max_steps" not in run_cfg:
         return cls()

@@ -261,11 +261,21 @@ def test_resume_rejects_foreign_files(tmp_path):
 def test_root_finder_settings_reach_the_implicit_solver():
     from jaxfil._run import _solver
 
-    run_cfg = resolve_config({"run": {"root_find_kappa": 0.5, "root_find_max_steps": 30}})["run"]
+    implicit = {"solver": "kvaerno5"}
+    run_cfg = resolve_config(
+        {"run": {**implicit, "root_find_kappa": 0.5, "root_find_max_steps": 30}}
+    )["run"]
     solver = _solver(run_cfg)
     assert solver.root_find_max_steps == 30 and solver.root_finder.kappa == 0.5
-    default = _solver(resolve_config({})["run"])
+    default = _solver(resolve_config({"run": implicit})["run"])
     assert default.root_find_max_steps == 10 and default.root_finder.kappa == 1e-2
+    # the default solver is the linearly implicit one, which has no root finder to set
+    assert isinstance(_solver(resolve_config({})["run"]), jaxfil.Rodas5P)
+    with pytest.raises(
+        ValueError,
+        match=r"applies to the solvers with a Newton root find .* 'rodas5p' \(the default\)",
+    ):
+        resolve_config({"run": {"root_find_kappa": 0.5}})
 
 
 def test_default_config_keys_match_schema():

@@ -48,8 +48,8 @@ def test_default_self_avoidance_range_is_the_bead_diameter():
         # the solver is a default here: the message says so and how to change it
         (
             {"fluid": {"temperature": 0.1}, "run": {"root_find_kappa": 0.5}},
-            r"`run.root_find_kappa` applies to the implicit solvers .* 'euler' \(the default "
-            r"solver when `fluid.temperature` > 0",
+            r"`run.root_find_kappa` applies to the solvers with a Newton root find .* 'euler' "
+            r"\(the default solver when `fluid.temperature` > 0",
         ),
         (
             {"suspension": {"n_filaments": 2}, "run": {"root_find_max_steps": 20}},
