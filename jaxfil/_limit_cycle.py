@@ -101,6 +101,7 @@ from ._geometry import check_filament_positions
 from ._hydro import _cross_matrix
 from ._integrate import _without_placeholder_jacobian, default_solver
 from ._model import ActiveFilament
+from ._rosenbrock import Rodas5P
 from ._validation import check_positive, is_concrete
 
 __all__ = ["LimitCycle", "limit_cycle"]
@@ -617,7 +618,8 @@ def _first_return(system, x, period, opts):
     saved on a grid of `_SCAN_POINTS` times and refined by a parabola through the smallest
     distance; `period` itself when the smallest distance lies at an end of the window (no
     return inside it)."""
-    rtol, atol, max_steps, solver, *_ = opts.numerics
+    rtol, atol, max_steps, *_ = opts.numerics
+    solver = opts.scan_solver
     lo, hi = opts.window
     fractions = tuple(lo + (hi - lo) * k / (_SCAN_POINTS - 1) for k in range(_SCAN_POINTS))
     states = _flow(
@@ -941,6 +943,7 @@ class _Options(eqx.Module):
     grid_index: tuple = eqx.field(static=True)
     check_index: tuple = eqx.field(static=True)
     recorded_steps: int = eqx.field(static=True)
+    scan_solver: diffrax.AbstractSolver = eqx.field(static=True)
 
 
 def limit_cycle(
@@ -1002,8 +1005,9 @@ def limit_cycle(
     - `max_steps`: step limit of each solve.
     - `max_recorded_steps`: derivatives only: the step limit of the one solve over the period
       whose steps the derivative records and replays (memory `8 * 3N` bytes a step).
-    - `solver`: default `jaxfil._integrate.default_solver()` (diffrax's `Kvaerno5`
-      with an exact, batched tangent rule for its steps).
+    - `solver`: the solver of every solve; default `jaxfil.default_solver()` (diffrax's
+      `Kvaerno5` with an exact, batched tangent rule for its steps) for the solves that carry
+      tangents and Newton's, and `jaxfil.Rodas5P()` for the first-return scan.
     - `rcond`: relative cut-off of the least-squares solves (singular values below
       `rcond` times the largest are the symmetry directions).
     - `krylov_dim`, `krylov_block`: `"krylov"` only: the largest Krylov space, grown by blocks
@@ -1100,6 +1104,8 @@ def limit_cycle(
     block = min(int(krylov_block), x_guess.size)
     n_blocks = max(1, min(-(-int(krylov_dim) // block), x_guess.size // block))
     n_mult = min(int(n_multipliers), block * n_blocks)
+    # the first-return scan carries no tangents: by default the linearly implicit solver
+    scan_solver = Rodas5P() if solver is None else solver
     solver = default_solver() if solver is None else solver
     saved = _save_fractions(int(n_phases))
     opts = _Options(
@@ -1115,6 +1121,7 @@ def limit_cycle(
         window=None if period_window is None else tuple(float(w) for w in period_window),
         **dict(zip(("fractions", "grid_index", "check_index"), saved, strict=True)),
         recorded_steps=int(max_recorded_steps),
+        scan_solver=scan_solver,
     )
     t_guess = jnp.asarray(period_guess, jnp.float64)
     cycle = _limit_cycle(filament, x_guess, t_guess, opts)
