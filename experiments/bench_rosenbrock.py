@@ -88,6 +88,7 @@ def main():
     parser.add_argument("--rtols", default="1e-6,1e-8,1e-10")
     parser.add_argument("--reference-rtol", type=float, default=1e-11)
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--solvers", default="kvaerno5,rodas5p")
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     path = OUT / "bench_rosenbrock.json"
@@ -95,7 +96,19 @@ def main():
     for name in args.problems.split(","):
         fil, r0, t_final = problem(name)
         t0 = time.perf_counter()
-        ref = solve(fil, r0, t_final, jaxfil.Rodas5P(), args.reference_rtol)
+        cache = OUT / "bench_rosenbrock_references" / f"{name}_{args.reference_rtol:g}.npz"
+        if cache.exists():  # the reference of an earlier run (its positions and step count)
+            c = np.load(cache)
+            ref = jaxfil.Trajectory(
+                t=c["t"],
+                positions=jnp.asarray(c["positions"]),
+                stats=dict(num_steps=int(c["steps"])),
+                result=None,
+            )
+        else:
+            ref = solve(fil, r0, t_final, jaxfil.Rodas5P(), args.reference_rtol)
+            cache.parent.mkdir(exist_ok=True)
+            np.savez(cache, t=ref.t, positions=ref.positions, steps=ref.stats["num_steps"])
         ref_s = time.perf_counter() - t0
         ref_check = None
         if name.startswith("free") and name != "free48":
@@ -109,7 +122,8 @@ def main():
         scale = float(jnp.max(jnp.abs(ref.positions[-1] - ref.positions[-1, 0])))
         for rtol in (float(r) for r in args.rtols.split(",")):
             results = {}
-            for label, cls in SOLVERS.items():
+            for label in args.solvers.split(","):
+                cls = SOLVERS[label]
                 out, best = timed(solve, args.repeats, fil, r0, t_final, cls(), rtol)
                 err = float(jnp.max(jnp.abs(out.positions - ref.positions)))
                 results[label] = dict(
@@ -125,8 +139,13 @@ def main():
                     f"{err:.2e} ({err / scale:.1e} of the size)",
                     flush=True,
                 )
-            ratio = results["kvaerno5"]["seconds"] / results["rodas5p"]["seconds"]
-            print(f"  rtol {rtol:g}: Kvaerno5 / Rodas5P time {ratio:.2f}", flush=True)
+            # a solver not run this time keeps its row from an earlier run
+            old = [r for r in rows if r["problem"] == name and r["rtol"] == rtol]
+            results = {**{k: v for r in old for k, v in r.items() if k in SOLVERS}, **results}
+            ratio = None
+            if len(results) == 2:
+                ratio = results["kvaerno5"]["seconds"] / results["rodas5p"]["seconds"]
+                print(f"  rtol {rtol:g}: Kvaerno5 / Rodas5P time {ratio:.2f}", flush=True)
             rows = [r for r in rows if not (r["problem"] == name and r["rtol"] == rtol)]
             rows.append(
                 dict(

@@ -8,8 +8,9 @@ to `t_final` in two ways, at rtol = atol = 1e-8:
     (`mobilityTT`, `propulsionT2s`, flat `[x1..xN, y1..yN, z1..zN]` layouts), forces of the
     potentials, tangents and stresslets written in plain NumPy, and
     `scipy.integrate.solve_ivp(method="BDF")` (finite-difference Jacobian);
-(b) `jaxfil.simulate` (one compiled diffrax `Kvaerno5` solve; its Newton matrices use the exact
-    structured Jacobian `ActiveFilament.velocity_jacobian`);
+(b) `jaxfil.simulate` with its default solver (one compiled diffrax solve: `jaxfil.Rodas5P`
+    since 2026-12-21, `Kvaerno5` before; both use the exact structured Jacobian
+    `ActiveFilament.velocity_jacobian`);
     compile time (first call minus second) is reported apart from the run time (best of a
     few repeated calls).
 

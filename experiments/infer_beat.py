@@ -74,7 +74,7 @@ GN_DECREASE = 1e-3  # convergence: the decrease of chi^2 / 2 a full Gauss-Newton
 
 def parse():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--part", choices=("fit", "landscape", "coverage"), default="fit")
+    p.add_argument("--part", choices=("fit", "landscape", "coverage", "profile"), default="fit")
     p.add_argument("--route", choices=("limit-cycle", "time-domain"), default="limit-cycle")
     p.add_argument("--data", choices=("positions", "kymograph"), default="positions")
     p.add_argument("--frames", type=int, default=24)
@@ -452,34 +452,41 @@ def table(result, truth):
     return rows
 
 
-def start_orbit(problem, start, log):
-    """The orbit at the start's parameters: two periods of a run of the start's filament from
-    the true orbit (the beat attracts fast: its leading multiplier is 0.002 a period), then
-    Newton from the run's end after a first-return scan. Cached."""
+def start_orbit(problem, start, log, max_change=0.1):
+    """(cycle, tangents) at the start's parameters, by continuation from the true orbit:
+    steps of at most `max_change` in every log parameter along the line to the start, each
+    Newton started from the last orbit moved to first order (halved where Newton fails). The
+    start's orbit is cached (positions and period)."""
     factors = ",".join(f"{f:g}" for f in np.exp(start - problem.truth))
     cached = DIR / f"start_orbit_{factors}_{problem.args.rtol:g}.npz"
     if cached.exists():
         c = np.load(cached)
-        return jnp.asarray(c["positions"]), jnp.asarray(float(c["period"]), jnp.float64)
-    fil = problem.model(jnp.asarray(start))
-    period_guess = problem.t_orbit * float(np.exp(problem.truth[0] - start[0]))
-    run = jaxfil.simulate(
-        fil,
-        problem.true_guess[0],
-        2 * period_guess,
-        n_saves=2,
-        rtol=problem.args.rtol,
-        atol=problem.args.rtol * 1e-2,
-        max_steps=1_000_000,
-    )
-    cycle = jaxfil.limit_cycle(
-        fil, run.positions[-1], period_guess, **dict(problem.near, period_window=(0.7, 1.4))
-    )
-    if int(cycle.status) != 0:
-        raise RuntimeError(f"no orbit at the start (status {int(cycle.status)})")
-    np.savez(cached, positions=np.asarray(cycle.positions), period=float(cycle.period))
-    log(f"orbit at the start: T = {float(cycle.period):.6g} (truth {problem.t_orbit:.6g})")
-    return jnp.asarray(cycle.positions), jnp.asarray(float(cycle.period), jnp.float64)
+        guess = (jnp.asarray(c["positions"]), jnp.asarray(float(c["period"]), jnp.float64))
+        orbit = problem.cycle_tangents(jnp.asarray(start), guess)
+        if int(orbit[0].status) == 0:
+            return orbit
+    route = Route(problem, "limit-cycle", "positions", None, 1.0)
+    route.orbit = problem.cycle_tangents(jnp.asarray(problem.truth), problem.true_guess)
+    if np.all(start == problem.truth):
+        return route.orbit
+    current, done = problem.truth.copy(), 0.0
+    while done < 1.0:
+        frac = min(1.0, done + max_change / np.max(np.abs(start - problem.truth)))
+        while True:
+            target = problem.truth + frac * (start - problem.truth)
+            orbit = route.advance(jnp.asarray(target), target - current)
+            if orbit is not None:
+                break
+            frac = done + 0.5 * (frac - done)
+            log(f"  continuation: Newton failed, a shorter step (to {frac:.3f} of the way)")
+            if frac - done < 1e-3:
+                raise RuntimeError("continuation to the start stalled: no orbit found")
+        route.orbit, current, done = orbit, target, frac
+        log(f"  continuation: {frac:.3f} of the way, T = {float(orbit[0].period):.6g}")
+    cyc = route.orbit[0]
+    np.savez(cached, positions=np.asarray(cyc.positions), period=float(cyc.period))
+    log(f"orbit at the start: T = {float(cyc.period):.6g} (truth {problem.t_orbit:.6g})")
+    return route.orbit
 
 
 def main():
@@ -501,10 +508,7 @@ def main():
         t0 = time.perf_counter()
         nuis = jnp.zeros(0)
         if args.route == "limit-cycle":
-            guess = (
-                problem.true_guess if np.all(factors == 1.0) else start_orbit(problem, start, log)
-            )
-            nuis = route.start(jnp.asarray(start), guess)
+            nuis = route.start(jnp.asarray(start), None, shared=start_orbit(problem, start, log))
         log(f"start ready in {time.perf_counter() - t0:.0f} s")
         result = levenberg_marquardt(route, start, nuis, args.max_iterations, log)
         result.update(
@@ -543,12 +547,54 @@ def main():
                     chi2_per_dof=result["chi2_per_dof"],
                     evaluations=result["evaluations"],
                     seconds=result["seconds"],
+                    logp=result["logp"],
+                    covariance=result["covariance"],
+                    nuisance=result["nuisance"],
                 )
             )
             path.write_text(json.dumps(entries, indent=1))
             log(f"seed {seed}: z {[round(r['z'], 2) for r in rows]}")
         inside = np.array([[r["inside"] for r in e["table"]] for e in entries])
         log(f"coverage of the 95 % intervals over {len(entries)} seeds: {inside.mean(axis=0)}")
+    elif args.part == "profile":
+        # the loss along the least determined direction of the Laplace covariance, the
+        # nuisance re-fitted at each point: a Gaussian likelihood rises by k^2 / 2 at k sd
+        seed = 1000 + args.seed
+        positions, kymo, _ = problem.data(seed)
+        shared = problem.cycle_tangents(jnp.asarray(truth), problem.true_guess)
+        route = Route(problem, "limit-cycle", "positions", positions, args.noise)
+        nuis = route.start(jnp.asarray(truth), None, shared=shared)
+        first = route.evaluate(jnp.asarray(truth), nuis)
+        result = levenberg_marquardt(route, truth, nuis, args.max_iterations, log, first, lam=1e-9)
+        est, nu_est = np.asarray(result["logp"]), jnp.asarray(result["nuisance"])
+        values, vectors = np.linalg.eigh(np.asarray(result["covariance"]))
+        direction = vectors[:, -1] * np.sqrt(values[-1])
+        log(f"least determined direction (1 sd): {direction}, sd {np.sqrt(values)}")
+        accepted = route.orbit
+        rows = []
+        for k in (-2.0, -1.0, 1.0, 2.0):
+            lp = est + k * direction
+            route.orbit = accepted
+            orbit = route.advance(jnp.asarray(lp), lp - est)
+            if orbit is None:
+                log(f"k = {k}: no orbit")
+                continue
+            nu = nu_est
+            for _ in range(6):  # Gauss-Newton on the nuisance alone
+                r, jac = problem.residual_jacobian(
+                    *orbit, nu, route.fixed, route.data, route.sigma, kind="positions"
+                )
+                r, jac = np.asarray(r), np.asarray(jac)
+                nu = nu - jnp.asarray(np.linalg.lstsq(jac[:, 3:], r, rcond=None)[0])
+            r, _ = problem.residual_jacobian(
+                *orbit, nu, route.fixed, route.data, route.sigma, kind="positions"
+            )
+            rise = 0.5 * float(np.sum(np.asarray(r) ** 2)) - result["loss"]
+            rows.append(dict(k=k, rise=rise, gaussian=0.5 * k**2, logp=lp.tolist()))
+            log(f"k = {k:+.0f} sd: loss rise {rise:.4g} (Gaussian {0.5 * k**2:g})")
+            (DIR / f"profile_seed{seed}.json").write_text(
+                json.dumps(dict(seed=seed, estimate=result["logp"], rows=rows), indent=1)
+            )
     else:  # landscape: both losses along the line truth -> 1.5 x start
         path = DIR / "landscape.json"
         rows = json.loads(path.read_text()) if path.exists() else []

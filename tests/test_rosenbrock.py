@@ -88,6 +88,7 @@ def test_rodas5p_uses_the_filament_jacobian_and_agrees_with_kvaerno5():
     np.testing.assert_allclose(runs[0].positions, runs[1].positions, atol=1e-7)
 
 
+@pytest.mark.filterwarnings("ignore:.*is not marked as converging")  # diffrax, for the SDE
 def test_rodas5p_names_what_it_cannot_solve():
     brownian = diffrax.VirtualBrownianTree(0.0, 1.0, tol=1e-3, shape=(2,), key=jax.random.key(0))
     terms = diffrax.MultiTerm(
