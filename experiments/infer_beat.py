@@ -35,12 +35,17 @@ call would spend most of the fit compiling.
         [--data positions|kymograph] [--start 1.25,1.1,1.5]
     python experiments/infer_beat.py --part landscape
     python experiments/infer_beat.py --part coverage --seeds 10
+    python experiments/infer_beat.py --part profile [--seed 0]
 
-`--part landscape` evaluates both routes' losses along the line from the truth to 1.5 times
-the start (the width of each basin, and the cost of one evaluation); `--part coverage` refits
-the limit-cycle route from the truth for `--seeds` noise realisations (the truth's orbit and
+The limit-cycle route's orbit at the start comes by continuation from the true orbit (steps
+of at most 0.1 in each log parameter, Newton from the first-order move). `--part landscape`
+evaluates both routes' losses along the line from the truth to 1.5 times the start (the width
+of each basin, and the cost of one evaluation); `--part coverage` refits the limit-cycle route
+from the truth for `--seeds` noise realisations (seeds 1000, 1001, ...; the truth's orbit and
 its tangents are shared: computed once) and counts how often the truth lies inside the 95 %
-Laplace intervals.
+Laplace intervals; `--part profile` refits seed 1000 + `--seed` and evaluates the loss at -2,
+-1, 1, 2 standard deviations along the least determined direction of the Laplace covariance,
+the nuisance re-fitted at each point (a Gaussian likelihood rises by k^2 / 2).
 
 Writes `experiments/output/infer_beat/<part>_<route>_<data>.json` (coverage: one entry per
 seed, resumable).
