@@ -36,6 +36,7 @@ call would spend most of the fit compiling.
     python experiments/infer_beat.py --part landscape
     python experiments/infer_beat.py --part coverage --seeds 10
     python experiments/infer_beat.py --part profile [--seed 0]
+    python experiments/infer_beat.py --part jacobian
 
 The limit-cycle route's orbit at the start comes by continuation from the true orbit (steps
 of at most 0.1 in each log parameter, Newton from the first-order move). `--part landscape`
@@ -45,7 +46,9 @@ from the truth for `--seeds` noise realisations (seeds 1000, 1001, ...; the trut
 its tangents are shared: computed once) and counts how often the truth lies inside the 95 %
 Laplace intervals; `--part profile` refits seed 1000 + `--seed` and evaluates the loss at -2,
 -1, 1, 2 standard deviations along the least determined direction of the Laplace covariance,
-the nuisance re-fitted at each point (a Gaussian likelihood rises by k^2 / 2).
+the nuisance re-fitted at each point (a Gaussian likelihood rises by k^2 / 2); `--part
+jacobian` checks the Jacobian's parameter columns against central differences of converged
+orbits (seed 1000, at the truth).
 
 Writes `experiments/output/infer_beat/<part>_<route>_<data>.json` (coverage: one entry per
 seed, resumable).
@@ -561,6 +564,32 @@ def main():
             log(f"seed {seed}: z {[round(r['z'], 2) for r in rows]}")
         inside = np.array([[r["inside"] for r in e["table"]] for e in entries])
         log(f"coverage of the 95 % intervals over {len(entries)} seeds: {inside.mean(axis=0)}")
+    elif args.part == "jacobian":
+        # the Jacobian's parameter columns against central differences of converged orbits
+        # (h = 1e-3 in the log parameter, Newton from the first-order move), seed 1000's data
+        # at the truth with its start nuisance held fixed
+        positions, _, _ = problem.data(1000)
+        shared = problem.cycle_tangents(jnp.asarray(truth), problem.true_guess)
+        route = Route(problem, "limit-cycle", "positions", positions, args.noise)
+        nuis = route.start(jnp.asarray(truth), None, shared=shared)
+        _, jac, _ = route.evaluate(jnp.asarray(truth), nuis)
+        h, rows = 1e-3, []
+        for i, name in enumerate(NAMES):
+            sides = []
+            for sign in (1.0, -1.0):
+                step = np.zeros(3)
+                step[i] = sign * h
+                route.orbit = shared
+                orbit = route.advance(jnp.asarray(truth + step), step)
+                r, _ = problem.residual_jacobian(
+                    *orbit, nuis, route.fixed, route.data, route.sigma, kind="positions"
+                )
+                sides.append(np.asarray(r))
+            fd = (sides[0] - sides[1]) / (2 * h)
+            rel = float(np.linalg.norm(fd - jac[:, i]) / np.linalg.norm(jac[:, i]))
+            rows.append(dict(parameter=name, norm=float(np.linalg.norm(jac[:, i])), relative=rel))
+            log(f"{name}: |J column| {rows[-1]['norm']:.6g}, central differences {rel:.2e} off")
+            (DIR / "jacobian_check.json").write_text(json.dumps(rows, indent=1))
     elif args.part == "profile":
         # the loss along the least determined direction of the Laplace covariance, the
         # nuisance re-fitted at each point: a Gaussian likelihood rises by k^2 / 2 at k sd
