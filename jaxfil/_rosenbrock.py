@@ -44,6 +44,8 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from diffrax._term import WrapTerm
 
+from ._stage_tangents import _field_jacobian
+
 __all__ = ["Rodas5P"]
 
 _GAMMA = 0.21193756319429014
@@ -164,30 +166,6 @@ class _RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
         return (1.0 - s) * self.y0 + s * (self.y1 + (1.0 - s) * inner)
 
 
-def _field_and_jacobian(terms, args):
-    """`(f(t, y), J(t, y))` of an ODE term: J from the field's own `vector_field_jacobian`
-    (see the module docstring), else `jax.jacfwd`."""
-    inner = terms.term if isinstance(terms, WrapTerm) else terms
-    direction = terms.direction if isinstance(terms, WrapTerm) else 1
-    vf = inner.vector_field
-    owner = getattr(vf, "__self__", None)
-    own = type(owner).__dict__
-
-    def field(t, y):
-        return terms.vf(t, y, args)
-
-    if "vector_field_jacobian" in own and getattr(vf, "__func__", None) is own.get("vector_field"):
-
-        def jacobian(t, y):
-            return owner.vector_field_jacobian(t * direction, y, args).reshape(y.size, y.size)
-    else:
-
-        def jacobian(t, y):
-            return jax.jacfwd(lambda z: field(t, z))(y).reshape(y.size, y.size)
-
-    return field, jacobian
-
-
 class Rodas5P(diffrax.AbstractAdaptiveSolver):
     r"""Steinebach's Rodas5P: an L-stable, stiffly accurate Rosenbrock method of order 5(4)
     with a dense output of order 4 (see `jaxfil._rosenbrock`).
@@ -220,7 +198,11 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
 
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del solver_state, made_jump
-        field, jacobian = _field_and_jacobian(terms, args)
+        jacobian = _field_jacobian(terms, args)
+
+        def field(t, y):
+            return terms.vf(t, y, args)
+
         h = terms.contr(t0, t1)  # the signed step in the field's own time
         dtype = y0.dtype
         # the first stage's right-hand side and, with it, df/dt (zero for an autonomous field)

@@ -91,22 +91,31 @@ def _tableau_arrays(tableau):
     return a, np.asarray(tableau.b_sol, float), np.asarray(tableau.b_error, float), c
 
 
-def _stage_jacobians(terms, ts, zs, args):
-    """`(s, n, n)` Jacobians of the vector field at the stage points `zs` `(s, *y.shape)`."""
-    n = zs[0].size
-    vf = terms.term.vector_field
+def _field_jacobian(terms, args):
+    """`jac(t, y) -> (n, n)`, the Jacobian of an ODE term's vector field (the term itself or
+    wrapped by diffrax in a `WrapTerm`): the field's own `vector_field_jacobian` when the field
+    is the bound `vector_field` of an object whose class defines both (see the module
+    docstring), otherwise `jax.jacfwd`. Shared with `jaxfil._rosenbrock`."""
+    inner = terms.term if isinstance(terms, WrapTerm) else terms
+    direction = terms.direction if isinstance(terms, WrapTerm) else 1
+    vf = inner.vector_field
     owner = getattr(vf, "__self__", None)
     own = type(owner).__dict__
     if "vector_field_jacobian" in own and getattr(vf, "__func__", None) is own.get("vector_field"):
 
         def jac(t, z):
-            return owner.vector_field_jacobian(t * terms.direction, z, args).reshape(n, n)
+            return owner.vector_field_jacobian(t * direction, z, args).reshape(z.size, z.size)
     else:
 
         def jac(t, z):
-            return jax.jacfwd(lambda y: terms.vf(t, y, args))(z).reshape(n, n)
+            return jax.jacfwd(lambda y: terms.vf(t, y, args))(z).reshape(z.size, z.size)
 
-    return jax.vmap(jac)(ts, zs)
+    return jac
+
+
+def _stage_jacobians(terms, ts, zs, args):
+    """`(s, n, n)` Jacobians of the vector field at the stage points `zs` `(s, *y.shape)`."""
+    return jax.vmap(_field_jacobian(terms, args))(ts, zs)
 
 
 def _zeros_if_none(tangent, like):

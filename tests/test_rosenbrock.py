@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 import jaxfil
-from jaxfil._rosenbrock import _field_and_jacobian
-from jaxfil._stage_tangents import StageTangentKvaerno5
+from jaxfil._stage_tangents import StageTangentKvaerno5, _field_jacobian
 
 
 def _decay_and_riccati(t, y, args):
@@ -75,7 +74,7 @@ def test_rodas5p_uses_the_filament_jacobian_and_agrees_with_kvaerno5():
     fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=8, boundary="tethered")
     r0 = jaxfil.straight(8, float(fil.bond_length), perturbation=0.3, seed=2)
     term = diffrax.ODETerm(fil.vector_field)
-    _, jacobian = _field_and_jacobian(term, None)
+    jacobian = _field_jacobian(term, None)
     structured = jacobian(0.0, r0)
     by_autodiff = jax.jacfwd(lambda y: fil.vector_field(0.0, y))(r0).reshape(24, 24)
     np.testing.assert_array_equal(structured, fil.vector_field_jacobian(0.0, r0).reshape(24, 24))
