@@ -7,15 +7,26 @@ options, same JAX and XLA build) is loaded from disk by later processes instead.
 """
 
 import dataclasses
+import functools
+import hashlib
+import importlib.metadata
 import os
 import pathlib
 import sys
 import warnings
 
+import equinox as eqx
 import jax
+import numpy as np
 from jax import monitoring
 
 __all__ = ["CompileTime", "compilation_cache_dir", "default_cache_dir", "enable_compilation_cache"]
+
+EXPORTED = "jaxfil-exported"
+"""Subdirectory of the compilation cache holding traced and lowered programs (`call_stored`)."""
+
+MAX_EXPORTED = 256
+"""Most programs kept in `EXPORTED` (~0.1 MB each); the least recently written go first."""
 
 ENV = "JAXFIL_COMPILATION_CACHE"
 """Environment variable: `off` (or `0`, `false`, `no`) disables the cache that `import jaxfil`
@@ -165,3 +176,118 @@ class CompileTime:
             f"compilation {self.total:.1f} s (tracing {self.tracing:.1f} s, lowering "
             f"{self.lowering:.1f} s, XLA {self.xla:.1f} s; {cache})"
         )
+
+
+# ---------------------------------------------------------------------------------------------
+# Traced and lowered programs kept on disk (`jax.export`): a second process skips tracing too.
+
+
+@functools.cache
+def _code_digest() -> str:
+    """A digest of what decides the traced program: jaxfil's own source files and the versions
+    of JAX and the libraries it traces through. A changed file or version is a new key."""
+    h = hashlib.sha256()
+    for path in sorted(pathlib.Path(__file__).parent.glob("*.py")):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    for dist in ("jax", "jaxlib", "diffrax", "equinox", "lineax", "optimistix"):
+        try:
+            h.update(f"{dist}={importlib.metadata.version(dist)}".encode())
+        except importlib.metadata.PackageNotFoundError:  # pragma: no cover
+            h.update(f"{dist}=?".encode())
+    return h.hexdigest()
+
+
+def _program_key(name, dynamic, static):
+    """The key of `name` at these arguments: the static part's structure and values, the array
+    leaves' shapes and dtypes; `None` when the static part has no faithful text (an object
+    printed with its address would be a new key in every process)."""
+    static_leaves = jax.tree_util.tree_leaves(static)
+    text = repr(
+        (
+            name,
+            str(jax.tree_util.tree_structure(static)),
+            static_leaves,
+            str(jax.tree_util.tree_structure(dynamic)),
+            [
+                (np.shape(x), str(jax.numpy.result_type(x)), getattr(x, "weak_type", False))
+                for x in jax.tree_util.tree_leaves(dynamic)
+            ],
+            bool(jax.config.read("jax_enable_x64")),
+            jax.default_backend(),
+        )
+    )
+    if " at 0x" in text:
+        return None
+    return hashlib.sha256((_code_digest() + text).encode()).hexdigest()
+
+
+_IN_PROCESS: dict = {}  # key -> the jitted call of its jax.export.Exported, or None (not exported)
+
+
+def call_stored(name: str, fn, *args):
+    """`fn(*args)`, with the traced and lowered program of `fn` kept in the compilation cache
+    directory (`jax.export`), so that a later process at the same static arguments, shapes
+    and dtypes loads it instead of tracing it again (and JAX's persistent cache then loads its
+    compiled form).
+
+    **Arguments:**
+
+    - `name`: a name for the program (part of its key).
+    - `fn`: a function of `args` (array leaves traced, everything else static) returning a
+      pytree of arrays, dicts, lists and tuples only; no host callbacks (a program that cannot
+      be exported is called directly).
+    - `args`: its arguments, on concrete values.
+
+    Without a persistent compilation cache (`compilation_cache_dir()` is `None`), when the
+    static arguments have no faithful text, or when the export fails, this is `fn(*args)`
+    (jit `fn`'s own work, so that its compiled program is kept in the process): the same
+    values either way. Keys include a digest of jaxfil's source files and the versions of
+    JAX, diffrax, equinox, lineax and optimistix; at most `MAX_EXPORTED` programs are kept.
+    """
+    dynamic, static = eqx.partition(args, eqx.is_array)
+    leaves, dyn_tree = jax.tree_util.tree_flatten(dynamic)
+
+    def flat_fn(*flat):
+        return fn(*eqx.combine(jax.tree_util.tree_unflatten(dyn_tree, flat), static))
+
+    where = compilation_cache_dir()
+    key = None if where is None else _program_key(name, dynamic, static)
+    if key is None:
+        return fn(*args)
+    if key not in _IN_PROCESS:
+        _IN_PROCESS[key] = _load_or_export(where / EXPORTED / f"{key}.jaxexport", flat_fn, leaves)
+    call = _IN_PROCESS[key]
+    if call is None:
+        return fn(*args)
+    # an array committed to a device (a solve's output, fed back) lowers the call with its
+    # sharding, a program of its own: pass every leaf uncommitted, as a first call's are
+    return call(*(np.asarray(x) if getattr(x, "committed", False) else x for x in leaves))
+
+
+def _load_or_export(path, flat_fn, leaves):
+    """The jitted call of the stored program at `path`, or of a new export of `flat_fn` written
+    there; `None` when `flat_fn` cannot be exported (e.g. it has host callbacks)."""
+    from jax import export
+
+    if path.exists():
+        try:
+            return jax.jit(export.deserialize(bytearray(path.read_bytes())).call)
+        except Exception:  # noqa: BLE001 - a damaged or foreign file: export afresh
+            pass
+    try:
+        exported = export.export(jax.jit(flat_fn))(*leaves)
+    except Exception:  # noqa: BLE001 - not exportable: the caller compiles it directly
+        return None
+    try:
+        data = exported.serialize()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+        stored = sorted(path.parent.glob("*.jaxexport"), key=lambda p: p.stat().st_mtime)
+        for old in stored[:-MAX_EXPORTED]:
+            old.unlink(missing_ok=True)
+    except (OSError, ImportError):  # read-only cache, or no `flatbuffers`: this process only
+        pass
+    return jax.jit(exported.call)

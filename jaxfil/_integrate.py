@@ -21,6 +21,7 @@ $\nabla\cdot\mathbf{D} = 0$) or its constrained form for a pinned bead (see
 `ActiveFilament.noise_factor`).
 """
 
+import contextlib
 import math
 
 import diffrax
@@ -31,11 +32,17 @@ import jax.random as jr
 import lineax as lx
 import optimistix as optx
 
+try:  # equinox's error mode, read when a check is traced (set by `EQX_ON_ERROR` at import)
+    import equinox._errors as _eqx_errors
+except ImportError:  # pragma: no cover - another equinox layout
+    _eqx_errors = None
+
 try:  # the state `diffrax.VeryChord.init` builds; without it the plain VeryChord is used
     from diffrax._root_finder._verychord import _VeryChordState
 except ImportError:  # pragma: no cover - another diffrax layout
     _VeryChordState = None
 
+from ._cache import call_stored
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
 from ._model import ActiveFilament
@@ -156,26 +163,78 @@ def _without_placeholder_jacobian(solver):
     return eqx.tree_at(lambda s: s.root_finder, solver, new)
 
 
+@contextlib.contextmanager
+def _checks_without_callbacks(active):
+    """While tracing a solve with `throw=False` (`active`), equinox's runtime checks (diffrax's
+    checks of the save times among them) turn a failed check's value into NaN instead of raising
+    from a host callback.
+
+    JAX's persistent compilation cache stores no program with host callbacks, so without this
+    every process compiled its solves again (seconds each). Nothing is lost: the save times are
+    built valid (`_save_times`), and a NaN that a failed check would leave is reported by
+    `_finish` as a `SolveError`, as is every failed solve of a `throw=False` call. Calls with
+    `throw=True` (under a transformation) keep equinox's own mode. Tracing only: the compiled
+    program does not read the setting.
+    """
+    if not active or _eqx_errors is None or not hasattr(_eqx_errors, "EQX_ON_ERROR"):
+        yield
+        return
+    before = _eqx_errors.EQX_ON_ERROR
+    _eqx_errors.EQX_ON_ERROR = "nan" if before == "raise" else before
+    try:
+        yield
+    finally:
+        _eqx_errors.EQX_ON_ERROR = before
+
+
 @eqx.filter_jit
 def _solve_ode(system, y0, ts, rtol, atol, solver, max_steps, progress, throw, adjoint):
     """The deterministic solve of any model with a diffrax `vector_field(t, y, args)` (a
     filament, a suspension), saving at `ts`."""
     term = diffrax.ODETerm(system.vector_field)
     controller = diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
-    return diffrax.diffeqsolve(
-        term,
-        _without_placeholder_jacobian(solver),
-        t0=ts[0],
-        t1=ts[-1],
-        dt0=None,
-        y0=y0,
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=controller,
-        max_steps=max_steps,
-        progress_meter=_progress(progress),
-        throw=throw,
-        adjoint=adjoint,
-    )
+    with _checks_without_callbacks(not throw):
+        return diffrax.diffeqsolve(
+            term,
+            _without_placeholder_jacobian(solver),
+            t0=ts[0],
+            t1=ts[-1],
+            dt0=None,
+            y0=y0,
+            saveat=diffrax.SaveAt(ts=ts),
+            stepsize_controller=controller,
+            max_steps=max_steps,
+            progress_meter=_progress(progress),
+            throw=throw,
+            adjoint=adjoint,
+        )
+
+
+class _ForwardSolution(eqx.Module):
+    """What `_finish` reads of a diffrax solution."""
+
+    ts: jax.Array
+    ys: jax.Array
+    result: diffrax.RESULTS
+    stats: dict
+
+
+def _forward_arrays(system, y0, ts, rtol, atol, solver, max_steps, adjoint):
+    sol = _solve_ode(system, y0, ts, rtol, atol, solver, max_steps, False, False, adjoint)
+    stats = {k: v for k, v in sol.stats.items() if k.startswith("num_")}
+    return sol.ts, sol.ys, sol.result._value, stats
+
+
+def _ode_solution(system, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint):
+    """`_solve_ode` (`throw=traced`). A call on concrete values without a progress meter keeps
+    its traced program on disk (`jaxfil._cache.call_stored`): a later process loads it, and
+    its compiled form from JAX's persistent cache, instead of tracing and compiling it again."""
+    if traced or progress:
+        return _solve_ode(system, y0, ts, rtol, atol, solver, max_steps, progress, traced, adjoint)
+    args = (system, y0, ts, rtol, atol, solver, max_steps, adjoint)
+    ts_out, ys, code, stats = call_stored("solve_ode", _forward_arrays, *args)
+    result = eqx.tree_at(lambda r: r._value, diffrax.RESULTS.successful, code)
+    return _ForwardSolution(ts_out, ys, result, stats)
 
 
 class _FilamentDrift(eqx.Module):
@@ -257,21 +316,22 @@ def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progres
     terms = diffrax.MultiTerm(
         diffrax.ODETerm(drift_vf), diffrax.ControlTerm(diffusion_vf, brownian)
     )
-    return diffrax.diffeqsolve(
-        terms,
-        solver,
-        t0=ts[0],
-        t1=ts[-1],
-        dt0=dt,
-        y0=y0,
-        args=(drift, factor),
-        saveat=diffrax.SaveAt(ts=ts),
-        stepsize_controller=diffrax.ConstantStepSize(),
-        max_steps=n_steps + 1,
-        progress_meter=_progress(progress),
-        throw=throw,
-        adjoint=adjoint,
-    )
+    with _checks_without_callbacks(not throw):
+        return diffrax.diffeqsolve(
+            terms,
+            solver,
+            t0=ts[0],
+            t1=ts[-1],
+            dt0=dt,
+            y0=y0,
+            args=(drift, factor),
+            saveat=diffrax.SaveAt(ts=ts),
+            stepsize_controller=diffrax.ConstantStepSize(),
+            max_steps=n_steps + 1,
+            progress_meter=_progress(progress),
+            throw=throw,
+            adjoint=adjoint,
+        )
 
 
 def _finish(sol, ts, t_final, traced):
@@ -484,7 +544,7 @@ def simulate(
             solver = default_solver() if traced else Rodas5P()
         # tolerances as arrays: a new rtol or atol is not a new compiled solve
         tol = jnp.asarray(rtol, jnp.float64), jnp.asarray(atol, jnp.float64)
-        sol = _solve_ode(filament, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
+        sol = _ode_solution(filament, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
         return _finish(sol, ts, t_final, traced)
 
     if filament.hydrodynamics == "full" and not filament.faxen:

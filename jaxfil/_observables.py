@@ -20,8 +20,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._cache import call_stored
 from ._geometry import bonds, curvature_vectors
 from ._model import ActiveFilament
+from ._validation import is_concrete
 
 __all__ = [
     "centre_of_mass",
@@ -71,7 +73,11 @@ def bead_velocities(filament: ActiveFilament, positions) -> jax.Array:
     """Bead velocities from the model at every frame, `(T, N, 3)` (length / time)."""
     positions = _frames(positions)
     single = positions.ndim == 2
-    v = _velocities(filament, positions[None] if single else positions)
+    frames = positions[None] if single else positions
+    if is_concrete((filament, frames)):  # its traced program kept for later processes
+        v = call_stored("velocities", _velocities, filament, frames)
+    else:
+        v = _velocities(filament, frames)
     return v[0] if single else v
 
 

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _hydro as hydro
-from ._integrate import Trajectory, _finish, _solve_ode, brownian_dynamics
+from ._integrate import Trajectory, _finish, _ode_solution, brownian_dynamics
 from ._model import ActiveFilament
 from ._potentials import self_avoidance_energy, self_avoidance_forces
 from ._validation import check_positive, is_concrete
@@ -270,7 +270,7 @@ def simulate_suspension(
     traced = not is_concrete((suspension, y0, t_final))
     solver = diffrax.Tsit5() if solver is None else solver
     tol = jnp.asarray(rtol, jnp.float64), jnp.asarray(atol, jnp.float64)  # not recompiled
-    sol = _solve_ode(suspension, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
+    sol = _ode_solution(suspension, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
     return _finish(sol, ts, t_final, traced)
 
 

@@ -111,22 +111,88 @@ def _entries(path):
     return sorted(p.name for p in path.glob("*-cache")) if path.exists() else []
 
 
-def test_a_second_cli_run_loads_every_stored_program_from_the_cache(tmp_path):
+def test_a_second_cli_run_loads_every_program_from_the_cache_and_traces_no_solve(tmp_path):
+    import h5py
+    import numpy as np
+
     cache = tmp_path / "cache"
+    exported = cache / jaxfil._cache.EXPORTED
     # every program written, however short its compilation, so that the second run has them all
     env = _env(JAXFIL_COMPILATION_CACHE=str(cache), JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     _, _, loaded1, programs, where, _ = _cli_run(tmp_path, "first.h5", env)
     # (a program asked for again later in the run is already read back from the cache)
     assert where == str(cache) and 0 <= int(loaded1) < int(programs)
     written = _entries(cache)
-    # JAX stores no program with host callbacks: the solve, whose progress bar and diffrax's
-    # checks of traced save times are callbacks, is compiled again by every run (issue 20)
-    assert 0 < len(written) < int(programs)
+    # the solve has no host callbacks (JAX stores no program with one), so everything is stored,
+    # and its traced program too (and the classification's velocities)
+    assert len(written) == int(programs) - int(loaded1)
+    traced = sorted(p.name for p in exported.iterdir())
+    assert len(traced) >= 1
     _, _, loaded2, programs2, where, _ = _cli_run(tmp_path, "second.h5", env)
-    # every request for a stored program is answered from the cache
-    assert programs2 == programs and int(loaded2) == int(loaded1) + len(written)
-    assert _entries(cache) == written  # nothing new to store
+    # every program is answered from the cache, nothing new is stored or exported
+    assert int(loaded2) == int(programs2) <= int(programs)
+    assert _entries(cache) == written
+    assert sorted(p.name for p in exported.iterdir()) == traced
     # opted out: compiled afresh, nothing read or stored
     *_, off_programs = _cli_run(tmp_path, "third.h5", env, "--no-compilation-cache")
-    assert int(off_programs) == int(programs)
+    assert int(off_programs) >= int(programs2)
     assert _entries(cache) == written
+    # the same trajectory, to the bit, from the stored programs and from a fresh compile
+    runs = []
+    for name in ("first.h5", "second.h5", "third.h5"):
+        with h5py.File(tmp_path / name, "r") as f:
+            runs.append(f["positions"][...])
+    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])
+
+
+def test_stored_programs_are_loaded_by_a_later_process_not_traced_again(tmp_path, monkeypatch):
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxfil import _cache
+
+    monkeypatch.setattr(_cache, "compilation_cache_dir", lambda: tmp_path)
+    monkeypatch.setattr(_cache, "_IN_PROCESS", {})
+    calls = []
+
+    def f(x, scale, power):
+        calls.append(power)
+        return {"y": jnp.sin(x) * scale**power, "n": jnp.sum(x > 0)}
+
+    x, scale = jnp.linspace(-1.0, 2.0, 7), jnp.asarray(3.0)
+    want = f(x, scale, 2)
+    calls.clear()
+    got = _cache.call_stored("f", f, x, scale, 2)
+    assert calls == [2]  # traced once, for the export
+    stored = sorted(p.name for p in (tmp_path / _cache.EXPORTED).iterdir())
+    assert len(stored) == 1 and stored[0].endswith(".jaxexport")
+    np.testing.assert_array_equal(got["y"], want["y"])
+    assert int(got["n"]) == int(want["n"])
+    # a new static value is a new program; a committed (device) argument is the same program
+    _cache.call_stored("f", f, x, scale, 3)
+    assert calls == [2, 3] and len(list((tmp_path / _cache.EXPORTED).iterdir())) == 2
+    _cache.call_stored("f", f, jax.device_put(x, jax.devices()[0]), scale, 3)
+    assert calls == [2, 3]
+    # "a later process": nothing in memory, the program read from disk, `f` never traced
+    monkeypatch.setattr(_cache, "_IN_PROCESS", {})
+    again = _cache.call_stored("f", f, x + 0.5, scale, 2)
+    assert calls == [2, 3]
+    np.testing.assert_array_equal(again["y"], f(x + 0.5, scale, 2)["y"])
+    # a damaged file is exported afresh
+    (tmp_path / _cache.EXPORTED / stored[0]).write_bytes(b"not a program")
+    monkeypatch.setattr(_cache, "_IN_PROCESS", {})
+    calls.clear()
+    np.testing.assert_array_equal(_cache.call_stored("f", f, x, scale, 2)["y"], want["y"])
+    assert calls == [2]
+    # a static argument without a faithful text (printed with its address), and a program
+    # with a host callback: called directly, nothing stored, the same values
+    before = sorted((tmp_path / _cache.EXPORTED).iterdir())
+
+    def g(x, thing):
+        return jax.pure_callback(np.cos, jax.ShapeDtypeStruct(x.shape, x.dtype), x)
+
+    np.testing.assert_array_equal(_cache.call_stored("g", g, x, object()), np.cos(x))
+    np.testing.assert_array_equal(_cache.call_stored("g", g, x, 1), np.cos(x))
+    assert sorted((tmp_path / _cache.EXPORTED).iterdir()) == before
