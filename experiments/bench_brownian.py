@@ -1,12 +1,20 @@
-"""Cost of one Euler-Maruyama step of a Brownian filament, and what the Brownian path costs.
+"""Cost of one Euler-Maruyama step of a Brownian filament, what the Brownian path costs, and
+the Cholesky factor against a Lanczos square root for the correlated noise.
 
 For a passive free filament at each N: `jaxfil.simulate(..., temperature=1.0)` (the per-step
 Wiener increments of `jaxfil._integrate._StepBrownianPath`) against the same diffrax solve with a
 `diffrax.VirtualBrownianTree` (the former default, still used for `BacksolveAdjoint`), both
 compiled beforehand, in one process; and the parts of a step timed inside a compiled loop (the
-drift, the mobility matrix, its Cholesky factor). Usage:
+drift, the mobility matrix, its Cholesky factor).
+
+The noise of a step is `B xi` with `B B^T = M` (M the 3N x 3N RPY mobility). The Cholesky factor
+costs O(N^3); a Krylov route gets `M^(1/2) xi` from m Lanczos steps on M (Chow & Saad 2014, as
+in Ando et al. 2012 for Brownian dynamics): m products with M, O(m N^2). `--lanczos` times both
+(mobility, factor or square root, and the product with xi, in a compiled loop) and prints the
+Lanczos error against the exact symmetric square root (eigendecomposition). Usage:
 
     python experiments/bench_brownian.py [--n-beads 8 32 128] [--steps 5000]
+        [--lanczos 32 64 128 256] [--iterations 16 24]
 """
 
 import argparse
@@ -17,6 +25,7 @@ import jax
 jax.config.update("jax_enable_x64", True)
 import diffrax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
 
 import jaxfil  # noqa: E402
 from jaxfil._integrate import _FilamentDrift  # noqa: E402
@@ -74,10 +83,65 @@ def in_loop(fn, r, m=200):
     return best_of(jax.jit(loop), r) / m
 
 
+def lanczos_sqrt(mat, z, m):
+    """`M^(1/2) z` from `m` Lanczos steps on the symmetric positive definite `mat` started at
+    `z` (full reorthogonalisation), `|z| V_m T_m^(1/2) e_1`."""
+    n = z.size
+    beta0 = jnp.linalg.norm(z)
+    v = jnp.zeros((m + 1, n)).at[0].set(z / beta0)
+
+    def body(j, carry):
+        v, alpha, beta = carry
+        w = mat @ v[j]
+        a = v[j] @ w
+        w = w - v.T @ (v @ w)  # twice: full reorthogonalisation (unset rows are zero)
+        w = w - v.T @ (v @ w)
+        b = jnp.linalg.norm(w)
+        ok = b > 1e-14 * beta0  # an invariant subspace: stop adding directions
+        v = v.at[j + 1].set(jnp.where(ok, w / jnp.where(ok, b, 1.0), 0.0))
+        return v, alpha.at[j].set(a), beta.at[j].set(jnp.where(ok, b, 0.0))
+
+    v, alpha, beta = jax.lax.fori_loop(0, m, body, (v, jnp.zeros(m), jnp.zeros(m)))
+    t = jnp.diag(alpha) + jnp.diag(beta[:-1], 1) + jnp.diag(beta[:-1], -1)
+    lam, q = jnp.linalg.eigh(t)
+    return beta0 * v[:m].T @ (q @ (jnp.sqrt(jnp.clip(lam, 0.0)) * q[0]))
+
+
+def lanczos_table(sizes, iterations):
+    print(f"\n{'N':>4s} {'mobility':>10s} {'Cholesky':>10s}", end="")
+    for m in iterations:
+        print(f" {'Lanczos ' + str(m):>12s} {'error':>8s} {'ratio':>6s}", end="")
+    print("   (times: mobility + factor + product with xi, per step)")
+    for n in sizes:
+        fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.0)
+        r0 = jaxfil.straight(n, perturbation=0.3, seed=0)
+        xi = jax.random.normal(jax.random.key(1), (3 * n,))
+        loops = 200 if n <= 64 else 50
+        mob = in_loop(lambda r, fil=fil: fil._mobility_impl(r), r0, loops)
+        chol = in_loop(
+            lambda r, fil=fil, xi=xi: jnp.linalg.cholesky(fil._mobility_impl(r)) @ xi, r0, loops
+        )
+        lam, q = np.linalg.eigh(np.asarray(fil.mobility(r0)))
+        exact = q @ (np.sqrt(lam) * (q.T @ np.asarray(xi)))
+        print(f"{n:4d} {mob * 1e6:7.0f} us {chol * 1e6:7.0f} us", end="")
+        for m in iterations:
+            t = in_loop(
+                lambda r, fil=fil, xi=xi, m=m: lanczos_sqrt(fil._mobility_impl(r), xi, m),
+                r0,
+                loops,
+            )
+            approx = np.asarray(lanczos_sqrt(fil.mobility(r0), xi, m))
+            err = np.linalg.norm(approx - exact) / np.linalg.norm(exact)
+            print(f" {t * 1e6:9.0f} us {err:8.1e} {chol / t:5.2f}x", end="")
+        print(f"   (condition number of M {lam.max() / lam.min():.1f})")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-beads", type=int, nargs="+", default=[8, 32, 128])
     parser.add_argument("--steps", type=int, default=5000)
+    parser.add_argument("--lanczos", type=int, nargs="*", default=[])
+    parser.add_argument("--iterations", type=int, nargs="+", default=[16, 24])
     args = parser.parse_args()
     temperature, dt = 1.0, 0.02
     print(f"{'N':>4s} {'step path':>11s} {'tree path':>11s} {'ratio':>6s}   parts of a step")
@@ -102,6 +166,8 @@ def main():
             f"drift {drift * 1e6:.1f} us, mobility {mob * 1e6:.1f} us, "
             f"mobility + Cholesky {chol * 1e6:.1f} us"
         )
+    if args.lanczos:
+        lanczos_table(args.lanczos, args.iterations)
 
 
 if __name__ == "__main__":

@@ -1,17 +1,21 @@
 """Ensemble throughput: `jaxfil.simulate_ensemble` (one vmapped solve) vs sequential runs.
 
 A batch of B short runs of a small filament (default N = 16, B = 64), deterministic (a sweep of
-the activity s0, `Kvaerno5` adaptive) and Brownian (one s0, B noise seeds, Euler-Maruyama), each
-timed as one vmapped `simulate_ensemble` call against B sequential `jaxfil.simulate` calls (after
-a warm-up of each, so compilation is excluded; sequential runs reuse one compiled solve). Checks
-that the members agree, prints a table; `--json` adds one JSON line.
+the activity s0, `Rodas5P` adaptive, the default on concrete values) and Brownian (one s0, B
+noise seeds, Euler-Maruyama), each timed as one vmapped `simulate_ensemble` call against B
+sequential `jaxfil.simulate` calls (after a warm-up of each, so compilation is excluded;
+sequential runs reuse one compiled solve). Checks that the members agree, prints a table;
+`--json` adds one JSON line.
 
     python experiments/bench_ensemble.py [--n-beads 16] [--batch 64] [--t-final 20]
-        [--sequential 16] [--devices] [--json]
+        [--sequential 16] [--devices] [--json] [--parts]
 
 `--sequential K` times only K of the B sequential runs and scales by B/K (the runs are
 identical in cost up to step counts, which are reported). `--devices` also shards the members
-over all visible devices (`devices=jax.devices()`).
+over all visible devices (`devices=jax.devices()`). `--parts` times the parts of an implicit
+step (velocity, the structured Jacobian, LU factorisation and solve of the 3N x 3N step
+matrix, the Cholesky factor of the mobility) for one member and vmapped over the batch, each
+inside a compiled loop, and prints the cost per member both ways: what batching gains.
 """
 
 import argparse
@@ -19,6 +23,7 @@ import json
 import time
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 import jaxfil
@@ -73,6 +78,52 @@ def run_case(name, fils, r0, t_final, kwargs, keys, n_sequential, devices):
     return row
 
 
+def _per_call(fn, arg, loops):
+    """Seconds per call of `fn(arg)` inside a compiled loop of `loops` calls (best of 3)."""
+
+    def loop(x):
+        def body(i, acc):
+            return acc + 1e-30 * jnp.sum(fn(x + 1e-12 * acc.ravel()[0]))
+
+        return jax.lax.fori_loop(0, loops, body, jnp.zeros_like(x))
+
+    run = jax.jit(loop)
+    jax.block_until_ready(run(arg))
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(arg))
+        best = min(best, time.perf_counter() - t0)
+    return best / loops
+
+
+def parts_table(n, b):
+    """Per-member cost of the parts of a step, one member against vmapped over `b`."""
+    fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.3)
+    r0 = jaxfil.straight(n, perturbation=0.05, seed=0)
+    batch = r0[None] + 1e-3 * jax.random.normal(jax.random.key(0), (b, n, 3))
+
+    def step_matrix(r):
+        return jnp.eye(3 * n) - 50.0 * fil.velocity_jacobian(r).reshape(3 * n, 3 * n)
+
+    def lu_solve(r):
+        lu = jax.scipy.linalg.lu_factor(step_matrix(r))
+        return jax.scipy.linalg.lu_solve(lu, r.ravel())
+
+    parts = {
+        "velocity": fil.velocity,
+        "structured Jacobian": fil.velocity_jacobian,
+        "Jacobian + LU factor and solve": lu_solve,
+        "mobility + Cholesky": lambda r: jnp.linalg.cholesky(fil.mobility(r)),
+    }
+    print(f"\nparts of a step, N = {n}: per member, one at a time and vmapped over {b}")
+    print(f"{'part':<32} {'one':>10} {'vmapped':>10} {'gain':>6}")
+    for name, fn in parts.items():
+        one = _per_call(fn, r0, 200)
+        many = _per_call(jax.vmap(fn), batch, 20) / b
+        print(f"{name:<32} {one * 1e6:7.1f} us {many * 1e6:7.1f} us {one / many:5.2f}x")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n-beads", type=int, default=16)
@@ -81,14 +132,17 @@ def main():
     parser.add_argument("--sequential", type=int, default=16)
     parser.add_argument("--devices", action="store_true")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--parts", action="store_true")
     args = parser.parse_args()
+    if args.parts:
+        parts_table(args.n_beads, args.batch)
 
     n, b = args.n_beads, args.batch
     r0 = jaxfil.straight(n, perturbation=0.05, seed=0)
     print(f"jax {jax.__version__}, devices {jax.devices()}, N = {n}, batch {b}")
     rows = [
         run_case(
-            "deterministic s0 sweep (Kvaerno5)",
+            "deterministic s0 sweep (Rodas5P)",
             [jaxfil.ActiveFilament(n_beads=n, stresslet=s0) for s0 in np.linspace(0, 0.5, b)],
             r0,
             args.t_final,
