@@ -19,7 +19,12 @@ Rodas5P evaluates eight right-hand sides, one Jacobian and one LU factorisation;
 Jacobian and LU and 1 + 6 x (chord iterations) right-hand sides, about 13.
 
     python experiments/bench_rosenbrock.py [--problems free32,tethered32] [--rtols 1e-6,1e-8]
-        [--repeats 2] [--json]
+        [--repeats 2] [--json] [--step-parts]
+
+`--step-parts` also splits a Rodas5P step (the solve's time per step at each rtol) into its
+parts, each timed in a compiled loop at the run's last state: one structured Jacobian, one LU
+factorisation of the 3N x 3N step matrix, eight right-hand sides and eight LU solves; the rest
+is diffrax's and the method's own bookkeeping (controller, error norm, saving, loop).
 
 Writes `experiments/output/bench_rosenbrock.json`.
 """
@@ -82,6 +87,51 @@ def timed(fn, repeats, *args):
     return out, best
 
 
+def per_call(fn, arg, loops=100):
+    """Seconds per call of `fn(arg)` inside a compiled loop (best of 3)."""
+
+    def loop(x):
+        def body(i, acc):
+            return acc + 1e-30 * jnp.sum(fn(x + 1e-12 * acc.ravel()[0]))
+
+        return jax.lax.fori_loop(0, loops, body, jnp.zeros_like(x))
+
+    run = jax.jit(loop)
+    jax.block_until_ready(run(arg))
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        jax.block_until_ready(run(arg))
+        best = min(best, time.perf_counter() - t0)
+    return best / loops
+
+
+def step_parts(fil, r, per_step):
+    """Print the parts of a Rodas5P step at state `r` against the measured `per_step` seconds."""
+    n3 = r.size
+    gamma_h = 0.19 * 1e3  # a typical gamma * step; the cost does not depend on its value
+
+    def matrix(x):
+        return jnp.eye(n3) - gamma_h * fil.velocity_jacobian(x).reshape(n3, n3)
+
+    lu = jax.scipy.linalg.lu_factor(matrix(r))
+    parts = {
+        "Jacobian": per_call(fil.velocity_jacobian, r),
+        "LU factor": per_call(lambda x: jax.scipy.linalg.lu_factor(matrix(x))[0], r)
+        - per_call(matrix, r),
+        "8 right-hand sides": 8 * per_call(fil.velocity, r),
+        "8 LU solves": 8 * per_call(lambda x: jax.scipy.linalg.lu_solve(lu, x.ravel()), r),
+    }
+    rest = per_step - sum(parts.values())
+    text = ", ".join(f"{k} {v * 1e6:.0f} us" for k, v in parts.items())
+    print(
+        f"    a step {per_step * 1e6:.0f} us: {text}; the rest (bookkeeping) {rest * 1e6:.0f} us "
+        f"({rest / per_step:.0%})",
+        flush=True,
+    )
+    return dict(per_step=per_step, rest=rest, **parts)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", default="free32,tethered32,free48,free64")
@@ -90,6 +140,7 @@ def main():
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--solvers", default="kvaerno5,rodas5p")
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--step-parts", action="store_true")
     args = parser.parse_args()
     path = OUT / "bench_rosenbrock.json"
     rows = json.loads(path.read_text()) if path.exists() else []
@@ -139,6 +190,9 @@ def main():
                     f"{err:.2e} ({err / scale:.1e} of the size)",
                     flush=True,
                 )
+                if args.step_parts and label == "rodas5p":
+                    per_step = best / results[label]["steps"]
+                    results[label]["step_parts"] = step_parts(fil, out.positions[-1], per_step)
             # a solver not run this time keeps its row from an earlier run
             old = [r for r in rows if r["problem"] == name and r["rtol"] == rtol]
             results = {**{k: v for r in old for k, v in r.items() if k in SOLVERS}, **results}

@@ -260,9 +260,12 @@ def call_stored(name: str, fn, *args):
     call = _IN_PROCESS[key]
     if call is None:
         return fn(*args)
-    # an array committed to a device (a solve's output, fed back) lowers the call with its
-    # sharding, a program of its own: pass every leaf uncommitted, as a first call's are
-    return call(*(np.asarray(x) if getattr(x, "committed", False) else x for x in leaves))
+    # An array committed to a device lowers a call with its sharding, a program of its own:
+    # pass every leaf uncommitted, and return uncommitted arrays, as `jax.jit(fn)` would for
+    # uncommitted arguments (an exported call commits its outputs, and a caller feeding them to
+    # its own jitted function beside uncommitted values would compile that function twice).
+    out = call(*(np.asarray(x) if getattr(x, "committed", False) else x for x in leaves))
+    return jax.tree_util.tree_map(lambda a: jax.numpy.asarray(np.asarray(a)), out)
 
 
 def _load_or_export(path, flat_fn, leaves):

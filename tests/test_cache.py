@@ -170,6 +170,9 @@ def test_stored_programs_are_loaded_by_a_later_process_not_traced_again(tmp_path
     assert len(stored) == 1 and stored[0].endswith(".jaxexport")
     np.testing.assert_array_equal(got["y"], want["y"])
     assert int(got["n"]) == int(want["n"])
+    # uncommitted, as `jax.jit(f)`'s outputs for uncommitted arguments (a caller's jitted
+    # function fed them beside other uncommitted values is not compiled a second time)
+    assert not got["y"].committed and not want["y"].committed
     # a new static value is a new program; a committed (device) argument is the same program
     _cache.call_stored("f", f, x, scale, 3)
     assert calls == [2, 3] and len(list((tmp_path / _cache.EXPORTED).iterdir())) == 2
