@@ -11,7 +11,8 @@ The noise of a step is `B xi` with `B B^T = M` (M the 3N x 3N RPY mobility). The
 costs O(N^3); a Krylov route gets `M^(1/2) xi` from m Lanczos steps on M (Chow & Saad 2014, as
 in Ando et al. 2012 for Brownian dynamics): m products with M, O(m N^2). `--lanczos` times both
 (mobility, factor or square root, and the product with xi, in a compiled loop) and prints the
-Lanczos error against the exact symmetric square root (eigendecomposition). Usage:
+Lanczos error against the exact symmetric square root (eigendecomposition), and a whole
+`simulate` step with `noise="cholesky"` and `noise="lanczos"` (the first `--iterations`). Usage:
 
     python experiments/bench_brownian.py [--n-beads 8 32 128] [--steps 5000]
         [--lanczos 32 64 128 256] [--iterations 16 24]
@@ -134,6 +135,30 @@ def lanczos_table(sizes, iterations):
             err = np.linalg.norm(approx - exact) / np.linalg.norm(exact)
             print(f" {t * 1e6:9.0f} us {err:8.1e} {chol / t:5.2f}x", end="")
         print(f"   (condition number of M {lam.max() / lam.min():.1f})")
+        # end to end: a Brownian step of `simulate` with each noise route
+        steps, dt = (500 if n <= 64 else 100), 0.02
+        step = {}
+        for noise in ("cholesky", "lanczos"):
+
+            def run(key, fil=fil, r0=r0, noise=noise, steps=steps, dt=dt):
+                return jaxfil.simulate(
+                    fil,
+                    r0,
+                    steps * dt,
+                    temperature=1.0,
+                    key=key,
+                    dt=dt,
+                    n_saves=2,
+                    noise=noise,
+                    lanczos_iterations=iterations[0],
+                ).positions
+
+            step[noise] = best_of(jax.jit(run), jax.random.key(0)) / steps
+        print(
+            f"     simulate, a step: Cholesky {step['cholesky'] * 1e6:.0f} us, Lanczos "
+            f"({iterations[0]} iterations) {step['lanczos'] * 1e6:.0f} us, "
+            f"{step['cholesky'] / step['lanczos']:.2f}x"
+        )
 
 
 def main():

@@ -35,6 +35,9 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               "tsit5" | "dopri8"; "euler" when Brownian),
               chunks (1 to n_saves - 1, default min(10, n_saves - 1): the run is written to
               disk chunk by chunk), seed (noise), dt (Brownian, <= the save interval),
+              noise ("cholesky", the default | "lanczos": the Brownian noise from a Lanczos
+              square root of the mobility, faster from N ~ 64) and lanczos_iterations
+              (1 to 3N, default 16),
               root_find_kappa (in (0, 1), default 0.01) and root_find_max_steps (>= 1, default
               10): the implicit solvers' chord-Newton stopping rule (diffrax VeryChord); 0.5 and
               30 took 2.2-2.5x fewer steps on beating and curling states

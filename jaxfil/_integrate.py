@@ -45,7 +45,7 @@ except ImportError:  # pragma: no cover - another diffrax layout
 from ._cache import call_stored
 from ._custom_types import Positions
 from ._geometry import check_filament_positions
-from ._model import ActiveFilament
+from ._model import ActiveFilament, _check_noise
 from ._rosenbrock import Rodas5P
 from ._stage_tangents import StageTangentKvaerno5
 from ._validation import check_positive, is_concrete
@@ -247,6 +247,20 @@ class _FilamentDrift(eqx.Module):
         return self.filament.velocity_unchecked(r) + self.filament.ito_drift(r, self.temperature)
 
 
+class _LanczosNoise(eqx.Module):
+    """The noise factor of a filament as a linear operator, `xi -> B xi` by Lanczos steps on the
+    mobility (`ActiveFilament.noise_displacement(..., noise="lanczos")`): no 3N x 3N factor."""
+
+    filament: ActiveFilament
+    iterations: int = eqx.field(static=True)
+
+    def __call__(self, r):
+        def apply(xi):
+            return self.filament._noise_displacement_impl(r, xi, "lanczos", self.iterations)
+
+        return lx.FunctionLinearOperator(apply, jax.ShapeDtypeStruct((r.size,), r.dtype))
+
+
 class _StepBrownianPath(diffrax.AbstractBrownianPath):
     r"""Brownian motion for a solve of `n_steps` equal steps on `[t_start, t_end]`: the increment
     over step $k$ is $\sqrt{\Delta t}\,\boldsymbol{\xi}_k$ with $\boldsymbol{\xi}_k$ standard
@@ -310,7 +324,10 @@ def _solve_sde(drift, factor, y0, ts, n_steps, temperature, key, solver, progres
 
     def diffusion_vf(t, y, args):
         _, factor_fn = args
-        return (amplitude * factor_fn(y)).reshape(*shape, n3)
+        factor = factor_fn(y)
+        if isinstance(factor, lx.AbstractLinearOperator):  # xi -> B xi, (3N,) -> (N, 3)
+            return amplitude * factor
+        return (amplitude * factor).reshape(*shape, n3)
 
     brownian = _brownian_path(ts, n_steps, jax.ShapeDtypeStruct((n3,), y0.dtype), key, adjoint)
     terms = diffrax.MultiTerm(
@@ -428,7 +445,9 @@ def brownian_dynamics(
     - `drift`: `drift(R) -> (N, 3)`, the deterministic velocity including any Ito drift
       (for an unbounded fluid with RPY mobility, $\nabla\cdot\mu = 0$).
     - `noise_factor`: `noise_factor(R) -> (3N, 3N)`, $\mathbf{B}$ with $\mathbf{B}\mathbf{B}^T$ the
-      mobility (e.g. `jnp.linalg.cholesky(jaxfil.mobility_matrix(R, a, eta))`).
+      mobility (e.g. `jnp.linalg.cholesky(jaxfil.mobility_matrix(R, a, eta))`), or a
+      `lineax.AbstractLinearOperator` applying $\mathbf{B}$ to a `(3N,)` vector with an
+      `(N, 3)` result (no matrix formed).
     - `positions0`: `(N, 3)`.
     - `t_final`: duration (time), > 0; `t0` the start time.
     - `temperature`: $k_BT$ (energy), > 0.
@@ -482,6 +501,8 @@ def simulate(
     max_steps: int = 100_000,
     t0: float = 0.0,
     adjoint: diffrax.AbstractAdjoint | None = None,
+    noise: str = "cholesky",
+    lanczos_iterations: int = 16,
 ) -> Trajectory:
     r"""Integrate the filament from `positions0` for a time `t_final`.
 
@@ -523,11 +544,17 @@ def simulate(
       monodromy matrices). `diffrax.BacksolveAdjoint()` (continuous adjoint) is accepted for
       deterministic runs, but its gradients are those of the continuous problem, accurate only
       to the solver tolerance.
+    - `noise`, `lanczos_iterations`: how a Brownian step's correlated noise is formed
+      (`ActiveFilament.noise_displacement`): `"cholesky"` (default; the Cholesky factor of the
+      mobility, exact) or `"lanczos"` (the symmetric square root of the mobility applied by
+      `lanczos_iterations` Lanczos steps: the same statistics, faster from N ~ 64; needs
+      `hydrodynamics="full"` with `faxen=True`).
 
     **Raises:** `ValueError` for bad arguments; `SolveError`, naming the last time with a finite
     state, if the solve stops early or the state becomes non-finite. No NaN is returned.
     """
     check_filament_positions(positions0, filament.n_beads)
+    _check_noise(noise, lanczos_iterations, filament)
     check_positive("t_final", t_final)
     check_positive("rtol", rtol)
     check_positive("atol", atol)
@@ -556,9 +583,13 @@ def simulate(
         drag = 6.0 * jnp.pi * filament.viscosity * filament.bead_radius
         dt = float(0.02 * drag / filament.spring_constant)
 
+    if noise == "lanczos":
+        factor = _LanczosNoise(filament, int(lanczos_iterations))
+    else:
+        factor = filament.noise_factor
     return brownian_dynamics(
         _FilamentDrift(filament, jnp.asarray(temperature, jnp.float64)),
-        filament.noise_factor,
+        factor,
         y0,
         t_final,
         temperature=temperature,

@@ -90,6 +90,8 @@ _SCHEMA = {
         "dt": (float, _POSITIVE),
         "root_find_kappa": (float, ("open_unit", None)),
         "root_find_max_steps": (int, ("min", 1)),
+        "noise": (str, ("choice", ("cholesky", "lanczos"))),
+        "lanczos_iterations": (int, ("min", 1)),
     },
     "output": {
         "path": (str, None),
@@ -233,6 +235,16 @@ def resolve_config(user: dict | None = None) -> dict:
             f"`run.chunks` must be <= run.n_saves - 1 = {run['n_saves'] - 1} (a chunk holds at "
             f"least one saved interval); got {run['chunks']}."
         )
+    for key in ("noise", "lanczos_iterations"):
+        if key in run and config["fluid"]["temperature"] == 0:
+            raise ValueError(
+                f"`run.{key}` sets how the Brownian noise is formed: it applies only when "
+                "`fluid.temperature` > 0."
+            )
+        if key in run and "suspension" in config:
+            raise ValueError(f"`run.{key}` applies to single-filament runs, not suspensions.")
+    if "lanczos_iterations" in run and run.get("noise") != "lanczos":
+        raise ValueError('`run.lanczos_iterations` applies only with `run.noise = "lanczos"`.')
     if "dt" in run:
         if config["fluid"]["temperature"] == 0:
             raise ValueError(

@@ -38,6 +38,24 @@ from ._validation import check_positions, check_positive, is_concrete
 __all__ = ["ActiveFilament"]
 
 
+def _check_noise(noise, lanczos_iterations, filament):
+    if noise not in NOISE_METHODS:
+        raise ValueError(f"`noise` must be one of {NOISE_METHODS}; got {noise!r}.")
+    if noise == "lanczos":
+        n3 = 3 * filament.n_beads
+        if int(lanczos_iterations) != lanczos_iterations or not 1 <= lanczos_iterations <= n3:
+            raise ValueError(
+                f"`lanczos_iterations` must be an integer from 1 to 3N = {n3}; got "
+                f"{lanczos_iterations!r}."
+            )
+        if filament.hydrodynamics != "full" or not filament.faxen:
+            raise ValueError(
+                "`noise='lanczos'` needs the RPY mobility (`hydrodynamics='full'`, "
+                "`faxen=True`): with local hydrodynamics the mobility is diagonal and the "
+                "Cholesky factor is exact and cheap; the Oseen mobility has no square root."
+            )
+
+
 @eqx.filter_jit
 def _compiled(method, *args):
     """`method(*args)` as one compiled XLA call (cached per model structure and shapes).
@@ -48,6 +66,39 @@ def _compiled(method, *args):
     underscore-prefixed bodies directly.
     """
     return method(*args)
+
+
+NOISE_METHODS = ("cholesky", "lanczos")
+"""How the correlated Brownian noise `B xi` is formed (`ActiveFilament.noise_displacement`)."""
+
+
+def _lanczos_sqrt(matrix, z, iterations):
+    r"""$\mathbf{M}^{1/2}\mathbf{z}$ for a symmetric positive definite `matrix` `(n, n)` from
+    `iterations` Lanczos steps started at `z` `(n,)`, with full reorthogonalisation:
+    $|\mathbf{z}|\,\mathbf{V}_m\mathbf{T}_m^{1/2}\mathbf{e}_1$ (Chow & Saad, SIAM J. Sci.
+    Comput. 36, A588 (2014)). An invariant subspace reached early adds no further directions
+    (exact, e.g. for a multiple of the identity)."""
+    n = z.shape[0]
+    beta0 = jnp.linalg.norm(z)
+    basis = jnp.zeros((iterations + 1, n), z.dtype).at[0].set(z / jnp.where(beta0 > 0, beta0, 1))
+
+    def step(j, carry):
+        basis, alpha, beta = carry
+        w = matrix @ basis[j]
+        a = basis[j] @ w
+        w = w - basis.T @ (basis @ w)  # twice is enough (rows not yet set are zero)
+        w = w - basis.T @ (basis @ w)
+        b = jnp.linalg.norm(w)
+        grows = b > 1e-12 * jnp.abs(a)  # else an invariant subspace: no new direction
+        basis = basis.at[j + 1].set(jnp.where(grows, w / jnp.where(grows, b, 1.0), 0.0))
+        return basis, alpha.at[j].set(a), beta.at[j].set(jnp.where(grows, b, 0.0))
+
+    zeros = jnp.zeros(iterations, z.dtype)
+    basis, alpha, beta = jax.lax.fori_loop(0, iterations, step, (basis, zeros, zeros))
+    off = beta[:-1]
+    t = jnp.diag(alpha) + jnp.diag(off, 1) + jnp.diag(off, -1)
+    lam, q = jnp.linalg.eigh(t)
+    return beta0 * basis[:iterations].T @ (q @ (jnp.sqrt(jnp.clip(lam, 0.0)) * q[0]))
 
 
 @eqx.filter_custom_jvp
@@ -615,6 +666,53 @@ class ActiveFilament(eqx.Module):
         if self.boundary == "free":  # P = I: no (3N)^3 product with the identity
             return chol
         return self._constraint_projection(mu) @ chol
+
+    def noise_displacement(
+        self,
+        positions: Positions,
+        xi: jax.Array,
+        noise: Literal["cholesky", "lanczos"] = "cholesky",
+        lanczos_iterations: int = 16,
+    ) -> Vectors:
+        r"""$\mathbf{B}\boldsymbol{\xi}$, shape `(N, 3)`: the correlated Brownian displacement
+        of one step is $\sqrt{2k_BT\,\Delta t}\,\mathbf{B}\boldsymbol{\xi}$ for a standard
+        normal $\boldsymbol{\xi}$, with $\mathbf{B}\mathbf{B}^T$ the mobility of the
+        constrained filament (as for `noise_factor`).
+
+        **Arguments:**
+
+        - `positions`: `(N, 3)` (length).
+        - `xi`: `(3N,)`, bead-major (dimensionless).
+        - `noise`: `"cholesky"`, $\mathbf{B} = \mathbf{P}\mathbf{L}$ with $\mathbf{L}$ the
+          Cholesky factor of the mobility ($O(N^3)$, exact; `noise_factor @ xi`); or
+          `"lanczos"`, $\mathbf{B} = \mathbf{P}\mu^{1/2}$ with the symmetric square root
+          applied to `xi` by `lanczos_iterations` Lanczos steps on the mobility ($O(m N^2)$;
+          Chow & Saad 2014, as for Brownian dynamics in Ando et al., J. Chem. Phys. 137,
+          064106 (2012)). Both give the same noise statistics; their realisations differ.
+        - `lanczos_iterations`: Lanczos steps $m$, 1 to 3N. At the paper's parameters
+          (condition number of the mobility 6-9 for N = 32-256) 16 steps give a relative
+          error of 1e-8 or better against the exact square root, 24 steps 1e-11 or better
+          (`python experiments/bench_brownian.py --lanczos`); the Lanczos route is faster than
+          the Cholesky factor from N ~ 64.
+
+        **Returns:** `(N, 3)` (length / time^(1/2) per unit of $\sqrt{k_BT}$, i.e. mobility^(1/2)).
+        """
+        check_filament_positions(positions, self.n_beads)
+        _check_noise(noise, lanczos_iterations, self)
+        return _compiled(
+            ActiveFilament._noise_displacement_impl, self, positions, xi, noise, lanczos_iterations
+        )
+
+    def _noise_displacement_impl(self, positions, xi, noise, lanczos_iterations):
+        mu = self._mobility_impl(positions)
+        if noise == "lanczos":
+            v = _lanczos_sqrt(mu, xi, lanczos_iterations)
+        else:
+            v = jnp.linalg.cholesky(mu) @ xi
+        if self.boundary != "free":  # P v = v - mu[:, :3] (6 pi eta a) v_1: bead 1 stays put
+            drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
+            v = v - drag * mu[:, :3] @ v[:3]
+        return v.reshape(-1, 3)
 
     def ito_drift(self, positions: Positions, temperature) -> Vectors:
         r"""The Ito drift $k_BT\,\nabla\cdot\mathbf{D}$ of the constrained mobility

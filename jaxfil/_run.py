@@ -84,8 +84,9 @@ def _integrate(path, config, fil, start_chunk, r_start, *, progress, log):
             kwargs = {}
             if temperature > 0:
                 kwargs = {"temperature": temperature, "key": jax.random.fold_in(base_key, c)}
-                if "dt" in run_cfg:
-                    kwargs["dt"] = run_cfg["dt"]
+                for name in ("dt", "noise", "lanczos_iterations"):
+                    if name in run_cfg:
+                        kwargs[name] = run_cfg[name]
             solve = simulate_suspension if isinstance(fil, Suspension) else simulate
             traj = solve(
                 fil,

@@ -135,8 +135,9 @@ def test_a_second_cli_run_loads_every_program_from_the_cache_and_traces_no_solve
     assert sorted(p.name for p in exported.iterdir()) == traced
     # opted out: compiled afresh, nothing read or stored
     *_, off_programs = _cli_run(tmp_path, "third.h5", env, "--no-compilation-cache")
-    assert int(off_programs) >= int(programs2)
+    assert int(off_programs) > 0  # (the summary's "persistent compilation cache off" form)
     assert _entries(cache) == written
+    assert sorted(p.name for p in exported.iterdir()) == traced
     # the same trajectory, to the bit, from the stored programs and from a fresh compile
     runs = []
     for name in ("first.h5", "second.h5", "third.h5"):

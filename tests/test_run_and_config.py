@@ -69,6 +69,13 @@ def test_resolved_config_round_trips_through_toml():
         ({"run": {"root_find_kappa": 1.0}}, "run.root_find_kappa"),
         ({"run": {"root_find_max_steps": 0}}, "run.root_find_max_steps"),
         ({"run": {"solver": "tsit5", "root_find_kappa": 0.5}}, "run.root_find_kappa"),
+        ({"fluid": {"temperature": 1.0}, "run": {"noise": "qr"}}, "run.noise"),
+        ({"run": {"noise": "lanczos"}}, "run.noise"),  # deterministic run
+        ({"fluid": {"temperature": 1.0}, "run": {"lanczos_iterations": 8}}, "run.lanczos_it"),
+        (
+            {"fluid": {"temperature": 1.0}, "run": {"noise": "lanczos", "lanczos_iterations": 0}},
+            "run.lanczos_iterations",
+        ),
     ],
 )
 def test_bad_config_is_an_error_naming_the_key(user, where):
