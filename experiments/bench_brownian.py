@@ -19,7 +19,6 @@ Lanczos error against the exact symmetric square root (eigendecomposition), and 
 """
 
 import argparse
-import time
 
 import jax
 
@@ -27,19 +26,10 @@ jax.config.update("jax_enable_x64", True)
 import diffrax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _timing import best_of, per_call  # noqa: E402
 
 import jaxfil  # noqa: E402
 from jaxfil._integrate import _FilamentDrift  # noqa: E402
-
-
-def best_of(fn, arg, repeats=3):
-    jax.block_until_ready(fn(arg))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(arg))
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def tree_solve(fil, r0, t_final, dt, temperature):
@@ -70,18 +60,6 @@ def tree_solve(fil, r0, t_final, dt, temperature):
         ).ys
 
     return jax.jit(solve)
-
-
-def in_loop(fn, r, m=200):
-    """Seconds per call of `fn(r)` inside a compiled loop of `m` calls."""
-
-    def loop(r):
-        def body(i, acc):
-            return acc + 1e-30 * jnp.sum(fn(r + 1e-12 * acc[0, 0]))
-
-        return jax.lax.fori_loop(0, m, body, jnp.zeros_like(r))
-
-    return best_of(jax.jit(loop), r) / m
 
 
 def lanczos_sqrt(mat, z, m):
@@ -118,15 +96,15 @@ def lanczos_table(sizes, iterations):
         r0 = jaxfil.straight(n, perturbation=0.3, seed=0)
         xi = jax.random.normal(jax.random.key(1), (3 * n,))
         loops = 200 if n <= 64 else 50
-        mob = in_loop(lambda r, fil=fil: fil._mobility_impl(r), r0, loops)
-        chol = in_loop(
+        mob = per_call(lambda r, fil=fil: fil._mobility_impl(r), r0, loops)
+        chol = per_call(
             lambda r, fil=fil, xi=xi: jnp.linalg.cholesky(fil._mobility_impl(r)) @ xi, r0, loops
         )
         lam, q = np.linalg.eigh(np.asarray(fil.mobility(r0)))
         exact = q @ (np.sqrt(lam) * (q.T @ np.asarray(xi)))
         print(f"{n:4d} {mob * 1e6:7.0f} us {chol * 1e6:7.0f} us", end="")
         for m in iterations:
-            t = in_loop(
+            t = per_call(
                 lambda r, fil=fil, xi=xi, m=m: lanczos_sqrt(fil._mobility_impl(r), xi, m),
                 r0,
                 loops,
@@ -183,9 +161,9 @@ def main():
 
         ours = best_of(jax.jit(step_solve), jax.random.key(0)) / steps
         tree = best_of(tree_solve(fil, r0, t_final, dt, temperature), jax.random.key(0)) / steps
-        drift = in_loop(lambda r, fil=fil: fil._constrained_velocity(r), r0)
-        mob = in_loop(lambda r, fil=fil: fil._mobility_impl(r), r0)
-        chol = in_loop(lambda r, fil=fil: jnp.linalg.cholesky(fil._mobility_impl(r)), r0)
+        drift = per_call(lambda r, fil=fil: fil._constrained_velocity(r), r0)
+        mob = per_call(lambda r, fil=fil: fil._mobility_impl(r), r0)
+        chol = per_call(lambda r, fil=fil: jnp.linalg.cholesky(fil._mobility_impl(r)), r0)
         print(
             f"{n:4d} {ours * 1e6:8.1f} us {tree * 1e6:8.1f} us {tree / ours:5.2f}x   "
             f"drift {drift * 1e6:.1f} us, mobility {mob * 1e6:.1f} us, "

@@ -25,6 +25,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _timing import per_call
 
 import jaxfil
 
@@ -78,25 +79,6 @@ def run_case(name, fils, r0, t_final, kwargs, keys, n_sequential, devices):
     return row
 
 
-def _per_call(fn, arg, loops):
-    """Seconds per call of `fn(arg)` inside a compiled loop of `loops` calls (best of 3)."""
-
-    def loop(x):
-        def body(i, acc):
-            return acc + 1e-30 * jnp.sum(fn(x + 1e-12 * acc.ravel()[0]))
-
-        return jax.lax.fori_loop(0, loops, body, jnp.zeros_like(x))
-
-    run = jax.jit(loop)
-    jax.block_until_ready(run(arg))
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        jax.block_until_ready(run(arg))
-        best = min(best, time.perf_counter() - t0)
-    return best / loops
-
-
 def parts_table(n, b):
     """Per-member cost of the parts of a step, one member against vmapped over `b`."""
     fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.3)
@@ -119,8 +101,8 @@ def parts_table(n, b):
     print(f"\nparts of a step, N = {n}: per member, one at a time and vmapped over {b}")
     print(f"{'part':<32} {'one':>10} {'vmapped':>10} {'gain':>6}")
     for name, fn in parts.items():
-        one = _per_call(fn, r0, 200)
-        many = _per_call(jax.vmap(fn), batch, 20) / b
+        one = per_call(fn, r0, 200)
+        many = per_call(jax.vmap(fn), batch, 20) / b
         print(f"{name:<32} {one * 1e6:7.1f} us {many * 1e6:7.1f} us {one / many:5.2f}x")
 
 

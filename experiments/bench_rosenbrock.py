@@ -37,6 +37,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _timing import per_call
 
 import jaxfil
 from jaxfil._stage_tangents import StageTangentKvaerno5
@@ -85,25 +86,6 @@ def timed(fn, repeats, *args):
         jax.block_until_ready(out.positions)
         best = min(best, time.perf_counter() - t0)
     return out, best
-
-
-def per_call(fn, arg, loops=100):
-    """Seconds per call of `fn(arg)` inside a compiled loop (best of 3)."""
-
-    def loop(x):
-        def body(i, acc):
-            return acc + 1e-30 * jnp.sum(fn(x + 1e-12 * acc.ravel()[0]))
-
-        return jax.lax.fori_loop(0, loops, body, jnp.zeros_like(x))
-
-    run = jax.jit(loop)
-    jax.block_until_ready(run(arg))
-    best = np.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        jax.block_until_ready(run(arg))
-        best = min(best, time.perf_counter() - t0)
-    return best / loops
 
 
 def step_parts(fil, r, per_step):
