@@ -99,8 +99,7 @@ def step_parts(fil, r, per_step):
     lu = jax.scipy.linalg.lu_factor(matrix(r))
     parts = {
         "Jacobian": per_call(fil.velocity_jacobian, r),
-        "LU factor": per_call(lambda x: jax.scipy.linalg.lu_factor(matrix(x))[0], r)
-        - per_call(matrix, r),
+        "LU factor": per_call(lambda m: jax.scipy.linalg.lu_factor(m)[0], matrix(r)),
         "8 right-hand sides": 8 * per_call(fil.velocity, r),
         "8 LU solves": 8 * per_call(lambda x: jax.scipy.linalg.lu_solve(lu, x.ravel()), r),
     }

@@ -13,6 +13,9 @@ last period.
 Writes `experiments/output/relative_orbit_free.json`.
 
     python experiments/relative_orbit_free.py [--rtol 1e-8] [--tol 1e-5]
+
+(A relative orbit is solved by the dense route only: 144 tangents through every period solve
+at N = 48.)
 """
 
 import argparse
