@@ -56,41 +56,48 @@ def main():
     if state.state != "oscillating":
         raise SystemExit(f"not a beat: {state.summary()}")
 
-    t0 = time.perf_counter()
-    cycle = jaxfil.limit_cycle(
-        fil,
-        run.positions[-1],
-        float(state.period),
-        method=args.method,
-        rtol=args.rtol,
-        atol=args.rtol * 1e-2,
-        tol=args.tol,
-        verbose=True,
-        throw=False,
-    )
-    cycle_s = time.perf_counter() - t0
+    # twice from the same guess: the first call includes compiling the limit-cycle programs
+    cycle_times = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        cycle = jaxfil.limit_cycle(
+            fil,
+            run.positions[-1],
+            float(state.period),
+            method=args.method,
+            rtol=args.rtol,
+            atol=args.rtol * 1e-2,
+            tol=args.tol,
+            verbose=True,
+            throw=False,
+        )
+        cycle_times.append(time.perf_counter() - t0)
+    first_s, cycle_s = cycle_times
     period = float(cycle.period)
     mu = np.asarray(cycle.multipliers)
     print(
-        f"limit cycle ({args.method}) in {cycle_s:.0f} s: status {int(cycle.status)}, "
+        f"limit cycle ({args.method}) in {cycle_s:.0f} s (first call, compiling: {first_s:.0f} "
+        f"s): status {int(cycle.status)}, "
         f"{int(cycle.iterations)} Newton passes, residual {float(cycle.residual):.2e}; "
         f"T = {period:.8g} (classify_run {float(state.period):.6g})",
         flush=True,
     )
     print(f"  leading |multipliers| {np.round(np.abs(mu[:8]), 5)}; stable: {bool(cycle.stable)}")
-    # an independent solve over one period from the orbit's point comes back to it
-    t0 = time.perf_counter()
-    back = jaxfil.simulate(
-        fil,
-        cycle.positions,
-        period,
-        n_saves=2,
-        rtol=args.rtol,
-        atol=args.rtol * 1e-2,
-        max_steps=2_000_000,
-    )
-    closure = float(jnp.max(jnp.abs(back.positions[-1] - cycle.positions)))
-    period_solve_s = time.perf_counter() - t0
+    # an independent solve over one period from the orbit's point comes back to it (timed on
+    # a second call: the first compiles the solve for two saves)
+    for _ in range(2):
+        t0 = time.perf_counter()
+        back = jaxfil.simulate(
+            fil,
+            cycle.positions,
+            period,
+            n_saves=2,
+            rtol=args.rtol,
+            atol=args.rtol * 1e-2,
+            max_steps=2_000_000,
+        )
+        closure = float(jnp.max(jnp.abs(back.positions[-1] - cycle.positions)))
+        period_solve_s = time.perf_counter() - t0
     obs = jaxfil.cycle_observables(fil, cycle)
     out_of_plane = float(jnp.max(jnp.abs(cycle.orbit[..., 2])))
     print(
@@ -111,6 +118,7 @@ def main():
         newton_passes=int(cycle.iterations),
         residual=float(cycle.residual),
         seconds=cycle_s,
+        seconds_first_call=first_s,
         period=period,
         period_classify_run=float(state.period),
         multipliers_abs=np.abs(mu[:12]).tolist(),
