@@ -214,6 +214,7 @@ def _program_key(name, dynamic, static):
                 for x in jax.tree_util.tree_leaves(dynamic)
             ],
             bool(jax.config.read("jax_enable_x64")),
+            str(jax.config.read("jax_default_matmul_precision")),
             jax.default_backend(),
         )
     )

@@ -38,6 +38,10 @@ from ._validation import check_positions, check_positive, is_concrete
 __all__ = ["ActiveFilament"]
 
 
+NOISE_METHODS = ("cholesky", "lanczos")
+"""How the correlated Brownian noise `B xi` is formed (`ActiveFilament.noise_displacement`)."""
+
+
 def _check_noise(noise, lanczos_iterations, filament):
     if noise not in NOISE_METHODS:
         raise ValueError(f"`noise` must be one of {NOISE_METHODS}; got {noise!r}.")
@@ -66,10 +70,6 @@ def _compiled(method, *args):
     underscore-prefixed bodies directly.
     """
     return method(*args)
-
-
-NOISE_METHODS = ("cholesky", "lanczos")
-"""How the correlated Brownian noise `B xi` is formed (`ActiveFilament.noise_displacement`)."""
 
 
 def _lanczos_sqrt(matrix, z, iterations):
@@ -691,14 +691,18 @@ class ActiveFilament(eqx.Module):
           064106 (2012)). Both give the same noise statistics; their realisations differ.
         - `lanczos_iterations`: Lanczos steps $m$, 1 to 3N. At the paper's parameters
           (condition number of the mobility 6-9 for N = 32-256) 16 steps give a relative
-          error of 1e-8 or better against the exact square root, 24 steps 1e-11 or better
-          (`python experiments/bench_brownian.py --lanczos`); the Lanczos route is faster than
-          the Cholesky factor from N ~ 64.
+          error against the exact square root of 4.5e-10 (N = 32) to 3.5e-8 (N = 256), 24
+          steps 1e-14 to 1.5e-11 (`python experiments/bench_brownian.py --lanczos`); the
+          Lanczos route is faster than the Cholesky factor from N ~ 64.
 
-        **Returns:** `(N, 3)` (length / time^(1/2) per unit of $\sqrt{k_BT}$, i.e. mobility^(1/2)).
+        **Returns:** `(N, 3)`, in units of mobility^(1/2) (`xi` is dimensionless).
         """
         check_filament_positions(positions, self.n_beads)
         _check_noise(noise, lanczos_iterations, self)
+        if jnp.shape(xi) != (3 * self.n_beads,):
+            raise ValueError(
+                f"`xi` must have shape (3N,) = ({3 * self.n_beads},); got {jnp.shape(xi)}."
+            )
         return _compiled(
             ActiveFilament._noise_displacement_impl, self, positions, xi, noise, lanczos_iterations
         )
