@@ -213,8 +213,8 @@ def _program_key(name, dynamic, static):
                 (np.shape(x), str(jax.numpy.result_type(x)), getattr(x, "weak_type", False))
                 for x in jax.tree_util.tree_leaves(dynamic)
             ],
-            bool(jax.config.read("jax_enable_x64")),
-            str(jax.config.read("jax_default_matmul_precision")),
+            bool(_config("jax_enable_x64")),
+            str(_config("jax_default_matmul_precision")),
             jax.default_backend(),
         )
     )
