@@ -30,6 +30,7 @@ from _timing import best_of, per_call  # noqa: E402
 
 import jaxfil  # noqa: E402
 from jaxfil._integrate import _FilamentDrift  # noqa: E402
+from jaxfil._model import _lanczos_sqrt  # noqa: E402
 
 
 def tree_solve(fil, r0, t_final, dt, temperature):
@@ -62,30 +63,6 @@ def tree_solve(fil, r0, t_final, dt, temperature):
     return jax.jit(solve)
 
 
-def lanczos_sqrt(mat, z, m):
-    """`M^(1/2) z` from `m` Lanczos steps on the symmetric positive definite `mat` started at
-    `z` (full reorthogonalisation), `|z| V_m T_m^(1/2) e_1`."""
-    n = z.size
-    beta0 = jnp.linalg.norm(z)
-    v = jnp.zeros((m + 1, n)).at[0].set(z / beta0)
-
-    def body(j, carry):
-        v, alpha, beta = carry
-        w = mat @ v[j]
-        a = v[j] @ w
-        w = w - v.T @ (v @ w)  # twice: full reorthogonalisation (unset rows are zero)
-        w = w - v.T @ (v @ w)
-        b = jnp.linalg.norm(w)
-        ok = b > 1e-14 * beta0  # an invariant subspace: stop adding directions
-        v = v.at[j + 1].set(jnp.where(ok, w / jnp.where(ok, b, 1.0), 0.0))
-        return v, alpha.at[j].set(a), beta.at[j].set(jnp.where(ok, b, 0.0))
-
-    v, alpha, beta = jax.lax.fori_loop(0, m, body, (v, jnp.zeros(m), jnp.zeros(m)))
-    t = jnp.diag(alpha) + jnp.diag(beta[:-1], 1) + jnp.diag(beta[:-1], -1)
-    lam, q = jnp.linalg.eigh(t)
-    return beta0 * v[:m].T @ (q @ (jnp.sqrt(jnp.clip(lam, 0.0)) * q[0]))
-
-
 def lanczos_table(sizes, iterations):
     print(f"\n{'N':>4s} {'mobility':>10s} {'Cholesky':>10s}", end="")
     for m in iterations:
@@ -105,11 +82,11 @@ def lanczos_table(sizes, iterations):
         print(f"{n:4d} {mob * 1e6:7.0f} us {chol * 1e6:7.0f} us", end="")
         for m in iterations:
             t = per_call(
-                lambda r, fil=fil, xi=xi, m=m: lanczos_sqrt(fil._mobility_impl(r), xi, m),
+                lambda r, fil=fil, xi=xi, m=m: _lanczos_sqrt(fil._mobility_impl(r), xi, m),
                 r0,
                 loops,
             )
-            approx = np.asarray(lanczos_sqrt(fil.mobility(r0), xi, m))
+            approx = np.asarray(_lanczos_sqrt(fil.mobility(r0), xi, m))
             err = np.linalg.norm(approx - exact) / np.linalg.norm(exact)
             print(f" {t * 1e6:9.0f} us {err:8.1e} {chol / t:5.2f}x", end="")
         print(f"   (condition number of M {lam.max() / lam.min():.1f})")

@@ -640,14 +640,17 @@ class ActiveFilament(eqx.Module):
             positions,
         )
 
-    def _constraint_projection(self, mobility):
-        """`P`: `P @ V` is `V` after the pin reacts, `V - mu[:, :3] (6 pi eta a) V_1`."""
-        n3 = 3 * self.n_beads
+    def _pin_reaction(self, mobility, v):
+        """`P @ v` for `v` `(3N, ...)`: `v` after the pin reacts, `v - mu[:, :3] (6 pi eta a)
+        v_1` (`v` itself for a free filament)."""
         if self.boundary == "free":
-            return jnp.eye(n3)
+            return v
         drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
-        e1 = jnp.eye(n3)[:3]  # selects bead 1
-        return jnp.eye(n3) - drag * mobility[:, :3] @ e1
+        return v - drag * mobility[:, :3] @ v[:3]
+
+    def _constraint_projection(self, mobility):
+        """`P`, the matrix of `_pin_reaction`."""
+        return self._pin_reaction(mobility, jnp.eye(3 * self.n_beads))
 
     def noise_factor(self, positions: Positions) -> jax.Array:
         r"""A matrix $\mathbf{B}$, `(3N, 3N)`, with $\mathbf{B}\mathbf{B}^T$ the mobility of the
@@ -713,10 +716,7 @@ class ActiveFilament(eqx.Module):
             v = _lanczos_sqrt(mu, xi, lanczos_iterations)
         else:
             v = jnp.linalg.cholesky(mu) @ xi
-        if self.boundary != "free":  # P v = v - mu[:, :3] (6 pi eta a) v_1: bead 1 stays put
-            drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
-            v = v - drag * mu[:, :3] @ v[:3]
-        return v.reshape(-1, 3)
+        return self._pin_reaction(mu, v).reshape(-1, 3)  # bead 1 stays put
 
     def ito_drift(self, positions: Positions, temperature) -> Vectors:
         r"""The Ito drift $k_BT\,\nabla\cdot\mathbf{D}$ of the constrained mobility
