@@ -22,6 +22,7 @@ from ._cache import (  # noqa: E402
 # given is kept; `JAXFIL_COMPILATION_CACHE=off` disables it): see `enable_compilation_cache`.
 enable_compilation_cache()
 
+from . import wall as wall  # noqa: E402
 from ._classify import (  # noqa: E402
     STATES as STATES,
     Classification as Classification,

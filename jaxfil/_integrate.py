@@ -44,7 +44,6 @@ except ImportError:  # pragma: no cover - another diffrax layout
 
 from ._cache import call_stored
 from ._custom_types import Positions
-from ._geometry import check_filament_positions
 from ._model import ActiveFilament, _check_noise
 from ._rosenbrock import Rodas5P
 from ._stage_tangents import StageTangentKvaerno5
@@ -553,7 +552,7 @@ def simulate(
     **Raises:** `ValueError` for bad arguments; `SolveError`, naming the last time with a finite
     state, if the solve stops early or the state becomes non-finite. No NaN is returned.
     """
-    check_filament_positions(positions0, filament.n_beads)
+    filament.check_positions(positions0, "positions0")
     _check_noise(noise, lanczos_iterations, filament)
     check_positive("t_final", t_final)
     check_positive("rtol", rtol)

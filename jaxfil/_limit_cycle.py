@@ -97,7 +97,6 @@ from diffrax._term import WrapTerm
 from jax.custom_derivatives import SymbolicZero
 
 from ._custom_types import Positions
-from ._geometry import check_filament_positions
 from ._hydro import _cross_matrix
 from ._integrate import _without_placeholder_jacobian, default_solver
 from ._model import ActiveFilament
@@ -1055,7 +1054,7 @@ def limit_cycle(
     when the period found is a multiple of the orbit's; a failed solve raises from diffrax.
     """
     if isinstance(filament, ActiveFilament):
-        check_filament_positions(positions_guess, filament.n_beads)
+        filament.check_positions(positions_guess, "positions_guess")
     elif not callable(filament):
         raise ValueError(
             "`filament` must be an ActiveFilament or a callable eqx.Module `system(y) -> dy/dt`."

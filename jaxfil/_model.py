@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _hydro as hydro
+from . import _hydro as hydro, wall
 from ._custom_types import Points, Positions, ScalarOrProfile, Tensors, Vectors
 from ._geometry import _tangent_jacobian, bond_lengths, check_filament_positions, tangents
 from ._jacobian import pair_potential_force_jacobian, pair_sum_jacobian
@@ -126,6 +126,30 @@ def _velocity_jvp(primals, tangents):
 
 BOUNDARIES = ("free", "tethered", "clamped")
 HYDRODYNAMICS = ("full", "local")
+FLUIDS = ("unbounded", "wall")
+
+
+def wall_energy(positions, strength, range_, radius):
+    r"""Repulsion of the beads by the wall $z = 0$: the WCA potential of each sphere's gap
+    $d = z - a$ to the wall, $U = \sum_n 4\epsilon[(\sigma/d_n)^{12} - (\sigma/d_n)^6] +
+    \epsilon$ for $d_n < 2^{1/6}\sigma$, zero beyond; it diverges as a sphere touches the
+    wall, so beads stay in $z > a$. A scalar (energy)."""
+    d = positions[:, 2] - radius
+    cut = 2.0 ** (1.0 / 6.0) * range_
+    inside = (d < cut) & (d > 0)
+    x = range_ / jnp.where(inside, d, cut)
+    x6 = x**6
+    return jnp.sum(jnp.where(inside, 4.0 * strength * (x6 * x6 - x6) + strength, 0.0))
+
+
+def _wall_energy_curvature(positions, strength, range_, radius):
+    """$d^2U/dz_n^2$ of `wall_energy`, shape `(N,)`."""
+    d = positions[:, 2] - radius
+    cut = 2.0 ** (1.0 / 6.0) * range_
+    inside = (d < cut) & (d > 0)
+    ds = jnp.where(inside, d, cut)
+    x6 = (range_ / ds) ** 6
+    return jnp.where(inside, 4.0 * strength * (156.0 * x6 * x6 - 42.0 * x6) / ds**2, 0.0)
 
 
 def _as_float(name, value, *, allow_zero=False, positive=True):
@@ -176,7 +200,16 @@ class ActiveFilament(eqx.Module):
       `hydrodynamics="full"` (Chelakkot et al. 2014 use `hydrodynamics="local"`).
     - `tangential_force`: $\alpha$ (force): tangential active forces $\alpha\mathbf{t}_n$ on
       passive beads (Jiang & Hou 2014, with `stresslet=0`).
-    - `clamp_direction`: `(3,)` direction of the clamped first bond (normalised); default $+x$.
+    - `clamp_direction`: `(3,)` direction of the clamped first bond (normalised); default $+x$
+      in the unbounded fluid, $+z$ (standing on the wall) with `fluid="wall"`.
+    - `fluid`: `"unbounded"`, or `"wall"`: a plane no-slip wall at $z = 0$ with the fluid in
+      $z > 0$ (`jaxfil.wall`: Blake's image system with Rotne-Prager-Blake corrections, the
+      self images included), and the wall potential below; needs `hydrodynamics="full"`.
+      Every bead must start above $z = a$; a clamped filament is a cilium.
+    - `wall_strength`: $\epsilon_w$ (energy), >= 0, of the WCA repulsion of each sphere's gap
+      $z - a$ to the wall (`jaxfil._model.wall_energy`); used with `fluid="wall"` only.
+    - `wall_range`: $\sigma_w$ (length), > 0, its range (repulsion for gaps below
+      $2^{1/6}\sigma_w$); default $a$.
     """
 
     n_beads: int = eqx.field(static=True)
@@ -191,10 +224,13 @@ class ActiveFilament(eqx.Module):
     self_propulsion: jax.Array
     tangential_force: jax.Array
     clamp_direction: jax.Array
+    wall_strength: jax.Array
+    wall_range: jax.Array
     boundary: str = eqx.field(static=True)
     hydrodynamics: str = eqx.field(static=True)
     faxen: bool = eqx.field(static=True)
     motile: bool = eqx.field(static=True)
+    fluid: str = eqx.field(static=True, default="unbounded")
 
     def __init__(
         self,
@@ -213,7 +249,10 @@ class ActiveFilament(eqx.Module):
         self_avoidance_range: float | None = None,
         self_propulsion: float = 0.0,
         tangential_force: float = 0.0,
-        clamp_direction=(1.0, 0.0, 0.0),
+        clamp_direction=None,
+        fluid: Literal["unbounded", "wall"] = "unbounded",
+        wall_strength: float = 1.0,
+        wall_range: float | None = None,
     ):
         if isinstance(n_beads, bool) or int(n_beads) != n_beads or n_beads < 3:
             raise ValueError(f"`n_beads` must be an integer >= 3; got {n_beads!r}.")
@@ -223,6 +262,14 @@ class ActiveFilament(eqx.Module):
             raise ValueError(
                 f"`hydrodynamics` must be one of {HYDRODYNAMICS}; got {hydrodynamics!r}."
             )
+        if fluid not in FLUIDS:
+            raise ValueError(f"`fluid` must be one of {FLUIDS}; got {fluid!r}.")
+        if fluid == "wall" and hydrodynamics != "full":
+            raise ValueError(
+                "`fluid='wall'` needs `hydrodynamics='full'` (the wall acts on the beads through "
+                "the hydrodynamic images); got `hydrodynamics='local'`."
+            )
+        self.fluid = fluid
         self.n_beads = int(n_beads)
         self.boundary = boundary
         self.hydrodynamics = hydrodynamics
@@ -263,6 +310,8 @@ class ActiveFilament(eqx.Module):
             raise ValueError("`stresslet` must be finite.")
         self.stresslet = s0
 
+        if clamp_direction is None:
+            clamp_direction = (0.0, 0.0, 1.0) if fluid == "wall" else (1.0, 0.0, 0.0)
         d = jnp.asarray(clamp_direction, dtype=jnp.float64)
         if d.shape != (3,):
             raise ValueError(f"`clamp_direction` must have shape (3,); got shape {d.shape}.")
@@ -271,6 +320,10 @@ class ActiveFilament(eqx.Module):
             if not (math.isfinite(norm) and norm > 0):
                 raise ValueError("`clamp_direction` must be a finite, non-zero vector.")
         self.clamp_direction = d / jnp.linalg.norm(d)
+        self.wall_strength = _as_float("wall_strength", wall_strength, allow_zero=True)
+        if wall_range is None:
+            wall_range = self.bead_radius
+        self.wall_range = _as_float("wall_range", wall_range)
 
         if is_concrete((self.bond_length, self.self_avoidance_range, self.self_avoidance_strength)):
             reach = 2.0 ** (1.0 / 6.0) * float(self.self_avoidance_range)
@@ -328,6 +381,8 @@ class ActiveFilament(eqx.Module):
         u = u + bending_energy(positions, self.bending_rigidity)
         if self.boundary == "clamped":
             u = u + clamp_energy(positions, self.bending_rigidity, self.clamp_direction)
+        if self.fluid == "wall":
+            u = u + wall_energy(positions, self.wall_strength, self.wall_range, self.bead_radius)
         return u
 
     def _self_avoidance_energy(self, positions):
@@ -377,7 +432,13 @@ class ActiveFilament(eqx.Module):
             positions,
             pairs,
         )
-        return wca - hessian + self.tangential_force * (q[..., None] * e[None, None])
+        jac = wca - hessian + self.tangential_force * (q[..., None] * e[None, None])
+        if self.fluid == "wall":
+            c = _wall_energy_curvature(
+                positions, self.wall_strength, self.wall_range, self.bead_radius
+            )
+            jac = jac.at[2, 2].add(-jnp.diag(c))
+        return jac
 
     def _force_jacobian(self, positions):
         """Exact `(N, 3, N, 3)` Jacobian of `forces`."""
@@ -406,18 +467,26 @@ class ActiveFilament(eqx.Module):
         a, eta = self.bead_radius, self.viscosity
         if self.hydrodynamics == "local":
             return forces / (6.0 * jnp.pi * eta * a)
+        if self.fluid == "wall":
+            return wall._velocity_from_forces(positions, forces, a, eta, self.faxen, None)
         return hydro.velocity_from_forces(positions, forces, a, eta, faxen=self.faxen)
 
     def _active_velocity(self, positions):
         a = self.bead_radius
         v = jnp.zeros_like(positions)
+        walled = self.fluid == "wall"
         if self.hydrodynamics == "full":
             s = self._stresslets_impl(positions)
-            v = v + hydro.velocity_from_stresslets(positions, s, a, faxen=self.faxen)
+            if walled:
+                v = v + wall._velocity_from_stresslets(positions, s, a, self.faxen, None)
+            else:
+                v = v + hydro.velocity_from_stresslets(positions, s, a, faxen=self.faxen)
         if self.motile:
             q = self.swimming_velocities(positions)
             v = v + q
-            if self.hydrodynamics == "full":
+            if walled:
+                v = v + wall._velocity_from_quadrupoles(positions, q, a)
+            elif self.hydrodynamics == "full":
                 v = v + hydro.velocity_from_quadrupoles(positions, q, a)
         return v
 
@@ -434,6 +503,9 @@ class ActiveFilament(eqx.Module):
         # V_1 = V_1^u + mu_11 F_c = 0 with mu_11 = I / (6 pi eta a); F_c is a real force on the
         # fluid and moves every other bead through mu^TT_{n1}.
         a, eta = self.bead_radius, self.viscosity
+        if self.fluid == "wall":
+            f_c = -v[0] / self._pin_self_mobility(positions)
+            return (v + self._pin_column(positions, f_c)).at[0].set(0.0), f_c
         f_c = -6.0 * jnp.pi * eta * a * v[0]
         if self.hydrodynamics == "full":
             column = jax.vmap(
@@ -445,6 +517,67 @@ class ActiveFilament(eqx.Module):
 
     def _constrained_velocity(self, positions):
         return self._constrained(positions)[0]
+
+    def _pin_self_mobility(self, positions):
+        """Diagonal `(3,)` of bead 1's self mobility above the wall (parallel, parallel, normal)."""
+        par, nor = wall.self_mobility(positions[0, 2], self.bead_radius, self.viscosity)
+        return jnp.stack([par, par, nor])
+
+    def _pin_column(self, positions, f_c):
+        """Velocities `(N, 3)` of the other beads from a force `f_c` on bead 1 above the wall
+        (row 0 is not used)."""
+        a, eta = self.bead_radius, self.viscosity
+        direct = jax.vmap(
+            lambda x: hydro._pair_velocity_from_force(x, f_c, a, eta, faxen=self.faxen)
+        )(positions - positions[0:1])
+        kernel, size = (
+            (wall.images.force_velocity, a) if self.faxen else (wall.images.force_flow, 0.0 * a)
+        )
+        image = wall.image_sum(kernel, positions, positions[0:1], f_c[None], size)
+        return direct + image / (8.0 * jnp.pi * eta)
+
+    def _wall_image_jacobian(self, positions):
+        """Jacobian `(N, 3, N, 3)` of the image part of the unconstrained velocity above the
+        wall (forces, stresslets, quadrupoles), exact (`jaxfil.wall.image_sum_jacobian`)."""
+        a, eta = self.bead_radius, self.viscosity
+        images = wall.images
+        kf, sf = (images.force_velocity, a) if self.faxen else (images.force_flow, 0.0 * a)
+        f = self._forces_impl(positions)
+        jac = wall.image_sum_jacobian(kf, positions, f, self._force_jacobian(positions), sf)
+        jac = jac / (8.0 * jnp.pi * eta)
+
+        def s6(p):
+            return wall._sym6(self._stresslets_impl(p))
+
+        ks = images.stresslet_velocity if self.faxen else images.stresslet_flow
+        ds = jax.jacfwd(s6)(positions)  # local: 3N tangents through O(N) work
+        jac = jac + hydro.STRESSLET_PREFACTOR * a**3 * wall.image_sum_jacobian(
+            ks, positions, s6(positions), ds, sf
+        )
+        if self.motile:
+            dq = jax.jacfwd(self.swimming_velocities)(positions)
+            jac = jac - 0.25 * a**3 * wall.image_sum_jacobian(
+                images.quadrupole_velocity, positions, self.swimming_velocities(positions), dq, a
+            )
+        return jac
+
+    def _wall_velocity_jacobian(self, positions):
+        """Exact Jacobian `(N, 3, N, 3)` of the velocity above the wall, constraint included."""
+        jac = self._pair_jacobian_full(positions) + self._wall_image_jacobian(positions)
+        if self.boundary == "free":
+            return jac
+        v_u = self._unconstrained_velocity(positions)
+
+        def force(p):
+            return -v_u[0] / self._pin_self_mobility(p)
+
+        f_c = force(positions)
+        d_fc = -jac[0] / self._pin_self_mobility(positions)[:, None, None]
+        d_fc = d_fc + jax.jacfwd(force)(positions)  # the pin's own mobility moves with its height
+        col_r = jax.jacfwd(self._pin_column, argnums=0)(positions, f_c)
+        col_f = jax.jacfwd(self._pin_column, argnums=1)(positions, f_c)  # (N, 3, 3)
+        jac = jac + col_r + jnp.einsum("nik,kpj->nipj", col_f, d_fc)
+        return jac.at[0].set(0.0)
 
     def velocity_unchecked(self, positions: Positions) -> Vectors:
         """`velocity` without the run-time checks: the vector field used by the integrators.
@@ -531,6 +664,8 @@ class ActiveFilament(eqx.Module):
 
     def _velocity_jacobian_impl(self, positions: Positions) -> jax.Array:
         n = self.n_beads
+        if self.fluid == "wall":
+            return self._wall_velocity_jacobian(positions)
         if self.hydrodynamics == "local":
             drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
             jac = self._force_jacobian(positions) / drag
@@ -560,9 +695,17 @@ class ActiveFilament(eqx.Module):
             jac = jac + column + geo
         return jac.at[0].set(0.0)
 
+    def check_positions(self, positions: Positions, name: str = "positions") -> None:
+        """Raise `ValueError` unless `positions` fit the model: shape `(N, 3)`, finite, and with
+        `fluid="wall"` every bead above $z = a$ (the error names the first bead that is not).
+        Checks concrete values only; under `jit` the checks of `velocity` apply."""
+        check_filament_positions(positions, self.n_beads)
+        if self.fluid == "wall":
+            wall.check_above_wall(name, positions, self.bead_radius)
+
     def constraint_force(self, positions: Positions) -> jax.Array:
         r"""Force `(3,)` that the tether or clamp exerts on bead 1 (zeros when `"free"`)."""
-        check_filament_positions(positions, self.n_beads)
+        self.check_positions(positions)
         return _compiled(ActiveFilament._constraint_force_impl, self, positions)
 
     def _constraint_force_impl(self, positions):
@@ -583,7 +726,7 @@ class ActiveFilament(eqx.Module):
         `jit`, an `EquinoxRuntimeError` if positions are non-finite, two bonded beads coincide,
         or the result is not finite (e.g. non-neighbouring beads coincide).
         """
-        check_filament_positions(positions, self.n_beads)
+        self.check_positions(positions)
         return _compiled(ActiveFilament._checked_velocity, self, positions)
 
     def _checked_velocity(self, positions):
@@ -597,6 +740,12 @@ class ActiveFilament(eqx.Module):
             jnp.any(bond_lengths(positions) <= 1e-12 * self.bead_radius),
             "two bonded beads coincide: tangents and bond angles are undefined.",
         )
+        if self.fluid == "wall":
+            positions = eqx.error_if(
+                positions,
+                jnp.any(positions[:, 2] <= self.bead_radius),
+                "a bead is at or below the wall (z <= a).",
+            )
         v = self.velocity_unchecked(positions)
         return eqx.error_if(
             v,
@@ -632,6 +781,13 @@ class ActiveFilament(eqx.Module):
         n3 = 3 * self.n_beads
         if self.hydrodynamics == "local":
             return jnp.eye(n3) / (6.0 * jnp.pi * eta * a)
+        if self.fluid == "wall":
+            if not self.faxen:
+                raise ValueError(
+                    "The point-particle Blake mobility (`faxen=False`) is not positive "
+                    "definite: Brownian motion at the wall needs `faxen=True`."
+                )
+            return wall._mobility_matrix(positions, a, eta)
         if self.faxen:
             return hydro.mobility_matrix(positions, a, eta)
         return hydro._dense(
@@ -645,6 +801,9 @@ class ActiveFilament(eqx.Module):
         v_1` (`v` itself for a free filament)."""
         if self.boundary == "free":
             return v
+        if self.fluid == "wall":  # mu_11 is bead 1's (diagonal) self mobility at its height
+            mu_11 = jnp.diag(mobility[:3, :3]).reshape((3,) + (1,) * (v.ndim - 1))
+            return v - mobility[:, :3] @ (v[:3] / mu_11)
         drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
         return v - drag * mobility[:, :3] @ v[:3]
 
@@ -700,7 +859,7 @@ class ActiveFilament(eqx.Module):
 
         **Returns:** `(N, 3)`, in units of mobility^(1/2) (`xi` is dimensionless).
         """
-        check_filament_positions(positions, self.n_beads)
+        self.check_positions(positions)
         _check_noise(noise, lanczos_iterations, self)
         if jnp.shape(xi) != (3 * self.n_beads,):
             raise ValueError(
@@ -732,7 +891,7 @@ class ActiveFilament(eqx.Module):
 
     def _ito_drift_impl(self, positions: Positions, temperature) -> Vectors:
         n3 = 3 * self.n_beads
-        if self.boundary == "free" or self.hydrodynamics == "local":
+        if self.fluid != "wall" and (self.boundary == "free" or self.hydrodynamics == "local"):
             return jnp.zeros_like(positions)
 
         def constrained(flat):
@@ -758,7 +917,7 @@ class ActiveFilament(eqx.Module):
 
         **Returns:** fluid velocities `(P, 3)` (length / time).
         """
-        check_filament_positions(positions, self.n_beads)
+        self.check_positions(positions)
         check_positions("points", points)
         return _compiled(ActiveFilament._flow_impl, self, positions, points)
 
@@ -766,6 +925,14 @@ class ActiveFilament(eqx.Module):
         a, eta = self.bead_radius, self.viscosity
         _, f_c = self._constrained(positions)
         forces = self._forces_impl(positions).at[0].add(f_c)
+        if self.fluid == "wall":
+            v = wall._flow_from_forces(points, positions, forces, a, eta, None)
+            s = self._stresslets_impl(positions)
+            v = v + wall._flow_from_stresslets(points, positions, s, a, None)
+            if self.motile:
+                q = self.swimming_velocities(positions)
+                v = v + wall._flow_from_quadrupoles(points, positions, q, a, None)
+            return v
         v = hydro.flow_from_forces(points, positions, forces, a, eta)
         v = v + hydro.flow_from_stresslets(points, positions, self._stresslets_impl(positions), a)
         if self.motile:

@@ -20,7 +20,6 @@ import lineax as lx
 import numpy as np
 import optimistix as optx
 
-from ._geometry import check_filament_positions
 from ._model import ActiveFilament
 from ._validation import is_concrete
 
@@ -93,7 +92,7 @@ def stationary_state(
     **Returns:** a `StationaryState`; check `residual`.
     """
     r0 = _rest_shape(filament) if positions is None else jnp.asarray(positions, jnp.float64)
-    check_filament_positions(r0, filament.n_beads)
+    filament.check_positions(r0)
     return _stationary_state(filament, r0, rtol, atol, max_steps)
 
 
@@ -183,7 +182,7 @@ def jacobian(filament: ActiveFilament, positions) -> jax.Array:
     Equal to `jax.jacfwd(filament.velocity)` (tested), computed from the model's structure.
     For a pinned filament the rows of bead 1 vanish.
     """
-    check_filament_positions(positions, filament.n_beads)
+    filament.check_positions(positions)
     n = filament.n_beads
     return filament.velocity_jacobian(jnp.asarray(positions, jnp.float64)).reshape(3 * n, 3 * n)
 
@@ -273,7 +272,7 @@ def spectrum(filament: ActiveFilament, positions, *, n_zero_modes: int | None = 
     **Returns:** a `Spectrum`.
     """
     positions = jnp.asarray(positions, jnp.float64)
-    check_filament_positions(positions, filament.n_beads)
+    filament.check_positions(positions)
     if n_zero_modes is None:
         if not is_concrete(positions):
             raise ValueError(
