@@ -23,13 +23,18 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               boundary ("free" | "tethered" | "clamped"),
               self_avoidance_strength (WCA epsilon, >= 0), self_avoidance_range (sigma, > 0,
               default 2 bead_radius),
-              clamp_direction ([x, y, z])
+              clamp_direction ([x, y, z]; default [1, 0, 0], [0, 0, 1] at a wall)
   [fluid]     viscosity (> 0), temperature (kT, >= 0; > 0 runs Brownian dynamics),
-              hydrodynamics ("full" | "local"), faxen (true | false)
+              hydrodynamics ("full" | "local"), faxen (true | false),
+              fluid ("unbounded" | "wall": a no-slip wall at z = 0, fluid in z > 0; the
+              shape starts at initial.height, tethered and clamped filaments standing along
+              clamp_direction), wall_strength (WCA epsilon of the wall, >= 0),
+              wall_range (its sigma, > 0, default bead_radius)
   [activity]  stresslet (s0: a number or n_beads numbers) or activity_number (A_s = L s0 / kappa,
               kappa = kbar / b0), self_propulsion (v_s), tangential_force (alpha)
   [initial]   shape ("straight" | "arc" | "helix"), perturbation (>= 0, random displacement
-              scale), seed, radius and pitch (arc, helix); or positions_file (.npy, (N, 3))
+              scale), seed, radius and pitch (arc, helix); or positions_file (.npy, (N, 3));
+              height (> 0, default 3 bead_radius: the first bead's height at a wall)
   [run]       t_final (> 0), n_saves (>= 2 frames, both ends included), rtol, atol (> 0),
               solver ("rodas5p", linearly implicit, the default | "kvaerno5" | "kvaerno3" |
               "tsit5" | "dopri8"; "euler" when Brownian),
@@ -160,6 +165,11 @@ def _parser() -> argparse.ArgumentParser:
         "--bending-rigidity", type=float, metavar="KBAR", help="filament.bending_rigidity (> 0)"
     )
     st.add_argument("--viscosity", type=float, metavar="ETA", help="fluid.viscosity (> 0)")
+    st.add_argument(
+        "--fluid",
+        choices=("unbounded", "wall"),
+        help="fluid.fluid: the unbounded fluid or a no-slip wall at z = 0",
+    )
     st.add_argument(
         "--no-hydrodynamics",
         action="store_true",
@@ -549,6 +559,7 @@ def _stability_config(args):
         ("filament", "bending_rigidity"): args.bending_rigidity,
         ("fluid", "viscosity"): args.viscosity,
         ("fluid", "hydrodynamics"): "local" if args.no_hydrodynamics else None,
+        ("fluid", "fluid"): args.fluid,
     }
     for (section, key), value in overrides.items():
         if value is not None:

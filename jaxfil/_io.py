@@ -22,9 +22,15 @@ DEFAULT_CONFIG = {
         "boundary": "free",
         "self_avoidance_strength": 1.0,
         "self_avoidance_range": 2.0,
-        "clamp_direction": [1.0, 0.0, 0.0],
     },
-    "fluid": {"viscosity": 1.0 / 6.0, "temperature": 0.0, "hydrodynamics": "full", "faxen": True},
+    "fluid": {
+        "viscosity": 1.0 / 6.0,
+        "temperature": 0.0,
+        "hydrodynamics": "full",
+        "faxen": True,
+        "fluid": "unbounded",
+        "wall_strength": 1.0,
+    },
     "activity": {"stresslet": 0.5, "self_propulsion": 0.0, "tangential_force": 0.0},
     "initial": {"shape": "straight", "perturbation": 0.05, "seed": 0},
     "run": {
@@ -64,6 +70,9 @@ _SCHEMA = {
         "temperature": (float, _NONNEG),
         "hydrodynamics": (str, ("choice", ("full", "local"))),
         "faxen": (bool, None),
+        "fluid": (str, ("choice", ("unbounded", "wall"))),
+        "wall_strength": (float, _NONNEG),
+        "wall_range": (float, _POSITIVE),
     },
     "activity": {
         "stresslet": (float, _FINITE),  # or a list of n_beads floats
@@ -78,6 +87,7 @@ _SCHEMA = {
         "radius": (float, _POSITIVE),
         "pitch": (float, _NONNEG),
         "positions_file": (str, None),
+        "height": (float, _POSITIVE),
     },
     "run": {
         "t_final": (float, _POSITIVE),
@@ -369,7 +379,10 @@ def build(config: dict, positions: bool = True):
         "self_avoidance_range": fil_cfg["self_avoidance_range"],
         "self_propulsion": act["self_propulsion"],
         "tangential_force": act["tangential_force"],
-        "clamp_direction": fil_cfg["clamp_direction"],
+        "clamp_direction": fil_cfg.get("clamp_direction"),
+        "fluid": fluid["fluid"],
+        "wall_strength": fluid["wall_strength"],
+        "wall_range": fluid.get("wall_range"),
     }
     if "activity_number" in act:
         fil = ActiveFilament.from_activity_number(act["activity_number"], **kwargs)
@@ -403,7 +416,27 @@ def build(config: dict, positions: bool = True):
     if init["shape"] != "straight" and init["perturbation"] > 0 and not init.get("positions_file"):
         rng = np.random.default_rng(init["seed"])
         r0 = r0 + init["perturbation"] * jnp.asarray(rng.standard_normal((n, 3)))
+    if fil.fluid == "wall" and not init.get("positions_file"):
+        r0 = _place_at_wall(fil, r0, init.get("height"))
     return fil, r0
+
+
+def _place_at_wall(fil, r0, height):
+    """A shape built along +x from the origin, turned and lifted as the wall's rest shape
+    (`jaxfil._stability._rest_shape`): its first bond along that shape's, its first bead at
+    `height` (default `WALL_REST_HEIGHT` radii)."""
+    import jax.numpy as jnp
+
+    from ._stability import _rest_shape
+
+    rest = _rest_shape(fil, height)
+    d = np.asarray(rest[1] - rest[0])
+    d = d / np.linalg.norm(d)
+    ex = np.array([1.0, 0.0, 0.0])
+    v, c = np.cross(ex, d), float(ex @ d)
+    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    rot = np.eye(3) + vx + vx @ vx / (1.0 + c) if c > -1.0 else np.diag([-1.0, -1.0, 1.0])
+    return jnp.asarray((np.asarray(r0) - np.asarray(r0[0])) @ rot.T + np.asarray(rest[0]))
 
 
 def _build_suspension(config, fil, positions):

@@ -57,13 +57,35 @@ def _pinned(filament):
     return filament.boundary in ("tethered", "clamped")
 
 
-def _rest_shape(filament):
-    """The straight rest shape from the origin along +x (along `clamp_direction` if clamped)."""
-    if filament.boundary == "clamped":
+def _axes(filament):
+    """`(longitudinal, transverse)` coordinate indices of the straight state the threshold
+    machinery works on: along x with the in-plane y block in the unbounded fluid; standing on
+    the wall along z with the x block (x and y are equivalent there) for `fluid="wall"`."""
+    return (2, 0) if filament.fluid == "wall" else (0, 1)
+
+
+#: Height of the first bead of the rest shape above a wall, in bead radii (its gap to the wall,
+#: 2a, is clear of the default wall potential's range 2^(1/6) a).
+WALL_REST_HEIGHT = 3.0
+
+
+def _rest_shape(filament, height=None):
+    """The straight rest shape from the origin along +x (along `clamp_direction` if clamped).
+
+    With `fluid="wall"` it starts at `(0, 0, height)` (default `WALL_REST_HEIGHT` radii), a
+    tethered or clamped filament standing along `clamp_direction` (default +z), a free one
+    lying along +x.
+    """
+    walled = filament.fluid == "wall"
+    if filament.boundary == "clamped" or (walled and filament.boundary == "tethered"):
         direction = filament.clamp_direction
     else:
         direction = jnp.array([1.0, 0.0, 0.0])
-    return jnp.arange(filament.n_beads)[:, None] * filament.bond_length * direction[None, :]
+    r = jnp.arange(filament.n_beads)[:, None] * filament.bond_length * direction[None, :]
+    if walled:
+        h = WALL_REST_HEIGHT * filament.bead_radius if height is None else height
+        r = r + (jnp.array([0.0, 0.0, 1.0]) * h)[None, :]
+    return r
 
 
 def stationary_state(
@@ -146,16 +168,19 @@ def straight_stationary_state(
 
     **Returns:** a `StationaryState` (`positions` `(N, 3)`).
     """
-    x_rest = jnp.arange(filament.n_beads, dtype=jnp.float64) * filament.bond_length
+    long, _ = _axes(filament)
+    base = _rest_shape(filament)[0, long]  # 0, or the pinned bead's height at a wall
+    x_rest = base + jnp.arange(filament.n_beads, dtype=jnp.float64) * filament.bond_length
     pinned = _pinned(filament)
 
     def unpack(x):
         if pinned:
-            x = jnp.concatenate([jnp.zeros(1), x])
-        return jnp.stack([x, jnp.zeros_like(x), jnp.zeros_like(x)], axis=1)
+            x = jnp.concatenate([base[None], x])
+        zero = jnp.zeros_like(x)
+        return jnp.stack([x if k == long else zero for k in range(3)], axis=1)
 
     def residual(x, args):
-        v = filament.velocity_unchecked(unpack(x))[:, 0]
+        v = filament.velocity_unchecked(unpack(x))[:, long]
         if pinned:
             return v[1:]
         # v_1 = 0 is replaced by the gauge; it holds at the root found (`residual` checks it)
@@ -307,8 +332,9 @@ def _spectrum(filament, positions, n_zero_modes):
 
 def _transverse_zero_modes(filament, positions):
     """Rigid zero modes of the in-plane (y) transverse block: `(d, k)`."""
-    x = positions[:, 0]
-    if filament.boundary == "clamped":
+    x = positions[:, _axes(filament)[0]]
+    if filament.boundary == "clamped" or filament.fluid == "wall":
+        # at a wall a tilt about the pivot changes the distances to the wall: no zero mode
         return jnp.zeros((filament.n_beads - 1, 0))
     if _pinned(filament):
         return (x[1:] - x[0])[:, None]  # rotation about the pivot
@@ -317,7 +343,8 @@ def _transverse_zero_modes(filament, positions):
 
 def _transverse_reduced(filament, positions, jac=None):
     if jac is None:
-        jac = filament.velocity_jacobian(positions)[:, 1, :, 1]  # (N, N): y-y block
+        t = _axes(filament)[1]
+        jac = filament.velocity_jacobian(positions)[:, t, :, t]  # (N, N): y-y block (x-x at a wall)
     if _pinned(filament):
         jac = jac[1:, 1:]
     gens = _transverse_zero_modes(filament, positions)
@@ -381,6 +408,17 @@ class ScanResult(eqx.Module):
 
 
 def _check_along_x(filament):
+    if filament.fluid == "wall":
+        if filament.boundary == "free":
+            raise ValueError(
+                "threshold analysis at a wall is for tethered and clamped filaments standing "
+                "on it (cilia); got `boundary='free'`."
+            )
+        if is_concrete(filament.clamp_direction) and not np.allclose(
+            np.asarray(filament.clamp_direction), [0.0, 0.0, 1.0]
+        ):
+            raise ValueError("threshold analysis at a wall needs `clamp_direction` = (0, 0, 1).")
+        return
     if filament.boundary == "clamped" and is_concrete(filament.clamp_direction):
         d = np.asarray(filament.clamp_direction)
         if not np.allclose(d, [1.0, 0.0, 0.0]):
@@ -393,10 +431,11 @@ def _scan(filament, stresslets):
         fil = _with_stresslet(filament, s0)
         st = straight_stationary_state(fil, method="chord")
         full = fil.velocity_jacobian(st.positions)
-        reduced, _ = _transverse_reduced(fil, st.positions, full[:, 1, :, 1])
+        long, t = _axes(fil)
+        reduced, _ = _transverse_reduced(fil, st.positions, full[:, t, :, t])
         w = jnp.linalg.eigvals(reduced)
         w = w[jnp.argsort(-w.real)]
-        jac = full[:, 0, :, 0]
+        jac = full[:, long, :, long]
         if _pinned(fil):
             jac = jac[1:, 1:]
         lon = jnp.linalg.eigvals(jac)
