@@ -8,6 +8,7 @@ frequency at onset, and the wall's shift of the threshold.
 """
 
 import argparse
+import math
 import time
 
 import jaxfil
@@ -31,7 +32,7 @@ def main():
         print(
             f"{fluid:9s}: A_c = {th.activity_number:.6g} (s0_c = {th.stresslet:.6g}), "
             f"{th.kind}, eigenvalue {lam.real:.2e} {lam.imag:+.4e}i, "
-            f"period at onset {2 * 3.141592653589793 / abs(lam.imag) if lam.imag else float('inf'):.4g}"
+            f"period at onset {2 * math.pi / abs(lam.imag) if lam.imag else math.inf:.4g}"
             f"  ({took:.1f} s)",
             flush=True,
         )

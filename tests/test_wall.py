@@ -136,7 +136,7 @@ def test_generated_image_kernels_equal_autodiff_of_blake():
     x, y = (np.c_[rng.uniform(-4, 4, (2, 2)), rng.uniform(1.5, 6, 2)] for _ in range(2))
     xs = np.r_[x, y[:1]]  # two pairs and a self term (x = y)
     ys = np.r_[y, y[:1]]
-    for xx, yy in zip(xs, ys):
+    for xx, yy in zip(xs, ys, strict=True):
         for name, value in _reference_kernels(jnp.asarray(xx), jnp.asarray(yy), a).items():
             value = np.asarray(value)
             value = np.asarray(value)
