@@ -62,6 +62,11 @@ class Suspension(eqx.Module):
                 "a Suspension supports free filaments only (`boundary='free'`); got "
                 f"boundary={filament.boundary!r}."
             )
+        if filament.fluid != "unbounded":
+            raise ValueError(
+                "a Suspension is in the unbounded fluid only; got a filament with "
+                f"fluid={filament.fluid!r}."
+            )
         if isinstance(n_filaments, bool) or int(n_filaments) != n_filaments or n_filaments < 1:
             raise ValueError(f"`n_filaments` must be an integer >= 1; got {n_filaments!r}.")
         hydro.resolve_block_size(block_size, 1)  # validates it

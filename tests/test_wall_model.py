@@ -98,6 +98,8 @@ def test_bad_input():
         jaxfil.simulate(fil, r, 10.0)
     with pytest.raises(ValueError, match="free"):
         jaxfil.stability_threshold(fil)
+    with pytest.raises(ValueError, match="unbounded fluid only"):
+        jaxfil.Suspension(fil, 2)
 
 
 def test_config_builds_a_cilium_standing_on_the_wall():
