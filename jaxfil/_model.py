@@ -463,31 +463,30 @@ class ActiveFilament(eqx.Module):
     # ------------------------------------------------------------------------------------------
     # Velocities.
 
+    @property
+    def _kernels(self):
+        """The hydrodynamic kernels of the model's fluid: `jaxfil._hydro` (unbounded) or
+        `jaxfil.wall`, whose compiled bodies (`_velocity_from_forces`, `_flow_from_forces`, ...)
+        take the same arguments."""
+        return wall if self.fluid == "wall" else hydro
+
     def _mobility_times(self, positions, forces):
         a, eta = self.bead_radius, self.viscosity
         if self.hydrodynamics == "local":
             return forces / (6.0 * jnp.pi * eta * a)
-        if self.fluid == "wall":
-            return wall._velocity_from_forces(positions, forces, a, eta, self.faxen, None)
-        return hydro.velocity_from_forces(positions, forces, a, eta, faxen=self.faxen)
+        return self._kernels._velocity_from_forces(positions, forces, a, eta, self.faxen, None)
 
     def _active_velocity(self, positions):
         a = self.bead_radius
         v = jnp.zeros_like(positions)
-        walled = self.fluid == "wall"
         if self.hydrodynamics == "full":
             s = self._stresslets_impl(positions)
-            if walled:
-                v = v + wall._velocity_from_stresslets(positions, s, a, self.faxen, None)
-            else:
-                v = v + hydro.velocity_from_stresslets(positions, s, a, faxen=self.faxen)
+            v = v + self._kernels._velocity_from_stresslets(positions, s, a, self.faxen, None)
         if self.motile:
             q = self.swimming_velocities(positions)
             v = v + q
-            if walled:
-                v = v + wall._velocity_from_quadrupoles(positions, q, a)
-            elif self.hydrodynamics == "full":
-                v = v + hydro.velocity_from_quadrupoles(positions, q, a)
+            if self.hydrodynamics == "full":
+                v = v + self._kernels._velocity_from_quadrupoles(positions, q, a)
         return v
 
     def _unconstrained_velocity(self, positions):
@@ -503,15 +502,13 @@ class ActiveFilament(eqx.Module):
         # V_1 = V_1^u + mu_11 F_c = 0 with mu_11 = I / (6 pi eta a); F_c is a real force on the
         # fluid and moves every other bead through mu^TT_{n1}.
         a, eta = self.bead_radius, self.viscosity
+        # (at a wall mu_11 is bead 1's self mobility at its height, diagonal)
         if self.fluid == "wall":
             f_c = -v[0] / self._pin_self_mobility(positions)
-            return (v + self._pin_column(positions, f_c)).at[0].set(0.0), f_c
-        f_c = -6.0 * jnp.pi * eta * a * v[0]
+        else:
+            f_c = -6.0 * jnp.pi * eta * a * v[0]
         if self.hydrodynamics == "full":
-            column = jax.vmap(
-                lambda x: hydro._pair_velocity_from_force(x, f_c, a, eta, faxen=self.faxen)
-            )(positions - positions[0:1])
-            v = v + column.at[0].set(0.0)
+            v = v + self._pin_column(positions, f_c).at[0].set(0.0)
         # Bead 1 is pinned exactly (no round-off drift of the pivot).
         return v.at[0].set(0.0), f_c
 
@@ -524,24 +521,23 @@ class ActiveFilament(eqx.Module):
         return jnp.stack([par, par, nor])
 
     def _pin_column(self, positions, f_c):
-        """Velocities `(N, 3)` of the other beads from a force `f_c` on bead 1 above the wall
-        (row 0 is not used)."""
+        r"""Velocities `(N, 3)` of the other beads from a force `f_c` on bead 1,
+        $\mu^{TT}_{n1}\mathbf{F}_c$, its image included at a wall (row 0 is not used)."""
         a, eta = self.bead_radius, self.viscosity
-        direct = jax.vmap(
+        column = jax.vmap(
             lambda x: hydro._pair_velocity_from_force(x, f_c, a, eta, faxen=self.faxen)
         )(positions - positions[0:1])
-        kernel, size = (
-            (wall.images.force_velocity, a) if self.faxen else (wall.images.force_flow, 0.0 * a)
-        )
-        image = wall.image_sum(kernel, positions, positions[0:1], f_c[None], size)
-        return direct + image / (8.0 * jnp.pi * eta)
+        if self.fluid == "wall":
+            kernel, size = wall.force_image_kernel(a, self.faxen)
+            image = wall.image_sum(kernel, positions, positions[0:1], f_c[None], size)
+            column = column + image / (8.0 * jnp.pi * eta)
+        return column
 
     def _wall_image_jacobian(self, positions):
         """Jacobian `(N, 3, N, 3)` of the image part of the unconstrained velocity above the
         wall (forces, stresslets, quadrupoles), exact (`jaxfil.wall.image_sum_jacobian`)."""
         a, eta = self.bead_radius, self.viscosity
-        images = wall.images
-        kf, sf = (images.force_velocity, a) if self.faxen else (images.force_flow, 0.0 * a)
+        kf, sf = wall.force_image_kernel(a, self.faxen)
         f = self._forces_impl(positions)
         jac = wall.image_sum_jacobian(kf, positions, f, self._force_jacobian(positions), sf)
         jac = jac / (8.0 * jnp.pi * eta)
@@ -549,15 +545,19 @@ class ActiveFilament(eqx.Module):
         def s6(p):
             return wall._sym6(self._stresslets_impl(p))
 
-        ks = images.stresslet_velocity if self.faxen else images.stresslet_flow
+        ks, ss = wall.stresslet_image_kernel(a, self.faxen)
         ds = jax.jacfwd(s6)(positions)  # local: 3N tangents through O(N) work
         jac = jac + hydro.STRESSLET_PREFACTOR * a**3 * wall.image_sum_jacobian(
-            ks, positions, s6(positions), ds, sf
+            ks, positions, s6(positions), ds, ss
         )
         if self.motile:
             dq = jax.jacfwd(self.swimming_velocities)(positions)
             jac = jac - 0.25 * a**3 * wall.image_sum_jacobian(
-                images.quadrupole_velocity, positions, self.swimming_velocities(positions), dq, a
+                wall.images.quadrupole_velocity,
+                positions,
+                self.swimming_velocities(positions),
+                dq,
+                a,
             )
         return jac
 
@@ -781,15 +781,13 @@ class ActiveFilament(eqx.Module):
         n3 = 3 * self.n_beads
         if self.hydrodynamics == "local":
             return jnp.eye(n3) / (6.0 * jnp.pi * eta * a)
-        if self.fluid == "wall":
-            if not self.faxen:
-                raise ValueError(
-                    "The point-particle Blake mobility (`faxen=False`) is not positive "
-                    "definite: Brownian motion at the wall needs `faxen=True`."
-                )
-            return wall._mobility_matrix(positions, a, eta)
+        if self.fluid == "wall" and not self.faxen:
+            raise ValueError(
+                "The point-particle Blake mobility (`faxen=False`) is not positive "
+                "definite: Brownian motion at the wall needs `faxen=True`."
+            )
         if self.faxen:
-            return hydro.mobility_matrix(positions, a, eta)
+            return self._kernels._mobility_matrix(positions, a, eta)
         return hydro._dense(
             lambda x: hydro._pair_velocity_tensor(x, a, eta, False),
             jnp.eye(3) / (6.0 * jnp.pi * eta * a),
@@ -925,17 +923,12 @@ class ActiveFilament(eqx.Module):
         a, eta = self.bead_radius, self.viscosity
         _, f_c = self._constrained(positions)
         forces = self._forces_impl(positions).at[0].add(f_c)
-        if self.fluid == "wall":
-            v = wall._flow_from_forces(points, positions, forces, a, eta, None)
-            s = self._stresslets_impl(positions)
-            v = v + wall._flow_from_stresslets(points, positions, s, a, None)
-            if self.motile:
-                q = self.swimming_velocities(positions)
-                v = v + wall._flow_from_quadrupoles(points, positions, q, a, None)
-            return v
-        v = hydro.flow_from_forces(points, positions, forces, a, eta)
-        v = v + hydro.flow_from_stresslets(points, positions, self._stresslets_impl(positions), a)
+        k = self._kernels
+        v = k._flow_from_forces(points, positions, forces, a, eta, None)
+        v = v + k._flow_from_stresslets(
+            points, positions, self._stresslets_impl(positions), a, None
+        )
         if self.motile:
             q = self.swimming_velocities(positions)
-            v = v + hydro.flow_from_quadrupoles(points, positions, q, a)
+            v = v + k._flow_from_quadrupoles(points, positions, q, a, None)
         return v

@@ -203,6 +203,18 @@ def image_sum_jacobian(kernel, r, w, dw, a):
     return geo + src
 
 
+def force_image_kernel(a, faxen):
+    """`(kernel, size)` of a force's image for bead velocities: `F0_x F0_y H` at radius `a`,
+    or Blake's `H` itself (the flow kernel at size 0) for point particles (`faxen=False`)."""
+    return (images.force_velocity, a) if faxen else (images.force_flow, 0.0 * a)
+
+
+def stresslet_image_kernel(a, faxen):
+    """`(kernel, size)` of a stresslet's image for bead velocities (`faxen=False`: point
+    force dipoles, the flow kernel at size 0)."""
+    return (images.stresslet_velocity, a) if faxen else (images.stresslet_flow, 0.0 * a)
+
+
 def _image_blocks(kernel, r, a):
     """The dense `(3N, 3N)` bead-major matrix of an image kernel with 3 columns."""
     n = r.shape[0]
@@ -261,7 +273,7 @@ def velocity_from_forces(
 @functools.partial(jax.jit, static_argnames=("faxen", "block_size"))
 def _velocity_from_forces(r, F, a, eta, faxen, block_size):
     direct = hydro._velocity_from_forces(r, F, a, eta, faxen, block_size)
-    kernel, size = (images.force_velocity, a) if faxen else (images.force_flow, 0.0 * a)
+    kernel, size = force_image_kernel(a, faxen)
     return direct + image_sum(kernel, r, r, F, size, block_size) / (8.0 * jnp.pi * eta)
 
 
@@ -348,7 +360,7 @@ def velocity_from_stresslets(
 @functools.partial(jax.jit, static_argnames=("faxen", "block_size"))
 def _velocity_from_stresslets(r, s, a, faxen, block_size):
     direct = hydro._velocity_from_stresslets(r, s, a, faxen, block_size)
-    kernel, size = (images.stresslet_velocity, a) if faxen else (images.stresslet_flow, 0.0 * a)
+    kernel, size = stresslet_image_kernel(a, faxen)
     image = image_sum(kernel, r, r, _sym6(s), size, block_size)
     return direct + hydro.STRESSLET_PREFACTOR * a**3 * image
 
