@@ -31,6 +31,7 @@ from ._potentials import (
     local_energy_hessian,
     self_avoidance_energy,
     self_avoidance_forces,
+    wca_pair_energy,
     wca_pair_hessian,
 )
 from ._validation import check_positions, check_positive, is_concrete
@@ -130,26 +131,25 @@ FLUIDS = ("unbounded", "wall")
 
 
 def wall_energy(positions, strength, range_, radius):
-    r"""Repulsion of the beads by the wall $z = 0$: the WCA potential of each sphere's gap
-    $d = z - a$ to the wall, $U = \sum_n 4\epsilon[(\sigma/d_n)^{12} - (\sigma/d_n)^6] +
-    \epsilon$ for $d_n < 2^{1/6}\sigma$, zero beyond; it diverges as a sphere touches the
-    wall, so beads stay in $z > a$. A scalar (energy)."""
+    r"""Repulsion of the beads by the wall $z = 0$: the WCA potential (`wca_pair_energy`) of
+    each sphere's gap $d = z - a$ to the wall, $U = \sum_n 4\epsilon[(\sigma/d_n)^{12} -
+    (\sigma/d_n)^6] + \epsilon$ for $0 < d_n < 2^{1/6}\sigma$, zero beyond; it diverges as a
+    sphere touches the wall, so beads stay in $z > a$. A scalar (energy)."""
+    gap = _wall_gaps(positions, radius)
+    u = jax.vmap(lambda x: wca_pair_energy(x, strength, range_), in_axes=1)(gap)
+    return jnp.sum(jnp.where(gap[0] > 0, u, 0.0))
+
+
+def _wall_gaps(positions, radius):
+    """The gaps `z - a` as separations along one axis, components leading: `(3, N)`."""
     d = positions[:, 2] - radius
-    cut = 2.0 ** (1.0 / 6.0) * range_
-    inside = (d < cut) & (d > 0)
-    x = range_ / jnp.where(inside, d, cut)
-    x6 = x**6
-    return jnp.sum(jnp.where(inside, 4.0 * strength * (x6 * x6 - x6) + strength, 0.0))
+    return jnp.stack([d, jnp.zeros_like(d), jnp.zeros_like(d)])
 
 
 def _wall_energy_curvature(positions, strength, range_, radius):
-    """$d^2U/dz_n^2$ of `wall_energy`, shape `(N,)`."""
-    d = positions[:, 2] - radius
-    cut = 2.0 ** (1.0 / 6.0) * range_
-    inside = (d < cut) & (d > 0)
-    ds = jnp.where(inside, d, cut)
-    x6 = (range_ / ds) ** 6
-    return jnp.where(inside, 4.0 * strength * (156.0 * x6 * x6 - 42.0 * x6) / ds**2, 0.0)
+    """$d^2U/dz_n^2$ of `wall_energy`, shape `(N,)` (from `wca_pair_hessian`)."""
+    gap = _wall_gaps(positions, radius)
+    return jnp.where(gap[0] > 0, wca_pair_hessian(gap, strength, range_)[0, 0], 0.0)
 
 
 def _as_float(name, value, *, allow_zero=False, positive=True):
