@@ -427,6 +427,7 @@ def _place_at_wall(fil, r0, height):
     `height` (default `WALL_REST_HEIGHT` radii)."""
     import jax.numpy as jnp
 
+    from ._hydro import _cross_matrix
     from ._stability import _rest_shape
 
     rest = _rest_shape(fil, height)
@@ -434,7 +435,7 @@ def _place_at_wall(fil, r0, height):
     d = d / np.linalg.norm(d)
     ex = np.array([1.0, 0.0, 0.0])
     v, c = np.cross(ex, d), float(ex @ d)
-    vx = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    vx = np.asarray(_cross_matrix(v))  # Rodrigues: the rotation taking +x onto d
     rot = np.eye(3) + vx + vx @ vx / (1.0 + c) if c > -1.0 else np.diag([-1.0, -1.0, 1.0])
     return jnp.asarray((np.asarray(r0) - np.asarray(r0[0])) @ rot.T + np.asarray(rest[0]))
 

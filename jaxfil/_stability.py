@@ -407,7 +407,7 @@ class ScanResult(eqx.Module):
     residuals: jax.Array
 
 
-def _check_along_x(filament):
+def _check_straight_axis(filament):
     if filament.fluid == "wall":
         if filament.boundary == "free":
             raise ValueError(
@@ -454,7 +454,7 @@ def scan(filament: ActiveFilament, activity_numbers) -> ScanResult:
 
     **Returns:** a `ScanResult`.
     """
-    _check_along_x(filament)
+    _check_straight_axis(filament)
     a_s = jnp.atleast_1d(jnp.asarray(activity_numbers, jnp.float64))
     if a_s.ndim != 1:
         raise ValueError("`activity_numbers` must be a 1-d array.")
@@ -529,7 +529,7 @@ def stability_threshold(
     **Raises:** `ValueError` for a bad argument; `RuntimeError` if the straight stationary
     state does not converge at a scanned or refined activity.
     """
-    _check_along_x(filament)
+    _check_straight_axis(filament)
     lo_a, hi_a = (float(v) for v in activity_range)
     if not (np.isfinite(lo_a) and np.isfinite(hi_a) and 0 <= lo_a < hi_a):
         raise ValueError(f"`activity_range` must satisfy 0 <= low < high; got {activity_range!r}.")
