@@ -400,30 +400,14 @@ def test_pystokes_self_terms():
         return np.stack([np.asarray(fn(src))[0] for src in sources], axis=1)
 
     rtol = 1e-11
-    np.testing.assert_allclose(
-        columns(lambda f: wall.velocity_from_forces(r, f[None], a, eta), eye),
-        ref["single_mobilityTT"],
-        rtol=rtol,
-        atol=1e-15,
-    )
-    np.testing.assert_allclose(
-        columns(lambda t: wall.angular_velocity_from_torques(r, t[None], a, eta), eye),
-        ref["single_mobilityRR"],
-        rtol=rtol,
-        atol=1e-15,
-    )
-    np.testing.assert_allclose(
-        columns(lambda t: wall.velocity_from_torques(r, t[None], a, eta), eye),
-        ref["single_mobilityTR"],
-        rtol=rtol,
-        atol=1e-15,
-    )
-    np.testing.assert_allclose(
-        columns(lambda f: wall.angular_velocity_from_forces(r, f[None], a, eta), eye),
-        ref["single_mobilityRT"],
-        rtol=rtol,
-        atol=1e-15,
-    )
+    for name, fn in [
+        ("mobilityTT", wall.velocity_from_forces),
+        ("mobilityRR", wall.angular_velocity_from_torques),
+        ("mobilityTR", wall.velocity_from_torques),
+        ("mobilityRT", wall.angular_velocity_from_forces),
+    ]:
+        ours = columns(lambda source, fn=fn: fn(r, source[None], a, eta), eye)
+        np.testing.assert_allclose(ours, ref[f"single_{name}"], rtol=rtol, atol=1e-15, err_msg=name)
     # PyStokes's 2s packing: Sxx, Syy, Sxy, Sxz, Syz with Szz = -(Sxx + Syy)
     basis = []
     for j in range(5):

@@ -14,25 +14,14 @@ unit source (the 2s columns in the packing order): the self terms.
 import numpy as np
 import pystokes
 
+# the packing helpers of the unbounded reference script, beside this one
+from make_pystokes_reference import flat, pack_S, random_sym_traceless, unflat
+
 assert pystokes.__version__ == "2.3.2", pystokes.__version__
 
 N = 7
 P = 20
 SEED = 20261221
-
-
-def flat(X):
-    return np.ascontiguousarray(np.asarray(X, dtype=np.float64).T.ravel())
-
-
-def unflat(v):
-    return np.asarray(v).reshape(3, -1).T.copy()
-
-
-def pack_S(S):
-    return np.ascontiguousarray(
-        np.concatenate([S[:, 0, 0], S[:, 1, 1], S[:, 0, 1], S[:, 0, 2], S[:, 1, 2]])
-    )
 
 
 def random_positions(rng, n, b, min_sep, box):
@@ -52,12 +41,6 @@ def random_field_points(rng, R, b, p, min_dist, box):
         if np.min(np.linalg.norm(R - x, axis=1)) > min_dist:
             pts.append(x)
     return np.array(pts)
-
-
-def random_sym_traceless(rng, n):
-    A = rng.normal(size=(n, 3, 3))
-    S = 0.5 * (A + np.swapaxes(A, 1, 2))
-    return S - np.trace(S, axis1=1, axis2=2)[:, None, None] * np.eye(3) / 3.0
 
 
 def run_config(rng, b, eta):
