@@ -639,7 +639,18 @@ def _rate_and_modes(params, filament):
     return rate, (w, modes, st.result == optx.RESULTS.successful)
 
 
-_rate_grad_and_modes = eqx.filter_jit(jax.value_and_grad(_rate_and_modes, has_aux=True))
+@eqx.filter_jit
+def _rate_grad_and_modes(params, filament):
+    """`((rate, aux), d rate / d params)` of `_rate_and_modes`, in forward mode: three
+    parameters, and no reverse pass through the velocity Jacobian (whose transpose through the
+    wall's generated kernels compiles for many minutes)."""
+
+    def with_value(p):
+        rate, aux = _rate_and_modes(p, filament)
+        return rate, (rate, aux)
+
+    grad, (rate, aux) = jax.jacfwd(with_value, has_aux=True)(params)
+    return (rate, aux), grad
 
 
 def _threshold_derivatives(grad, s_c, kbar, b0, n_beads):
