@@ -919,6 +919,34 @@ class ActiveFilament(eqx.Module):
         check_positions("points", points)
         return _compiled(ActiveFilament._flow_impl, self, positions, points)
 
+    def volume_flux(self, positions: Positions, direction=(1.0, 0.0, 0.0)) -> jax.Array:
+        r"""The volume flux pumped along the wall at this instant, $Q$ (length^3 / time): the
+        rate at which fluid crosses any half-plane standing on the wall normal to the
+        horizontal `direction` (`jaxfil.wall.volume_flux` of the filament's forces, the pin's
+        force included, and its stresslets; motile beads' quadrupoles pump none). Its time
+        average over a beat is what a cilium pumps. Needs `fluid="wall"` (in the unbounded
+        fluid a force's flux through a plane is infinite). Differentiable in the positions
+        and every parameter.
+
+        **Arguments:** `positions` `(N, 3)` (length); `direction` `(3,)`, horizontal.
+
+        **Returns:** a scalar.
+        """
+        if self.fluid != "wall":
+            raise ValueError(
+                "`volume_flux` needs `fluid='wall'`: in the unbounded fluid the flow of a force "
+                "decays as 1/r and its flux through a plane is not finite."
+            )
+        self.check_positions(positions)
+        forces, stresslets = _compiled(ActiveFilament._flux_sources, self, positions)
+        return wall.volume_flux(
+            positions, forces, stresslets, self.bead_radius, self.viscosity, direction
+        )
+
+    def _flux_sources(self, positions):
+        _, f_c = self._constrained(positions)
+        return self._forces_impl(positions).at[0].add(f_c), self._stresslets_impl(positions)
+
     def _flow_impl(self, positions, points):
         a, eta = self.bead_radius, self.viscosity
         _, f_c = self._constrained(positions)

@@ -62,6 +62,7 @@ __all__ = [
     "mobility_matrix",
     "rotation_mobility_matrix",
     "self_mobility",
+    "volume_flux",
 ]
 
 
@@ -183,13 +184,13 @@ def image_sum_jacobian(kernel, r, w, dw, a):
             [jnp.stack([jnp.broadcast_to(e, (n, n)) for e in row]) for row in kernel(*xs, a)]
         )  # (3, C, N, N)
 
-    def along(k):
-        tangents = tuple(jnp.where(i == k, 1.0, 0.0) * jnp.ones((n, n), r.dtype) for i in range(4))
-        return jax.jvp(table, args, tangents)[1]
+    def along(e):
+        return jax.jvp(table, args, tuple(e[i] * jnp.ones((n, n), r.dtype) for i in range(4)))[1]
 
-    # one compiled jvp body for the four directions (four inlined jvps compile far slower)
+    # the four directions as one batched jvp: four inlined jvps compile about 8x slower, and a
+    # `lax.map` over them about 2x (the stresslet kernel: 72 s, 16 s, 9 s at N = 5)
     k_table = table(*args)
-    d_all = jax.lax.map(along, jnp.arange(4))  # (4, 3, C, N, N)
+    d_all = jax.vmap(along)(jnp.eye(4, dtype=r.dtype))  # (4, 3, C, N, N)
     d_w = jnp.einsum("aicnm,mc->anmi", d_all, w)  # (4, N_n, N_m, 3)
     eye = jnp.eye(n, dtype=r.dtype)
     # with R_n: + dK/dR_j summed over m; with R_m: -M_jj dK/dR_j + delta_j2 dK/dh
@@ -493,6 +494,75 @@ def flow_from_quadrupoles(
 def _flow_from_quadrupoles(points, r, q, a, block_size):
     direct = hydro._flow_from_quadrupoles(points, r, q, a, block_size)
     return direct - 0.25 * a**3 * image_sum(images.quadrupole_flow, points, r, q, a, block_size)
+
+
+# ----------------------------------------------------------------------------------------------
+# Volume flux along the wall.
+
+
+def volume_flux(
+    r: Positions,
+    F: Vectors,
+    s: Tensors | None,
+    a: Scalar,
+    eta: Scalar,
+    direction=(1.0, 0.0, 0.0),
+) -> jax.Array:
+    r"""The volume flux $Q$ pumped along the wall: the rate at which fluid crosses a half-plane
+    standing on the wall, normal to the horizontal unit vector $\mathbf{e}$ = `direction`,
+    from the forces and stresslets of spheres above it.
+
+    The flow of a force parallel to the wall decays as $1/r^2$ (Blake's far-field stresslet),
+    so a finite flux crosses every such half-plane, the same for all of them (incompressibility
+    and no-slip): for a Stokeslet at height $h$, $Q = \mathbf{e}\cdot\mathbf{F}\,h/(\pi\eta)$
+    (Liron, J. Fluid Mech. 86, 705 (1978)). The other singularities are derivatives of
+    Blake's solution with respect to the source point, so their fluxes are the same
+    derivatives of $F_e h/(\pi\eta)$: the stresslet's flow
+    $\frac{7a^3}{6}8\pi\eta\,\partial_{y_k}\frac{\mathbf{G}^B_{ij}}{8\pi\eta}s_{jk}$ carries
+    $\frac{28a^3}{3}\,\mathbf{e}\cdot\mathbf{s}\cdot\hat{\mathbf{z}}$, and the Faxen
+    corrections and the degenerate quadrupoles (Laplacians in the source point of a flux that
+    is linear in it) carry none:
+
+    $$Q = \frac{1}{\pi\eta}\sum_n(\mathbf{e}\cdot\mathbf{F}_n)\,z_n
+        + \frac{28a^3}{3}\sum_n\mathbf{e}\cdot\mathbf{s}_n\cdot\hat{\mathbf{z}}.$$
+
+    Checked against quadrature of `flow_from_forces` and `flow_from_stresslets` over the
+    half-plane (`tests/test_wall.py`).
+
+    **Arguments:**
+
+    - `r`: `(N, 3)` sphere centres, $z > a$ (length).
+    - `F`: `(N, 3)` forces on the spheres, constraint forces included (force).
+    - `s`: `(N, 3, 3)` stresslets (1 / time), or `None`.
+    - `a`: radius (length); `eta`: viscosity.
+    - `direction`: `(3,)` the horizontal direction $\mathbf{e}$ of the flux (normalised here;
+      its $z$ component must be 0).
+
+    **Returns:** a scalar, $Q$ (length^3 / time).
+    """
+    _check(r, a, eta)
+    check_same_rows("F", F, "r", r, (3,))
+    if s is not None:
+        check_same_rows("s", s, "r", r, (3, 3))
+    e = jnp.asarray(direction, dtype=jnp.result_type(r, float))
+    if e.shape != (3,):
+        raise ValueError(f"`direction` must have shape (3,); got shape {e.shape}.")
+    if is_concrete(e):
+        norm = float(jnp.linalg.norm(e))
+        if not (np.isfinite(norm) and norm > 0) or abs(float(e[2])) > 1e-12 * norm:
+            raise ValueError(
+                "`direction` must be a finite, non-zero horizontal vector (z component 0: "
+                f"the flux crosses a half-plane standing on the wall); got {direction!r}."
+            )
+    return _volume_flux(r, F, s, a, eta, e / jnp.linalg.norm(e))
+
+
+@jax.jit
+def _volume_flux(r, F, s, a, eta, e):
+    q = jnp.sum((F @ e) * r[:, 2]) / (jnp.pi * eta)
+    if s is not None:
+        q = q + 28.0 / 3.0 * a**3 * jnp.sum(s[:, :, 2] @ e)
+    return q
 
 
 # ----------------------------------------------------------------------------------------------

@@ -353,6 +353,60 @@ def test_a_pusher_is_drawn_to_the_wall_when_parallel_and_pushed_off_when_normal(
         assert np.sign(np.asarray(wall.velocity_from_stresslets(r, -s, A))[0, 2]) == -sign
 
 
+def _half_plane_flux(flow, c, e, y0=0.0, n_rho=160, n_phi=96, scale=12.0):
+    """Quadrature of e . u over the half-plane {x . e = c, z > 0} (e horizontal): polar
+    coordinates about its foot (rho mapped to [0, 1) by rho = L t / (1 - t)), Gauss-Legendre
+    in t and in the angle from the wall."""
+    t, wt = np.polynomial.legendre.leggauss(n_rho)
+    t, wt = 0.5 * (t + 1), 0.5 * wt
+    rho, drho = scale * t / (1 - t), scale * wt / (1 - t) ** 2
+    phi, wp = np.polynomial.legendre.leggauss(n_phi)
+    phi, wp = 0.5 * np.pi * (phi + 1), 0.5 * np.pi * wp
+    e = np.asarray(e, float) / np.linalg.norm(e)
+    side = np.array([-e[1], e[0], 0.0])
+    rr, pp = np.meshgrid(rho, phi, indexing="ij")
+    pts = (
+        c * e[None]
+        + (y0 + (rr * np.cos(pp)).ravel())[:, None] * side[None]
+        + (rr * np.sin(pp)).ravel()[:, None] * np.array([0.0, 0.0, 1.0])
+    )
+    u = np.asarray(flow(jnp.asarray(pts))) @ e
+    return float(np.sum(u.reshape(rr.shape) * rr * drho[:, None] * wp[None, :]))
+
+
+def test_volume_flux_equals_quadrature_of_the_flow_over_any_half_plane():
+    """Two routes to the pumped flux: the closed form (F_e h / (pi eta) per force, 28a^3/3
+    e.s.z per stresslet, nothing from quadrupoles) against quadrature of the flows over
+    half-planes standing on the wall, at two positions and in two directions (the same flux
+    through each: incompressibility and no-slip)."""
+    rng = np.random.default_rng(3)
+    r = jnp.asarray(_configuration(4, 6, box=4.0, lo=1.6, hi=7.0))
+    f = jnp.asarray(rng.normal(size=(6, 3)))
+    s = jnp.asarray(_symmetric(rng, 6))
+    q = jnp.asarray(rng.normal(size=(6, 3)))
+    for e in ((1.0, 0.0, 0.0), (0.6, -0.8, 0.0)):
+        exact_f = float(wall.volume_flux(r, f, None, A, ETA, e))
+        exact_s = float(wall.volume_flux(r, 0 * f, s, A, ETA, e))
+        np.testing.assert_allclose(
+            wall.volume_flux(r, f, s, A, ETA, e), exact_f + exact_s, rtol=1e-14
+        )
+        for c in (-9.0, 13.0):  # planes clear of every sphere (|x.e| < 3.6 at the centres)
+            quad_f = _half_plane_flux(lambda p: wall.flow_from_forces(p, r, f, A, ETA), c, e)
+            quad_s = _half_plane_flux(lambda p: wall.flow_from_stresslets(p, r, s, A), c, e)
+            quad_q = _half_plane_flux(lambda p: wall.flow_from_quadrupoles(p, r, q, A), c, e)
+            np.testing.assert_allclose(quad_f, exact_f, rtol=1e-11)  # quadrature: 2e-13
+            np.testing.assert_allclose(quad_s, exact_s, rtol=1e-11)
+            assert abs(quad_q) < 1e-12 * np.abs(q).max() * A**3  # a source doublet pumps none
+    assert abs(exact_f) > 0.1 and abs(exact_s) > 0.1
+    # one Stokeslet: Liron's F h / (pi eta)
+    one = jnp.array([[0.0, 0.0, 3.0]])
+    np.testing.assert_allclose(
+        wall.volume_flux(one, jnp.array([[2.0, 0.0, 0.0]]), None, A, ETA), 6.0 / (np.pi * ETA)
+    )
+    with pytest.raises(ValueError, match="horizontal"):
+        wall.volume_flux(r, f, None, A, ETA, (1.0, 0.0, 0.1))
+
+
 def test_bad_input_names_the_bead():
     r = np.array([[0.0, 0.0, 3.0], [0.0, 4.0, 0.9]])
     with pytest.raises(ValueError, match="bead 1 .* z = 0.9"):

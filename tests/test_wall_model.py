@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from test_wall import _half_plane_flux
 
 import jaxfil
 import jaxfil.wall as wall
@@ -118,3 +119,117 @@ def test_config_builds_a_cilium_standing_on_the_wall():
     assert fil_u.fluid == "unbounded" and float(r_u[0, 2]) == 0.0
     with pytest.raises(ValueError, match="fluid"):
         resolve_config({"fluid": {"fluid": "channel"}})
+
+
+def _cilium(n, perturbation, seed=0):
+    """A cilium standing on the wall from height 3a, kicked sideways (x, y) above its base."""
+    rng = np.random.default_rng(seed)
+    r = np.c_[np.zeros((n, 2)), 3.0 + 4.0 * np.arange(n)]
+    r[2:, :2] += rng.normal(scale=perturbation, size=(n - 2, 2))
+    return jnp.asarray(r)
+
+
+def test_simulate_at_the_wall_two_solvers_agree():
+    """Two routes to a cilium's motion at the wall, explicit Runge-Kutta methods of orders 5
+    and 8 at tight tolerances; the base stays pinned and every bead above the wall. (The
+    implicit default and derivatives through the solve go through `velocity_jacobian`, exact
+    above; compiling them at the wall takes 1-3 minutes, too long for this suite.)"""
+    import diffrax
+
+    fil = jaxfil.ActiveFilament(n_beads=5, boundary="clamped", fluid="wall", stresslet=0.5)
+    r0 = _cilium(5, 0.6)
+    kw = {"n_saves": 3, "rtol": 1e-9, "atol": 1e-11}
+    a = jaxfil.simulate(fil, r0, 30.0, solver=diffrax.Tsit5(), **kw).positions
+    b = jaxfil.simulate(fil, r0, 30.0, solver=diffrax.Dopri8(), **kw).positions
+    moved = np.abs(a[-1] - r0).max()
+    assert moved > 0.1 and a[:, :, 2].min() > 1.0
+    np.testing.assert_allclose(a, b, atol=1e-7 * moved)
+    np.testing.assert_array_equal(a[:, 0], np.broadcast_to(r0[0], (3, 3)))  # pinned
+
+
+def _tethered_trimer_gibbs_samples(fil, z1, kt, m, seed):
+    """Exact Boltzmann samples of a passive tethered trimer above the wall (bead 1 at height
+    `z1`, no bending or self-avoidance to speak of), by rejection: both bonds drawn from their
+    free distribution (length density ~ l^2 exp(-k (l - b0)^2 / 2kT), isotropic direction),
+    accepted with probability exp(-(U_wall(z2) + U_wall(z3)) / kT) <= 1."""
+    b0, k = float(fil.bond_length), float(fil.spring_constant)
+    rng = np.random.default_rng(seed)
+    out, total = [], 0
+    while total < m:
+        n = 4 * m
+        lmax = b0 + 7 * np.sqrt(kt / k)
+        ell = b0 + rng.normal(size=(n, 2)) * np.sqrt(kt / k)
+        ok = np.all((ell > 0) & (ell < lmax) & (rng.random((n, 2)) < (ell / lmax) ** 2), axis=1)
+        u = rng.normal(size=(n, 2, 3))
+        u /= np.linalg.norm(u, axis=-1, keepdims=True)
+        r = np.zeros((n, 3, 3))
+        r[:, 0, 2] = z1
+        r[:, 1] = r[:, 0] + ell[:, :1] * u[:, 0]
+        r[:, 2] = r[:, 1] + ell[:, 1:] * u[:, 1]
+        r[:, 1:, 2] = np.maximum(r[:, 1:, 2], 1.0 + 1e-3)  # clipped ones are rejected below
+        u_wall = jax.vmap(lambda x: wall_energy(x, 1.0, 1.0, 1.0))(jnp.asarray(r))
+        ok &= rng.random(n) < np.exp(-np.asarray(u_wall) / kt)
+        out.append(r[ok])
+        total += int(ok.sum())
+    return jnp.asarray(np.concatenate(out)[:m])
+
+
+def test_passive_filament_at_the_wall_keeps_the_boltzmann_distribution_stationary():
+    """The Brownian drift `velocity + ito_drift` averages to zero over the Boltzmann
+    distribution: the mean probability flux vanishes, which is the condition for the Gibbs
+    distribution to be stationary (for the constrained mobility D, E[D F + kT div D] =
+    kT int div(D p) = 0). Exact samples of a tethered trimer next to the wall, 4 standard
+    errors; without the Ito drift the mean is a flux towards the wall, rejected at > 6.
+    (experiments/wall_brownian_heights.py runs the dynamics itself against the Boltzmann
+    marginals of the heights.)"""
+    kt, m = 1.0, 16384
+    fil = jaxfil.ActiveFilament(
+        n_beads=3,
+        boundary="tethered",
+        fluid="wall",
+        stresslet=0.0,
+        bond_length=2.5,
+        spring_constant=2.0,
+        bending_rigidity=1e-8,  # > 0 is required; its Boltzmann weight is 1 to 2e-8
+        self_avoidance_strength=0.0,
+    )
+    r = _tethered_trimer_gibbs_samples(fil, 3.0, kt, m, seed=0)
+    assert float(r[:, 1:, 2].min()) < 2.1  # samples in the layer where the mobility varies
+
+    def drifts(x):
+        return fil.velocity_unchecked(x), fil.ito_drift(x, kt)
+
+    v, ito = (np.asarray(x)[:, 1:] for x in jax.jit(jax.vmap(drifts))(r))
+    for name, x in (("velocity + Ito drift", v + ito), ("velocity alone", v)):
+        mean, se = x.mean(0), x.std(0, ddof=1) / np.sqrt(m)
+        if name == "velocity alone":
+            assert np.all(mean[:, 2] < -6 * se[:, 2]), (name, mean, se)
+        else:
+            np.testing.assert_array_less(np.abs(mean), 4 * se, err_msg=name)
+    assert np.all(ito.mean(0)[:, 2] > 0)  # away from the wall, where the mobility is larger
+
+
+def test_volume_flux_of_a_cilium_is_the_flux_of_its_flow_and_differentiable():
+    """A bent, active, motile cilium: `volume_flux` against quadrature of `flow` (all of the
+    filament's singularities, the pin's force included) over a half-plane beside it; its
+    derivative in a stresslet profile (forward mode) against central differences."""
+    r = _cilium(6, 1.5, seed=3)
+    s0 = jnp.linspace(0.2, 0.6, 6)
+
+    def model(profile):
+        return jaxfil.ActiveFilament(
+            n_beads=6, boundary="clamped", fluid="wall", stresslet=profile, self_propulsion=0.05
+        )
+
+    fil = model(s0)
+    q = float(fil.volume_flux(r))
+    quad = _half_plane_flux(lambda p: fil.flow(r, p), 9.0, (1.0, 0.0, 0.0), scale=20.0)
+    assert abs(q) > 1e-2
+    np.testing.assert_allclose(quad, q, rtol=1e-9)
+    jac = jax.jacfwd(lambda p: model(p).volume_flux(r))(s0)
+    h = 1e-6
+    flux = lambda p: float(model(p).volume_flux(r))  # noqa: E731
+    fd = [(flux(s0.at[i].add(h)) - flux(s0.at[i].add(-h))) / (2 * h) for i in range(6)]
+    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
+    with pytest.raises(ValueError, match="needs `fluid='wall'`"):
+        jaxfil.ActiveFilament(n_beads=6).volume_flux(r)
