@@ -136,6 +136,7 @@ from ._stability import (  # noqa: E402
 )
 from ._suspension import (  # noqa: E402
     Suspension as Suspension,
+    lattice_carpet as lattice_carpet,
     lattice_suspension as lattice_suspension,
     plot_suspension as plot_suspension,
     simulate_suspension as simulate_suspension,

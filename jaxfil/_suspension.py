@@ -27,24 +27,38 @@ from ._model import ActiveFilament
 from ._potentials import self_avoidance_energy, self_avoidance_forces
 from ._validation import check_positive, is_concrete
 
-__all__ = ["Suspension", "simulate_suspension", "lattice_suspension", "plot_suspension"]
+__all__ = [
+    "Suspension",
+    "simulate_suspension",
+    "lattice_suspension",
+    "lattice_carpet",
+    "plot_suspension",
+]
 
 
 class Suspension(eqx.Module):
-    r"""$M$ free active filaments of $N$ beads in one unbounded fluid (paper Eq. 20 for all beads).
+    r"""$M$ active filaments of $N$ beads in one fluid (paper Eq. 20 for all beads).
 
     Every filament is a copy of `filament` (same parameters, including a per-bead stresslet
-    profile). Hydrodynamic interactions (RPY mobility, stresslets, motile quadrupoles) couple all
-    $MN$ beads through the kernels of `jaxfil._hydro`, evaluated on the concatenated positions,
-    in blocks of `block_size` rows for large $MN$ (memory $O(\text{block}\times MN)$). WCA
-    self-avoidance acts between all bead pairs except bonded neighbours within a filament.
+    profile). Hydrodynamic interactions (mobility, stresslets, motile quadrupoles) couple all
+    $MN$ beads through the kernels of the template's fluid (`jaxfil._hydro` unbounded,
+    `jaxfil.wall` above a no-slip wall), evaluated on the concatenated positions, in blocks of
+    `block_size` rows for large $MN$ (memory $O(\text{block}\times MN)$). WCA self-avoidance
+    acts between all bead pairs except bonded neighbours within a filament; at a wall every
+    bead also feels the wall potential.
 
-    Only **free** filaments are supported: a tethered or clamped template raises `ValueError`
-    (the pin's constraint force would have to be solved for every filament jointly).
+    Tethered and clamped templates pin bead 1 of every filament (a carpet of cilia when
+    clamped at a wall): the $M$ pin forces are solved jointly, since each pin's force moves
+    the fluid at every other pin, from $\mathbf{V}^u_{p_k} + \sum_l\mu_{p_kp_l}
+    \mathbf{F}^c_l = 0$ (a $3M\times 3M$ system in the mobility among the pinned beads), and
+    act on every bead through the mobility, as in a single `ActiveFilament` (Appendix B). A
+    clamped member's first bond is held along the template's `clamp_direction` by its own
+    ghost bead. Brownian runs are for free filaments in the unbounded fluid.
 
     **Arguments:**
 
-    - `filament`: the `ActiveFilament` template, `boundary="free"`.
+    - `filament`: the `ActiveFilament` template, any `boundary`, `fluid="unbounded"` or
+      `"wall"`.
     - `n_filaments`: $M \ge 1$.
     - `block_size`: rows per block of the pair sums (WCA and hydrodynamics): `None` (direct up
       to 256 beads in all, blocks of 256 rows above), `0` (always direct) or a positive int.
@@ -57,16 +71,6 @@ class Suspension(eqx.Module):
     def __init__(self, filament: ActiveFilament, n_filaments: int, *, block_size=None):
         if not isinstance(filament, ActiveFilament):
             raise ValueError(f"`filament` must be an ActiveFilament; got {type(filament)!r}.")
-        if filament.boundary != "free":
-            raise ValueError(
-                "a Suspension supports free filaments only (`boundary='free'`); got "
-                f"boundary={filament.boundary!r}."
-            )
-        if filament.fluid != "unbounded":
-            raise ValueError(
-                "a Suspension is in the unbounded fluid only; got a filament with "
-                f"fluid={filament.fluid!r}."
-            )
         if isinstance(n_filaments, bool) or int(n_filaments) != n_filaments or n_filaments < 1:
             raise ValueError(f"`n_filaments` must be an integer >= 1; got {n_filaments!r}.")
         hydro.resolve_block_size(block_size, 1)  # validates it
@@ -90,6 +94,24 @@ class Suspension(eqx.Module):
                 f"`positions` must have shape {self.shape} (filaments, beads, 3); got shape "
                 f"{tuple(np.shape(positions))}."
             )
+
+    def check_positions(self, positions, name: str = "positions") -> None:
+        """Shape, finiteness and, at a wall, every bead above $z = a$ (`ValueError` naming the
+        filament and bead); concrete arrays only."""
+        self._check(positions)
+        if self.filament.fluid == "wall" and is_concrete(positions):
+            z = np.asarray(positions)[..., 2]
+            low = np.argwhere(~(z > float(self.filament.bead_radius)))
+            if low.size:
+                k, n = low[0]
+                raise ValueError(
+                    f"`{name}`: bead {n + 1} of filament {k + 1} is at z = {z[k, n]:.6g}, not "
+                    f"above the wall's reach z = a = {float(self.filament.bead_radius):.6g}."
+                )
+
+    @property
+    def _pinned(self) -> bool:
+        return self.filament.boundary != "free"
 
     # ------------------------------------------------------------------------------------------
     # Potentials and active terms, per filament and between filaments.
@@ -133,27 +155,50 @@ class Suspension(eqx.Module):
 
     def velocity_unchecked(self, positions) -> jax.Array:
         """`velocity` without the run-time checks (the vector field of the integrators)."""
+        return self._constrained(positions)[0]
+
+    def _constrained(self, positions):
+        """Velocities `(M, N, 3)` and the pin forces `(M, 3)` (zero for free filaments)."""
         self._check(positions)
         fil = self.filament
         a, eta = fil.bead_radius, fil.viscosity
+        k = fil._kernels
         r = positions.reshape(-1, 3)
         f = self.forces(positions).reshape(-1, 3)
         if fil.hydrodynamics == "local":
             v = f / (6.0 * jnp.pi * eta * a)
         else:
-            v = hydro.velocity_from_forces(
-                r, f, a, eta, faxen=fil.faxen, block_size=self.block_size
-            )
+            v = k._velocity_from_forces(r, f, a, eta, fil.faxen, self.block_size)
             s = self.stresslets(positions).reshape(-1, 3, 3)
-            v = v + hydro.velocity_from_stresslets(
-                r, s, a, faxen=fil.faxen, block_size=self.block_size
-            )
+            v = v + k._velocity_from_stresslets(r, s, a, fil.faxen, self.block_size)
         if fil.motile:
             q = jax.vmap(fil.swimming_velocities)(positions).reshape(-1, 3)
             v = v + q
             if fil.hydrodynamics == "full":
-                v = v + hydro.velocity_from_quadrupoles(r, q, a)
-        return v.reshape(self.shape)
+                v = v + k._velocity_from_quadrupoles(r, q, a)
+        v = v.reshape(self.shape)
+        if not self._pinned:
+            return v, jnp.zeros((self.n_filaments, 3), v.dtype)
+        # every pin at rest: V^u_p + mu_pp F^c = 0, all pins at once
+        base = positions[:, 0]
+        if fil.hydrodynamics == "local":
+            f_c = -6.0 * jnp.pi * eta * a * v[:, 0]
+            return v.at[:, 0].set(0.0), f_c
+        m3 = 3 * self.n_filaments
+        unit = jnp.eye(m3, dtype=v.dtype).reshape(m3, -1, 3)
+        mu_pp = jax.vmap(
+            lambda e: k._velocity_from_forces(base, e, a, eta, fil.faxen, None).reshape(-1)
+        )(unit).T  # (3M, 3M), the same kernel as the velocities
+        f_c = -jnp.linalg.solve(mu_pp, v[:, 0].reshape(-1)).reshape(-1, 3)
+        f_pins = jnp.zeros(self.shape, v.dtype).at[:, 0].set(f_c).reshape(-1, 3)
+        v = v + k._velocity_from_forces(r, f_pins, a, eta, fil.faxen, self.block_size).reshape(
+            self.shape
+        )
+        return v.at[:, 0].set(0.0), f_c
+
+    def constraint_forces(self, positions) -> jax.Array:
+        """The pin forces `(M, 3)` on bead 1 of every filament (force; zeros when free)."""
+        return self._constrained(positions)[1]
 
     def velocity(self, positions) -> jax.Array:
         r"""Deterministic bead velocities `(M, N, 3)` (length / time) of all filaments.
@@ -231,7 +276,7 @@ def simulate_suspension(
     """
     if not isinstance(suspension, Suspension):
         raise ValueError(f"`suspension` must be a Suspension; got {type(suspension)!r}.")
-    suspension._check(positions0)
+    suspension.check_positions(positions0, "positions0")
     check_positive("t_final", t_final)
     check_positive("rtol", rtol)
     check_positive("atol", atol)
@@ -248,6 +293,12 @@ def simulate_suspension(
     fil = suspension.filament
     brownian = not (is_concrete(temperature) and float(temperature) == 0.0)
     if brownian:
+        if suspension._pinned or fil.fluid != "unbounded":
+            raise ValueError(
+                "`temperature` must be 0 for a suspension of pinned filaments or at a wall: "
+                "Brownian suspensions are free filaments in the unbounded fluid (got "
+                f"boundary={fil.boundary!r}, fluid={fil.fluid!r})."
+            )
         if fil.hydrodynamics == "full" and not fil.faxen:
             raise ValueError(
                 "`temperature` must be 0 when `faxen=False`: the Oseen mobility is not positive "
@@ -353,6 +404,74 @@ def lattice_suspension(
             )
         placed.append(r)
     return jnp.asarray(np.stack(placed))
+
+
+def lattice_carpet(
+    shape: tuple[int, int],
+    n_beads: int,
+    spacing: float,
+    *,
+    lattice: str = "square",
+    bond_length: float = 4.0,
+    height: float = 3.0,
+    direction=(0.0, 0.0, 1.0),
+    perturbation: float = 0.0,
+    seed: int = 0,
+) -> jax.Array:
+    r"""Straight cilia standing on the wall from the sites of a square or hexagonal lattice:
+    the start of a carpet (`Suspension` of a clamped `fluid="wall"` template).
+
+    Filament $k$ has its first bead at lattice site $k$ at `height`, and its beads at
+    `bond_length` intervals along `direction` (the template's `clamp_direction`); sites run
+    along $x$ first, the lattice centred on the origin. `perturbation` adds independent
+    Gaussian displacements along $x$ (the beat direction of an upright cilium) to beads 3 to
+    $N$ of every filament, so that each leaves its straight, unstable state.
+
+    **Arguments:**
+
+    - `shape`: `(n_x, n_y)` sites, $M = n_xn_y$ filaments.
+    - `n_beads`: $N \ge 3$; `spacing`: distance between neighbouring bases (length), > 0.
+    - `lattice`: `"square"`, or `"hexagonal"` (rows along $x$, every other row shifted by
+      half a spacing, rows $\sqrt{3}/2$ spacings apart).
+    - `bond_length` (length) > 0; `height`: of the bases above the wall (length), > 1 (in
+      bead radii); `direction`: `(3,)`, pointing away from the wall; `perturbation` >= 0
+      (length); `seed`: NumPy seed.
+
+    **Returns:** positions `(M, N, 3)`, float64.
+    """
+    if lattice not in ("square", "hexagonal"):
+        raise ValueError(f"`lattice` must be 'square' or 'hexagonal'; got {lattice!r}.")
+    nx, ny = (int(v) for v in shape)
+    if nx < 1 or ny < 1 or tuple(shape) != (nx, ny):
+        raise ValueError(f"`shape` must be two integers >= 1; got {shape!r}.")
+    if isinstance(n_beads, bool) or int(n_beads) != n_beads or n_beads < 3:
+        raise ValueError(f"`n_beads` must be an integer >= 3; got {n_beads!r}.")
+    check_positive("spacing", spacing)
+    check_positive("bond_length", bond_length)
+    check_positive("perturbation", perturbation, allow_zero=True)
+    d = np.asarray(direction, dtype=float)
+    if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
+        raise ValueError(f"`direction` must be a finite non-zero (3,) vector; got {direction!r}.")
+    d = d / np.linalg.norm(d)
+    if d[2] <= 0:
+        raise ValueError(f"`direction` must point away from the wall (z > 0); got {direction!r}.")
+    if not float(height) > 1.0:
+        raise ValueError(f"`height` must be > 1 (the bead radius); got {height!r}.")
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="xy")
+    x, y = ix.astype(float), iy.astype(float)
+    if lattice == "hexagonal":
+        x = x + 0.5 * (iy % 2)
+        y = y * math.sqrt(3.0) / 2.0
+    sites = np.c_[x.ravel() - x.mean(), y.ravel() - y.mean()] * float(spacing)
+    s = float(bond_length) * np.arange(int(n_beads))
+    r = np.zeros((nx * ny, int(n_beads), 3))
+    r[:, :, :2] = sites[:, None, :]
+    r[:, :, 2] = float(height)
+    r = r + s[None, :, None] * d[None, None, :]
+    if perturbation > 0:
+        rng = np.random.default_rng(seed)
+        r[:, 2:, 0] += float(perturbation) * rng.standard_normal((nx * ny, int(n_beads) - 2))
+    return jnp.asarray(r)
 
 
 def plot_suspension(positions, *, ax=None, title=None):

@@ -193,9 +193,7 @@ def test_suspension_forces_balance_and_blocks_agree():
     np.testing.assert_allclose(blocked, v, rtol=0, atol=1e-12 * float(jnp.abs(v).max()))
 
 
-def test_suspension_rejects_pinned_filaments_and_bad_shapes():
-    with pytest.raises(ValueError, match="free filaments only"):
-        jaxfil.Suspension(jaxfil.ActiveFilament(n_beads=5, boundary="tethered"), 2)
+def test_suspension_rejects_bad_shapes():
     with pytest.raises(ValueError, match="n_filaments"):
         jaxfil.Suspension(jaxfil.ActiveFilament(n_beads=5), 0)
     with pytest.raises(ValueError, match="block_size"):

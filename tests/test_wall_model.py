@@ -99,8 +99,6 @@ def test_bad_input():
         jaxfil.simulate(fil, r, 10.0)
     with pytest.raises(ValueError, match="free"):
         jaxfil.stability_threshold(fil)
-    with pytest.raises(ValueError, match="unbounded fluid only"):
-        jaxfil.Suspension(fil, 2)
 
 
 def test_config_builds_a_cilium_standing_on_the_wall():
@@ -233,3 +231,79 @@ def test_volume_flux_of_a_cilium_is_the_flux_of_its_flow_and_differentiable():
     np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-9 * np.abs(fd).max())
     with pytest.raises(ValueError, match="needs `fluid='wall'`"):
         jaxfil.ActiveFilament(n_beads=6).volume_flux(r)
+
+
+# ----------------------------------------------------------------------------------------------
+# Carpets: suspensions of pinned filaments, at the wall.
+
+
+@pytest.mark.parametrize(("fluid", "boundary"), [("wall", "clamped"), ("unbounded", "tethered")])
+def test_suspension_of_one_pinned_filament_is_the_filament(fluid, boundary):
+    fil = jaxfil.ActiveFilament(n_beads=5, boundary=boundary, fluid=fluid, stresslet=0.3)
+    r = _cilium(5, 0.8, seed=4)
+    sus = jaxfil.Suspension(fil, 1)
+    v = jax.jit(lambda x: sus.velocity_unchecked(x))(r[None])[0]
+    np.testing.assert_allclose(v, fil.velocity(r), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(
+        jax.jit(lambda x: sus.constraint_forces(x))(r[None])[0],
+        fil.constraint_force(r),
+        rtol=0,
+        atol=1e-14,
+    )
+
+
+def test_carpet_pins_every_base_and_moves_by_the_wall_kernels():
+    """A 2 x 2 hexagonal carpet of bent cilia: every base is at rest; the velocities are the
+    wall kernels applied to the potential forces plus the four pin forces, and the
+    stresslets (second route); the pins' forces are coupled (not each filament's own)."""
+    fil = jaxfil.ActiveFilament(n_beads=5, boundary="clamped", fluid="wall", stresslet=0.3)
+    r = jaxfil.lattice_carpet((2, 2), 5, 9.0, lattice="hexagonal", perturbation=1.0, seed=1)
+    assert r.shape == (4, 5, 3) and np.allclose(r[:, 0, 2], 3.0)
+    sus = jaxfil.Suspension(fil, 4)
+    v, f_c = jax.jit(lambda x: sus._constrained(x))(r)
+    assert np.abs(v[:, 0]).max() == 0.0
+    f = sus.forces(r).at[:, 0].add(f_c).reshape(-1, 3)
+    flat = r.reshape(-1, 3)
+    u = wall.velocity_from_forces(flat, f, 1.0, 1 / 6) + wall.velocity_from_stresslets(
+        flat, sus.stresslets(r).reshape(-1, 3, 3), 1.0
+    )
+    u = np.asarray(u).reshape(4, 5, 3)
+    assert np.abs(u[:, 0]).max() < 1e-13 * np.abs(u).max()
+    np.testing.assert_allclose(v[:, 1:], u[:, 1:], rtol=0, atol=1e-13 * np.abs(u).max())
+    alone = np.stack([np.asarray(fil.constraint_force(x)) for x in r])
+    assert np.abs(f_c - alone).max() > 1e-4 * np.abs(alone).max()  # the neighbours matter
+
+
+def test_carpet_members_decouple_as_the_spacing_grows():
+    """Two cilia side by side: the change of each one's velocity by the other falls off at
+    least as fast as the wall's slowest far field along it (a force parallel to the wall,
+    spacing^-3; here faster, their net forces along the wall being small), and vanishes."""
+    fil = jaxfil.ActiveFilament(n_beads=5, boundary="clamped", fluid="wall", stresslet=0.3)
+    one = _cilium(5, 0.8, seed=5)
+    alone = np.asarray(fil.velocity(one))
+    sus = jaxfil.Suspension(fil, 2)
+    step = jax.jit(lambda x: sus.velocity_unchecked(x))
+    change = []
+    for d in (400.0, 800.0):
+        pair = jnp.stack([one, one + jnp.array([[0.0, d, 0.0]])])
+        change.append(np.abs(np.asarray(step(pair))[0] - alone).max())
+    assert change[0] / change[1] > 8.0 * 0.95
+    assert change[1] < 1e-7 * np.abs(alone).max()
+
+
+def test_a_carpet_runs_with_fixed_bases_above_the_wall():
+    import diffrax
+
+    fil = jaxfil.ActiveFilament(n_beads=5, boundary="clamped", fluid="wall", stresslet=0.5)
+    r0 = jaxfil.lattice_carpet((2, 1), 5, 10.0, perturbation=0.6, seed=2)
+    sus = jaxfil.Suspension(fil, 2)
+    traj = jaxfil.simulate_suspension(sus, r0, 30.0, n_saves=3, solver=diffrax.Tsit5())
+    p = np.asarray(traj.positions)
+    np.testing.assert_array_equal(p[:, :, 0], np.broadcast_to(r0[:, 0], p[:, :, 0].shape))
+    assert p[..., 2].min() > 1.0 and np.abs(p[-1] - r0).max() > 0.05
+    with pytest.raises(ValueError, match="bead 2 of filament 1 is at z = 0.5"):
+        jaxfil.simulate_suspension(sus, r0.at[0, 1, 2].set(0.5), 1.0)
+    with pytest.raises(ValueError, match="`temperature` must be 0"):
+        jaxfil.simulate_suspension(sus, r0, 1.0, temperature=1.0, key=0)
+    with pytest.raises(ValueError, match="`lattice` must be"):
+        jaxfil.lattice_carpet((2, 2), 5, 9.0, lattice="kagome")
