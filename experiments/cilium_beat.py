@@ -52,6 +52,7 @@ def main():
     p.add_argument("--t-final", type=float, default=2e7)
     p.add_argument("--n-saves", type=int, default=801)
     p.add_argument("--height", type=float, default=3.0)
+    p.add_argument("--explicit", action="store_true", help="Tsit5 (quick checks of the script)")
     args = p.parse_args()
     results = {"args": vars(args), "runs": []}
     for tilt_deg in args.tilt:
@@ -76,7 +77,7 @@ def main():
             progress=False,
         )
         took = time.perf_counter() - start
-        t, pos = np.asarray(traj.ts), np.asarray(traj.positions)
+        t, pos = np.asarray(traj.t), np.asarray(traj.positions)
         OUT.mkdir(exist_ok=True)
         np.savez_compressed(OUT / f"cilium_beat_tilt{tilt_deg:g}.npz", t=t, positions=pos)
         half = len(t) // 2

@@ -24,6 +24,7 @@ import numpy as np
 from . import _hydro as hydro
 from ._integrate import Trajectory, _finish, _ode_solution, brownian_dynamics
 from ._model import ActiveFilament
+from ._rosenbrock import Rodas5P
 from ._potentials import self_avoidance_energy, self_avoidance_forces
 from ._validation import check_positive, is_concrete
 
@@ -62,13 +63,24 @@ class Suspension(eqx.Module):
     - `n_filaments`: $M \ge 1$.
     - `block_size`: rows per block of the pair sums (WCA and hydrodynamics): `None` (direct up
       to 256 beads in all, blocks of 256 rows above), `0` (always direct) or a positive int.
+    - `jacobian`: the Jacobian that implicit solvers use for their Newton iterations
+      (`vector_field_jacobian`): `"exact"` (default; dense, `jax.jacfwd` of the velocity,
+      $3MN$ forward passes) or `"members"`, each filament's own exact structured Jacobian
+      (`ActiveFilament.velocity_jacobian`, as if it were alone) on the block diagonal, the
+      couplings between filaments left out. The second costs $M$ single-filament Jacobians
+      and suits Newton iterations (`jaxfil.default_solver()`, `diffrax.Kvaerno5`), which
+      converge with it while the filaments are a few lengths apart; a Rosenbrock method
+      (`jaxfil.Rodas5P`) needs the exact Jacobian and refuses it.
     """
 
     filament: ActiveFilament
     n_filaments: int = eqx.field(static=True)
     block_size: int | None = eqx.field(static=True)
+    jacobian: str = eqx.field(static=True, default="exact")
 
-    def __init__(self, filament: ActiveFilament, n_filaments: int, *, block_size=None):
+    def __init__(
+        self, filament: ActiveFilament, n_filaments: int, *, block_size=None, jacobian="exact"
+    ):
         if not isinstance(filament, ActiveFilament):
             raise ValueError(f"`filament` must be an ActiveFilament; got {type(filament)!r}.")
         if isinstance(n_filaments, bool) or int(n_filaments) != n_filaments or n_filaments < 1:
@@ -77,6 +89,9 @@ class Suspension(eqx.Module):
         self.filament = filament
         self.n_filaments = int(n_filaments)
         self.block_size = None if block_size is None else int(block_size)
+        if jacobian not in ("exact", "members"):
+            raise ValueError(f"`jacobian` must be 'exact' or 'members'; got {jacobian!r}.")
+        self.jacobian = jacobian
 
     @property
     def n_beads(self) -> int:
@@ -226,6 +241,17 @@ class Suspension(eqx.Module):
         del t, args
         return self.velocity_unchecked(y)
 
+    def vector_field_jacobian(self, t, y, args=None) -> jax.Array:
+        """The Jacobian `(M, N, 3, M, N, 3)` of `vector_field` used by implicit solvers:
+        exact (`jacobian="exact"`) or the members' own on the block diagonal
+        (`jacobian="members"`)."""
+        del t, args
+        if self.jacobian == "exact":
+            return jax.jacfwd(self.velocity_unchecked)(y)
+        blocks = jax.vmap(self.filament._velocity_jacobian_impl)(y)  # (M, N, 3, N, 3)
+        eye = jnp.eye(self.n_filaments, dtype=y.dtype)
+        return jnp.einsum("kl,knipj->knilpj", eye, blocks)
+
     # ------------------------------------------------------------------------------------------
     # Brownian motion (flattened to (MN, 3) for `brownian_dynamics`).
 
@@ -325,6 +351,12 @@ def simulate_suspension(
     ts = jnp.linspace(t0, t0 + t_final, int(n_saves))
     traced = not is_concrete((suspension, y0, t_final))
     solver = diffrax.Tsit5() if solver is None else solver
+    if suspension.jacobian == "members" and isinstance(solver, Rodas5P):
+        raise ValueError(
+            "`solver`: a Rosenbrock method (Rodas5P) needs the exact Jacobian; with "
+            "`Suspension(..., jacobian='members')` use a Newton-based implicit solver "
+            "(`jaxfil.default_solver()`, `diffrax.Kvaerno5()`)."
+        )
     tol = jnp.asarray(rtol, jnp.float64), jnp.asarray(atol, jnp.float64)  # not recompiled
     sol = _ode_solution(suspension, y0, ts, *tol, solver, max_steps, progress, traced, adjoint)
     return _finish(sol, ts, t_final, traced)

@@ -189,9 +189,9 @@ if not TEST_MODE:
     # the beat: its period from the late half, the mean flux over its whole periods, and the
     # frozen-shape sensitivity averaged over them
     half = len(frames) // 2
-    state = jaxfil.classify_run(FIL, run.ts[half:], run.positions[half:])
+    state = jaxfil.classify_run(FIL, run.t[half:], run.positions[half:])
     print(state)
-    ts = np.asarray(run.ts)
+    ts = np.asarray(run.t)
     q_t = np.array([float(FIL.volume_flux(jnp.asarray(r), E_X)) for r in frames])
     if math.isfinite(state.period):
         n_per = int((ts[-1] - ts[half]) // state.period)

@@ -251,3 +251,32 @@ def test_suspension_vector_field_is_jittable_and_differentiable():
     np.testing.assert_allclose(v, velocity(sus, r), rtol=1e-13, atol=1e-16)
     d_s0 = eqx.filter_jit(eqx.filter_grad(lambda s: jnp.sum(s.velocity(r) ** 2)))(sus)
     assert float(jnp.abs(d_s0.filament.stresslet)) > 0
+
+
+def test_pinned_suspension_newton_with_the_members_jacobian_matches_explicit():
+    """Three tethered filaments side by side: the implicit solve whose Newton matrix is each
+    filament's own exact Jacobian, as if it were alone (couplings left out), reaches the
+    explicit solve's answer; a Rosenbrock method refuses it."""
+    import diffrax
+
+    fil = jaxfil.ActiveFilament(n_beads=5, boundary="tethered", stresslet=0.3)
+    r0 = jnp.stack([wavy(5, k, (0.0, 12.0 * k, 0.0)) for k in range(3)])
+    sus = jaxfil.Suspension(fil, 3, jacobian="members")
+    exact = eqx.filter_jit(lambda m, y: jax.jacfwd(m.velocity_unchecked)(y))(sus, r0)
+    approx = sus.vector_field_jacobian(0.0, r0, None)
+    for k in range(3):  # each block is the filament alone, its neighbours' share left out
+        alone = fil.velocity_jacobian(r0[k])
+        np.testing.assert_allclose(approx[k, :, :, k], alone, rtol=0, atol=1e-14)
+        left_out = np.abs(exact[k, :, :, k] - alone).max() / np.abs(alone).max()
+        assert 1e-5 < left_out < 1e-2
+    assert np.abs(approx[0, :, :, 1]).max() == 0.0 < np.abs(exact[0, :, :, 1]).max()
+    kw = {"n_saves": 3, "rtol": 1e-9, "atol": 1e-11}
+    implicit = jaxfil.simulate_suspension(sus, r0, 40.0, solver=jaxfil.default_solver(), **kw)
+    explicit = jaxfil.simulate_suspension(sus, r0, 40.0, solver=diffrax.Tsit5(), **kw)
+    moved = np.abs(explicit.positions[-1] - r0).max()
+    assert moved > 0.1
+    np.testing.assert_allclose(implicit.positions, explicit.positions, atol=1e-7 * moved)
+    with pytest.raises(ValueError, match="Rosenbrock"):
+        jaxfil.simulate_suspension(sus, r0, 1.0, solver=jaxfil.Rodas5P())
+    with pytest.raises(ValueError, match="`jacobian` must be"):
+        jaxfil.Suspension(fil, 3, jacobian="diagonal")
