@@ -24,8 +24,8 @@ import numpy as np
 from . import _hydro as hydro
 from ._integrate import Trajectory, _finish, _ode_solution, brownian_dynamics
 from ._model import ActiveFilament
-from ._rosenbrock import Rodas5P
 from ._potentials import self_avoidance_energy, self_avoidance_forces
+from ._rosenbrock import Rodas5P
 from ._validation import check_positive, is_concrete
 
 __all__ = [
