@@ -106,8 +106,9 @@ print(
     f"z = {frames[..., 2].min():.3f}  ({time.perf_counter() - T0:.0f} s so far)"
 )
 
-x = np.linspace(-40.0, 40.0 + 4.0 * N * math.sin(TILT), 41)
-z = np.linspace(0.0, 12.0 + 4.0 * N * math.cos(TILT), 31)
+n_grid = 21 if TEST_MODE else 41
+x = np.linspace(-40.0, 40.0 + 4.0 * N * math.sin(TILT), n_grid)
+z = np.linspace(0.0, 12.0 + 4.0 * N * math.cos(TILT), (3 * n_grid) // 4)
 X, Z = np.meshgrid(x, z)
 grid = jnp.asarray(np.c_[X.ravel(), np.zeros(X.size), Z.ravel()])
 u = np.asarray(FIL.flow(R, grid)).reshape(*X.shape, 3)
@@ -135,7 +136,7 @@ fig.savefig(os.path.join(OUT, "notebook06_flow.png"), dpi=110)
 Q = float(FIL.volume_flux(R, E_X))
 
 
-def half_plane_flux(fil, r, c, n_rho=160, n_phi=96, scale=20.0):
+def half_plane_flux(fil, r, c, n_rho=140, n_phi=84, scale=20.0):
     t, wt = np.polynomial.legendre.leggauss(n_rho)
     t, wt = 0.5 * (t + 1), 0.5 * wt
     rho, drho = scale * t / (1 - t), scale * wt / (1 - t) ** 2

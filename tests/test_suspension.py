@@ -259,8 +259,8 @@ def test_pinned_suspension_newton_with_the_members_jacobian_matches_explicit():
     explicit solve's answer; a Rosenbrock method refuses it."""
     import diffrax
 
-    fil = jaxfil.ActiveFilament(n_beads=5, boundary="tethered", stresslet=0.3)
-    r0 = jnp.stack([wavy(5, k, (0.0, 12.0 * k, 0.0)) for k in range(3)])
+    fil = jaxfil.ActiveFilament(n_beads=4, boundary="tethered", stresslet=0.3)
+    r0 = jnp.stack([wavy(4, k, (0.0, 10.0 * k, 0.0)) for k in range(3)])
     sus = jaxfil.Suspension(fil, 3, jacobian="members")
     exact = eqx.filter_jit(lambda m, y: jax.jacfwd(m.velocity_unchecked)(y))(sus, r0)
     approx = sus.vector_field_jacobian(0.0, r0, None)

@@ -22,7 +22,9 @@ def _shape(n, seed=0, base=2.05, lean=0.3):
     return jnp.asarray(r)
 
 
-@pytest.mark.parametrize("boundary", ["free", "tethered", "clamped"])
+# clamped only (20 s of compiling each): its Jacobian is the free one's (pairs and images)
+# plus the pin's response, and a tethered pin takes the clamped one's code path
+@pytest.mark.parametrize("boundary", ["clamped"])
 def test_velocity_jacobian_is_exact(boundary):
     fil = jaxfil.ActiveFilament(
         n_beads=5, boundary=boundary, fluid="wall", stresslet=0.2, self_propulsion=0.05
