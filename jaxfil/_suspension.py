@@ -68,8 +68,12 @@ class Suspension(eqx.Module):
       $3MN$ forward passes) or `"members"`, each filament's own exact structured Jacobian
       (`ActiveFilament.velocity_jacobian`, as if it were alone) on the block diagonal, the
       couplings between filaments left out. The second costs $M$ single-filament Jacobians
-      and suits Newton iterations (`jaxfil.default_solver()`, `diffrax.Kvaerno5`), which
-      converge with it while the filaments are a few lengths apart; a Rosenbrock method
+      and serves Newton iterations (`jaxfil.default_solver()`, `diffrax.Kvaerno5`), which
+      converge with it only while the couplings left out are weak over a step: steps of
+      size $h$ need $h\gamma\|\mathbf{J}_{kl}\| \ll 1$ for the blocks between filaments.
+      Filaments many lengths apart take long steps; close ones do not (four clamped N = 16
+      cilia at the wall 20a apart, a third of their length, took 44 steps to t = 1e3 and
+      over 8 minutes short of t = 1e4, where one alone takes 90 steps). A Rosenbrock method
       (`jaxfil.Rodas5P`) needs the exact Jacobian and refuses it.
     """
 
