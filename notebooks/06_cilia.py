@@ -129,7 +129,7 @@ fig.savefig(os.path.join(OUT, "notebook06_flow.png"), dpi=110)
 # ## 2. The pumped flux, two ways
 #
 # The closed form from the filament's forces (the pin's included) and stresslets, against
-# Gauss-Legendre quadrature of the flow's x component over the half-plane x = c beside the
+# Gauss-Legendre quadrature of the flow's x component over the half-plane x = c beyond the
 # cilium (polar coordinates about its foot, the radius mapped onto [0, 1)).
 
 # %%
@@ -148,8 +148,12 @@ def half_plane_flux(fil, r, c, n_rho=140, n_phi=84, scale=20.0):
     return float(np.sum(ux * rr * drho[:, None] * wp[None, :]))
 
 
-c = float(np.max(np.asarray(R[:, 0]))) + 6.0
-Q_quad = half_plane_flux(FIL, R, c)
+# the plane half a contour length beyond the cilium, the radial map on the same scale: the
+# near field's structure is then smooth on the grid (a plane a few radii from the tip
+# resolves it to 2e-4 only)
+length = 4.0 * (N - 1)
+c = float(np.max(np.asarray(R[:, 0]))) + 0.5 * length
+Q_quad = half_plane_flux(FIL, R, c, scale=max(20.0, length))
 print(
     f"pumped flux Q = {Q:.10g}; quadrature over x = {c:.1f}: {Q_quad:.10g} "
     f"(relative difference {abs(Q_quad / Q - 1):.1e})"
