@@ -18,7 +18,6 @@ Writes `experiments/output/cilium_beat.{json,png}` and prints a summary.
 """
 
 import argparse
-import functools
 import json
 import math
 import pathlib
@@ -82,7 +81,7 @@ def main():
         np.savez_compressed(OUT / f"cilium_beat_tilt{tilt_deg:g}.npz", t=t, positions=pos)
         half = len(t) // 2
         c = jaxfil.classify_run(fil, t[half:], traj.positions[half:])
-        flux = np.asarray(jax.jit(jax.vmap(functools.partial(wall_flux, fil)))(traj.positions))
+        flux = np.asarray(jax.jit(jax.vmap(fil.volume_flux))(traj.positions))
         row = {
             "tilt_deg": tilt_deg,
             "activity_number": args.activity,
@@ -118,13 +117,6 @@ def main():
     OUT.mkdir(exist_ok=True)
     (OUT / "cilium_beat.json").write_text(json.dumps(results))
     plot(results)
-
-
-def wall_flux(fil, r):
-    forces, stresslets = fil._flux_sources(r)
-    return jaxfil.wall._volume_flux(
-        r, forces, stresslets, fil.bead_radius, fil.viscosity, jnp.array([1.0, 0.0, 0.0])
-    )
 
 
 def plot(results):

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _hydro as hydro
+from ._geometry import _check_shape_args
 from ._integrate import Trajectory, _finish, _ode_solution, brownian_dynamics
 from ._model import ActiveFilament
 from ._potentials import self_avoidance_energy, self_avoidance_forces
@@ -401,9 +402,7 @@ def lattice_suspension(
     """
     if isinstance(n_filaments, bool) or int(n_filaments) != n_filaments or n_filaments < 1:
         raise ValueError(f"`n_filaments` must be an integer >= 1; got {n_filaments!r}.")
-    if isinstance(n_beads, bool) or int(n_beads) != n_beads or n_beads < 3:
-        raise ValueError(f"`n_beads` must be an integer >= 3; got {n_beads!r}.")
-    check_positive("bond_length", bond_length)
+    _check_shape_args(n_beads, bond_length)
     check_positive("clearance", clearance)
     check_positive("perturbation", perturbation, allow_zero=True)
     m, n = int(n_filaments), int(n_beads)
@@ -480,10 +479,8 @@ def lattice_carpet(
     nx, ny = (int(v) for v in shape)
     if nx < 1 or ny < 1 or tuple(shape) != (nx, ny):
         raise ValueError(f"`shape` must be two integers >= 1; got {shape!r}.")
-    if isinstance(n_beads, bool) or int(n_beads) != n_beads or n_beads < 3:
-        raise ValueError(f"`n_beads` must be an integer >= 3; got {n_beads!r}.")
+    _check_shape_args(n_beads, bond_length)
     check_positive("spacing", spacing)
-    check_positive("bond_length", bond_length)
     check_positive("perturbation", perturbation, allow_zero=True)
     d = np.asarray(direction, dtype=float)
     if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) == 0:
