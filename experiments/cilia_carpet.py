@@ -1,15 +1,17 @@
 """A carpet of cilia: M clamped filaments standing on the wall, coupled through its flow.
 
-    python experiments/cilia_carpet.py [--shape 4 4] [--n-beads 16] [--spacing 20]
-        [--lattice square] [--activity 120] [--t-final 4e6] [--chunk 1e5] [--analyse]
+    python experiments/cilia_carpet.py [--shape 4 4] [--n-beads 16] [--spacing 30]
+        [--lattice square] [--activity 250] [--t-final 3e6] [--chunk 1.5e5] [--rtol 1e-6]
+        [--atol 1e-6] [--analyse]
 
 Every cilium is a clamped `ActiveFilament(fluid="wall")` standing upright from height 3a on
 the sites of the lattice (`jaxfil.lattice_carpet`), each kicked independently along x; the
 carpet is a `jaxfil.Suspension` (the M pin forces solved jointly, all beads coupled by the
-wall's kernels), integrated by `jaxfil.default_solver()` (Kvaerno5) whose Newton matrix is
-every cilium's own exact Jacobian (`jacobian="members"`). The run goes in chunks of `--chunk`
-time units, each saved at once under `experiments/output/carpet_<tag>/`: a killed run resumes
-from its last chunk.
+wall's kernels), integrated by `jaxfil.Rodas5P` with the carpet's exact structured Jacobian
+(`Suspension.velocity_jacobian`). One N = 16 cilium alone at A_s = 250 beats with period
+1.53e5 (A_c = 141.8 in the unbounded fluid). The run goes in chunks of `--chunk` time units,
+each saved at once under `experiments/output/carpet_<tag>/`: a killed run resumes from its
+last chunk.
 
 Analysis (`--analyse`, or at the end): each cilium's tip displacement along x from its base,
 its phase from the analytic signal (Hilbert transform of the late window), the Kuramoto order
@@ -37,7 +39,7 @@ def setup(args):
     fil = jaxfil.ActiveFilament.from_activity_number(
         args.activity, n_beads=args.n_beads, boundary="clamped", fluid="wall"
     )
-    sus = jaxfil.Suspension(fil, nx * ny, jacobian="members")
+    sus = jaxfil.Suspension(fil, nx * ny)
     r0 = jaxfil.lattice_carpet(
         (nx, ny), args.n_beads, args.spacing, lattice=args.lattice, perturbation=0.05, seed=1
     )
@@ -69,9 +71,9 @@ def run(args):
             span,
             t0=t0,
             n_saves=args.saves_per_chunk + 1,
-            rtol=1e-7,
-            atol=1e-9,
-            solver=jaxfil.default_solver(),
+            rtol=args.rtol,
+            atol=args.atol,
+            solver=jaxfil.Rodas5P(),
             max_steps=200_000,
         )
         t, pos = np.asarray(traj.t), np.asarray(traj.positions)
@@ -109,6 +111,17 @@ def analyse(folder, tag, args):
     lag_x = lag(grid[:, :, 1:] - grid[:, :, :-1])
     lag_y = lag(grid[:, 1:, :] - grid[:, :-1, :])
     amp = float(np.sqrt(2) * sig[late].std())
+    # collective tilt: each tip's horizontal displacement from its base, resolved towards the
+    # carpet's centre (positive: leaning inwards), and the closest approach of two cilia
+    base = pos[-1, :, 0, :2]
+    tip_h = pos[-1, :, -1, :2] - base
+    centre = base - base.mean(0)
+    dist = np.linalg.norm(centre, axis=1)
+    inward = -np.sum(tip_h * centre, axis=1) / np.where(dist > 0, dist, 1.0)
+    last = pos[-1]
+    gaps = np.linalg.norm(last[:, None, :, None] - last[None, :, None, :], axis=-1)
+    gaps[np.arange(len(last)), np.arange(len(last))] = np.inf
+    length = np.linalg.norm(np.diff(last, axis=1), axis=-1).sum(1)
     result = {
         "tag": tag,
         "t_final": float(t[-1]),
@@ -119,6 +132,9 @@ def analyse(folder, tag, args):
         "phase_lag_x": lag_x,
         "phase_lag_y": lag_y,
         "min_height": float(pos[..., 2].min()),
+        "inward_lean_last": [round(float(v), 3) for v in inward],
+        "closest_beads_of_two_cilia_last": float(gaps.min()),
+        "contour_length_last": [round(float(v), 3) for v in length],
     }
     print(json.dumps(result, indent=1))
     (OUT / f"carpet_{tag}.json").write_text(json.dumps(result, indent=1))
@@ -160,11 +176,13 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--shape", type=int, nargs=2, default=(4, 4))
     p.add_argument("--n-beads", type=int, default=16)
-    p.add_argument("--spacing", type=float, default=20.0)
+    p.add_argument("--spacing", type=float, default=30.0)
     p.add_argument("--lattice", default="square", choices=("square", "hexagonal"))
-    p.add_argument("--activity", type=float, default=120.0)
-    p.add_argument("--t-final", type=float, default=4e6)
-    p.add_argument("--chunk", type=float, default=1e5)
+    p.add_argument("--activity", type=float, default=250.0)
+    p.add_argument("--t-final", type=float, default=3e6)
+    p.add_argument("--chunk", type=float, default=1.5e5)
+    p.add_argument("--rtol", type=float, default=1e-6)
+    p.add_argument("--atol", type=float, default=1e-6)
     p.add_argument("--saves-per-chunk", type=int, default=50)
     p.add_argument("--analyse", action="store_true", help="analyse the saved chunks only")
     args = p.parse_args()

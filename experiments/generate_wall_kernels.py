@@ -169,9 +169,30 @@ def _powers_of_ir(expr):
     return expr.replace(lambda e: e.is_Pow and e.base == BASE, repl)
 
 
-def emit(name, matrix, doc):
+def _collected(matrix):
     # expanded, then collected in powers of 1/|R|: half the operations of the expanded form
-    flat = [sp.collect(sp.expand(_powers_of_ir(e)), IR) for row in matrix for e in row]
+    return [sp.collect(sp.expand(_powers_of_ir(e)), IR) for row in matrix for e in row]
+
+
+def _derivative(expr, v):
+    """d expr / d v of an expression in `ir` = 1/|R| (d ir/dR_k = -R_k ir^3), collected."""
+    out = sp.diff(expr, v)
+    if v in R:
+        out = out + sp.diff(expr, IR) * (-v * IR**3)
+    return sp.collect(sp.expand(out), IR)
+
+
+def emit(name, matrix, doc, grad=False):
+    flat = _collected(matrix)
+    rows = len(matrix)
+    cols = len(matrix[0])
+    blocks = [flat]
+    if grad:
+        # the value and its four derivatives, d/dR1, d/dR2, d/dR3, d/dh, sharing subexpressions
+        # (about 4x the operations of the value; forward mode through it costs about 7x per
+        # direction)
+        blocks += [[_derivative(e, v) for e in flat] for v in (R1, R2, R3, h)]
+        flat = [e for block in blocks for e in block]
     reps, reduced = sp.cse(flat, symbols=sp.numbered_symbols("t"), optimizations="basic")
     lines = [
         f"def {name}(R1, R2, R3, h, a):",
@@ -180,15 +201,35 @@ def emit(name, matrix, doc):
     ]
     for sym, e in reps:
         lines.append(f"    {sym} = {sp.pycode(e)}")
-    rows = len(matrix)
-    cols = len(matrix[0])
     entries = [sp.pycode(e) for e in reduced]
+
+    def matrix_lines(block, indent):
+        out = []
+        for i in range(rows):
+            start = block * rows * cols + i * cols
+            out.append(f"{indent}({', '.join(entries[start : start + cols])}),")
+        return out
+
     lines.append("    return (")
-    for i in range(rows):
-        row = ", ".join(entries[i * cols : (i + 1) * cols])
-        lines.append(f"        ({row}),")
+    if grad:
+        for block in range(len(blocks)):
+            lines.append("        (")
+            lines.extend(matrix_lines(block, "            "))
+            lines.append("        ),")
+    else:
+        lines.extend(matrix_lines(0, "        "))
     lines.append("    )")
     return "\n".join(lines), len(reps)
+
+
+GRADIENTS = (
+    "force_velocity",
+    "force_flow",
+    "stresslet_velocity",
+    "stresslet_flow",
+    "quadrupole_velocity",
+)
+GRAD_DOC = " With its derivatives: `(K, dK/dR1, dK/dR2, dK/dR3, dK/dh)`, each as `{0}` returns it."
 
 
 DOCS = {
@@ -211,8 +252,12 @@ def main():
     start = time.perf_counter()
     ks = kernels()
     body = []
-    for name, matrix in ks.items():
-        code, n = emit(name, matrix, DOCS[name])
+    jobs = [(name, matrix, DOCS[name], False) for name, matrix in ks.items()]
+    jobs += [
+        (f"{name}_grad", ks[name], DOCS[name] + GRAD_DOC.format(name), True) for name in GRADIENTS
+    ]
+    for name, matrix, doc, grad in jobs:
+        code, n = emit(name, matrix, doc, grad)
         body.append(code)
         print(f"{name}: {n} subexpressions ({time.perf_counter() - start:.1f} s)")
     header = (

@@ -162,6 +162,101 @@ def _as_float(name, value, *, allow_zero=False, positive=True):
     return jnp.asarray(value, dtype=jnp.float64)
 
 
+def pair_jacobian_full(model, positions, forces, force_jacobian, tangent_jacobian, s0):
+    r"""The Jacobian `(P, 3, P, 3)` of the unconstrained velocity of $P$ beads with full
+    hydrodynamics in the unbounded fluid (the pair part at a wall), and their mobility matrix.
+
+    With $\mathbf{x}_{nm} = \mathbf{R}_n - \mathbf{R}_m$ and the closed-form pair
+    derivatives of `jaxfil._hydro` evaluated on the whole pair table at once (components
+    leading, so that XLA vectorises over pairs):
+
+    - geometric part: each pair kernel moves with both of its beads,
+      $\sum_{m\ne n} \partial_{\mathbf{x}}\mathbf{K}_{nm}(\delta_{np} - \delta_{mp})$;
+    - forces: the mobility matrix times the force Jacobian, one $3P \times 3P$ product;
+    - stresslets $s_0(\mathbf{t}\mathbf{t} - \mathbf{I}/3)$: through the tangents,
+      $\sum_m \partial\mathbf{K}_{nm}/\partial\mathbf{t}_m\,Q_m E_{mp}$
+      (`_tangent_jacobian`), a product with the constant two-band matrix $E$.
+
+    **Arguments:** `model`, an `ActiveFilament` giving $a$, $\eta$, `faxen`, `motile` and
+    $v_s$; `positions` `(P, 3)`; `forces` `(P, 3)`, the values in the geometric part (a
+    suspension adds its pin forces here); `force_jacobian` `(P, 3, P, 3)`, the Jacobian of
+    the forces (without the pins'); `tangent_jacobian`, `(t, q, e)` as `_tangent_jacobian`
+    returns them for all $P$ beads (`e` block diagonal for several filaments); `s0` `(P,)`.
+
+    **Returns:** `(jacobian (P, 3, P, 3), mobility (3P, 3P))`, the mobility bead-major with
+    the self terms $\mathbf{I}/6\pi\eta a$.
+    """
+    p = positions.shape[0]
+    a, eta = model.bead_radius, model.viscosity
+    drag = 6.0 * jnp.pi * eta * a
+    dtype = positions.dtype
+    x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, P_n, P_m)
+    off = ~jnp.eye(p, dtype=bool)[None, None]
+    g_f, mu = hydro._force_pair_jacobians(x, forces.T[:, None, :], a, eta, faxen=model.faxen)
+    t, q, e = tangent_jacobian
+    g_s, k_t = hydro._stresslet_tangent_pair_jacobians(
+        x, t.T[:, None, :], s0[None, :], a, faxen=model.faxen
+    )
+    g = jnp.where(off, g_f + g_s, 0.0)  # (3_i, 3_j, P_n, P_m)
+    mu = jnp.where(off, mu, 0.0)
+    k_t = jnp.where(off, k_t, 0.0)
+    geo = jnp.eye(p, dtype=dtype)[None, None] * jnp.sum(g, axis=-1, keepdims=True) - g
+    # stresslet sources: sum_m k_t[i, a, n, m] q[a, j, m] e[m, p]
+    w = jnp.sum(k_t[:, :, None] * q[None, :, :, None, :], axis=1)  # (3_i, 3_j, P_n, P_m)
+    src_s = (w.reshape(9 * p, p) @ e).reshape(3, 3, p, p)
+    # force sources: (mobility matrix) @ (force Jacobian)
+    # transposes act on materialised arrays: XLA:CPU fused into a transposing loop
+    # recomputes its producers element by element, several times slower
+    mu, geo_src = jax.lax.optimization_barrier((mu, geo + src_s))
+    mobility = (
+        jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * p, 3 * p) + jnp.eye(3 * p, dtype=dtype) / drag
+    )
+    src_f = mobility @ force_jacobian.reshape(3 * p, 3 * p)
+    jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f.reshape(p, 3, p, 3)
+    if model.motile:
+        q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
+        q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
+        jac = jac + pair_sum_jacobian(
+            q_kernel,
+            positions,
+            model.self_propulsion * t,
+            model._swimming_jacobian(q, e),
+            lambda w: w,
+            q_jac,
+        )
+    return jac, mobility
+
+
+def wall_image_jacobian(model, positions, forces, force_jacobian, stresslets_fn, swimming_fn):
+    """Jacobian `(P, 3, P, 3)` of the image part of the unconstrained velocity of $P$ beads
+    above the wall (forces, stresslets, quadrupoles), exact (`jaxfil.wall.image_sum_jacobian`).
+
+    `forces` `(P, 3)` enter the geometric part and `force_jacobian` `(P, 3, P, 3)` the source
+    part (as in `pair_jacobian_full`); `stresslets_fn` `(P, 3) -> (P, 3, 3)` and
+    `swimming_fn` `(P, 3) -> (P, 3)` are bead-local, their Jacobians taken by `jax.jacfwd`
+    ($3P$ tangents through $O(P)$ work).
+    """
+    a, eta = model.bead_radius, model.viscosity
+    kf, sf = wall.force_image_kernel(a, model.faxen)
+    jac = wall.image_sum_jacobian(kf, positions, forces, force_jacobian, sf)
+    jac = jac / (8.0 * jnp.pi * eta)
+
+    def s6(p):
+        return wall._sym6(stresslets_fn(p))
+
+    ks, ss = wall.stresslet_image_kernel(a, model.faxen)
+    ds = jax.jacfwd(s6)(positions)
+    jac = jac + hydro.STRESSLET_PREFACTOR * a**3 * wall.image_sum_jacobian(
+        ks, positions, s6(positions), ds, ss
+    )
+    if model.motile:
+        dq = jax.jacfwd(swimming_fn)(positions)
+        jac = jac - 0.25 * a**3 * wall.image_sum_jacobian(
+            wall.images.quadrupole_velocity, positions, swimming_fn(positions), dq, a
+        )
+    return jac
+
+
 class ActiveFilament(eqx.Module):
     r"""A minimally active filament (Laskar & Adhikari 2015), with its special cases.
 
@@ -535,31 +630,15 @@ class ActiveFilament(eqx.Module):
 
     def _wall_image_jacobian(self, positions):
         """Jacobian `(N, 3, N, 3)` of the image part of the unconstrained velocity above the
-        wall (forces, stresslets, quadrupoles), exact (`jaxfil.wall.image_sum_jacobian`)."""
-        a, eta = self.bead_radius, self.viscosity
-        kf, sf = wall.force_image_kernel(a, self.faxen)
-        f = self._forces_impl(positions)
-        jac = wall.image_sum_jacobian(kf, positions, f, self._force_jacobian(positions), sf)
-        jac = jac / (8.0 * jnp.pi * eta)
-
-        def s6(p):
-            return wall._sym6(self._stresslets_impl(p))
-
-        ks, ss = wall.stresslet_image_kernel(a, self.faxen)
-        ds = jax.jacfwd(s6)(positions)  # local: 3N tangents through O(N) work
-        jac = jac + hydro.STRESSLET_PREFACTOR * a**3 * wall.image_sum_jacobian(
-            ks, positions, s6(positions), ds, ss
+        wall (forces, stresslets, quadrupoles), exact (`wall_image_jacobian`)."""
+        return wall_image_jacobian(
+            self,
+            positions,
+            self._forces_impl(positions),
+            self._force_jacobian(positions),
+            self._stresslets_impl,
+            self.swimming_velocities,
         )
-        if self.motile:
-            dq = jax.jacfwd(self.swimming_velocities)(positions)
-            jac = jac - 0.25 * a**3 * wall.image_sum_jacobian(
-                wall.images.quadrupole_velocity,
-                positions,
-                self.swimming_velocities(positions),
-                dq,
-                a,
-            )
-        return jac
 
     def _wall_velocity_jacobian(self, positions):
         """Exact Jacobian `(N, 3, N, 3)` of the velocity above the wall, constraint included."""
@@ -589,61 +668,17 @@ class ActiveFilament(eqx.Module):
         return _velocity(self, positions)
 
     def _pair_jacobian_full(self, positions):
-        r"""The Jacobian `(N, 3, N, 3)` of the unconstrained velocity with full hydrodynamics.
-
-        With $\mathbf{x}_{nm} = \mathbf{R}_n - \mathbf{R}_m$ and the closed-form pair
-        derivatives of `jaxfil._hydro` evaluated on the whole pair table at once (components
-        leading, so that XLA vectorises over pairs):
-
-        - geometric part: each pair kernel moves with both of its beads,
-          $\sum_{m\ne n} \partial_{\mathbf{x}}\mathbf{K}_{nm}(\delta_{np} - \delta_{mp})$;
-        - forces: the mobility matrix times the force Jacobian (`_force_jacobian_soa`), one
-          $3N \times 3N$ product;
-        - stresslets $s_0(\mathbf{t}\mathbf{t} - \mathbf{I}/3)$: through the tangents,
-          $\sum_m \partial\mathbf{K}_{nm}/\partial\mathbf{t}_m\,Q_m E_{mp}$
-          (`_tangent_jacobian`), a product with the constant two-band matrix $E$.
-        """
-        n = self.n_beads
-        a, eta = self.bead_radius, self.viscosity
-        drag = 6.0 * jnp.pi * eta * a
-        dtype = positions.dtype
-        x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, N_n, N_m)
-        off = ~jnp.eye(n, dtype=bool)[None, None]
-        f = self._forces_impl(positions)
-        g_f, mu = hydro._force_pair_jacobians(x, f.T[:, None, :], a, eta, faxen=self.faxen)
-        t, q, e = _tangent_jacobian(positions)
-        s0 = jnp.broadcast_to(self.stresslet, (n,))
-        g_s, k_t = hydro._stresslet_tangent_pair_jacobians(
-            x, t.T[:, None, :], s0[None, :], a, faxen=self.faxen
+        """The Jacobian `(N, 3, N, 3)` of the unconstrained velocity with full hydrodynamics
+        (`pair_jacobian_full` on the filament's own forces, tangents and stresslets)."""
+        s0 = jnp.broadcast_to(self.stresslet, (self.n_beads,))
+        jac, _ = pair_jacobian_full(
+            self,
+            positions,
+            self._forces_impl(positions),
+            self._force_jacobian(positions),
+            _tangent_jacobian(positions),
+            s0,
         )
-        g = jnp.where(off, g_f + g_s, 0.0)  # (3_i, 3_j, N_n, N_m)
-        mu = jnp.where(off, mu, 0.0)
-        k_t = jnp.where(off, k_t, 0.0)
-        geo = jnp.eye(n, dtype=dtype)[None, None] * jnp.sum(g, axis=-1, keepdims=True) - g
-        # stresslet sources: sum_m k_t[i, a, n, m] q[a, j, m] e[m, p]
-        w = jnp.sum(k_t[:, :, None] * q[None, :, :, None, :], axis=1)  # (3_i, 3_j, N_n, N_m)
-        src_s = (w.reshape(9 * n, n) @ e).reshape(3, 3, n, n)
-        # force sources: (mobility matrix) @ (force Jacobian)
-        # transposes act on materialised arrays: XLA:CPU fused into a transposing loop
-        # recomputes its producers element by element, several times slower
-        mu, geo_src = jax.lax.optimization_barrier((mu, geo + src_s))
-        mobility = (
-            jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * n, 3 * n)
-            + jnp.eye(3 * n, dtype=dtype) / drag
-        )
-        src_f = mobility @ self._force_jacobian(positions).reshape(3 * n, 3 * n)
-        jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f.reshape(n, 3, n, 3)
-        if self.motile:
-            q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
-            q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
-            jac = jac + pair_sum_jacobian(
-                q_kernel,
-                positions,
-                self.self_propulsion * t,
-                self._swimming_jacobian(q, e),
-                lambda w: w,
-                q_jac,
-            )
         return jac
 
     def _swimming_jacobian(self, q, e):
@@ -655,7 +690,7 @@ class ActiveFilament(eqx.Module):
         r"""The exact Jacobian $\partial\dot{\mathbf{R}}_n/\partial\mathbf{R}_p$ of
         `velocity`, shape `(N, 3, N, 3)`, boundary constraint included.
 
-        Built from the structure of the model (see `_pair_jacobian_full` and
+        Built from the structure of the model (see `pair_jacobian_full` and
         `jaxfil._jacobian`): closed-form pair derivatives on the pair table, the closed-form
         Hessian of the chain energy, the factored tangent Jacobian and two dense products.
         Equal to `jax.jacfwd` of the plain velocity to round-off (tested), and much cheaper.

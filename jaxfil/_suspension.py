@@ -21,11 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _hydro as hydro
-from ._geometry import _check_shape_args
+from . import _hydro as hydro, wall
+from ._geometry import _check_shape_args, _tangent_jacobian
 from ._integrate import Trajectory, _finish, _ode_solution, brownian_dynamics
-from ._model import ActiveFilament
-from ._potentials import self_avoidance_energy, self_avoidance_forces
+from ._jacobian import pair_potential_force_jacobian
+from ._model import ActiveFilament, pair_jacobian_full, wall_image_jacobian
+from ._potentials import self_avoidance_energy, self_avoidance_forces, wca_pair_hessian
 from ._rosenbrock import Rodas5P
 from ._validation import check_positive, is_concrete
 
@@ -64,17 +65,19 @@ class Suspension(eqx.Module):
     - `n_filaments`: $M \ge 1$.
     - `block_size`: rows per block of the pair sums (WCA and hydrodynamics): `None` (direct up
       to 256 beads in all, blocks of 256 rows above), `0` (always direct) or a positive int.
-    - `jacobian`: the Jacobian that implicit solvers use for their Newton iterations
-      (`vector_field_jacobian`): `"exact"` (default; dense, `jax.jacfwd` of the velocity,
-      $3MN$ forward passes) or `"members"`, each filament's own exact structured Jacobian
-      (`ActiveFilament.velocity_jacobian`, as if it were alone) on the block diagonal, the
-      couplings between filaments left out. The second costs $M$ single-filament Jacobians
-      and serves Newton iterations (`jaxfil.default_solver()`, `diffrax.Kvaerno5`), which
-      converge with it only while the couplings left out are weak over a step: steps of
-      size $h$ need $h\gamma\|\mathbf{J}_{kl}\| \ll 1$ for the blocks between filaments.
-      Filaments many lengths apart take long steps; close ones do not (four clamped N = 16
-      cilia at the wall 20a apart, a third of their length, took 44 steps to t = 1e3 and
-      over 8 minutes short of t = 1e4, where one alone takes 90 steps). A Rosenbrock method
+    - `jacobian`: the Jacobian that implicit solvers use for their Newton iterations or
+      Rosenbrock stages (`vector_field_jacobian`): `"exact"` (default; `velocity_jacobian`,
+      structured as a single filament's: pair tables over all $MN$ beads, the wall's images,
+      the joint pins' response, a few dense $3MN\times 3MN$ products; 0.54 s for a 4 x 4
+      carpet of N = 16 cilia on one core) or `"members"`,
+      each filament's own exact Jacobian (`ActiveFilament.velocity_jacobian`, as if it were
+      alone) on the block diagonal, the couplings between filaments left out. The second
+      costs $M$ single-filament Jacobians and serves Newton iterations
+      (`jaxfil.default_solver()`, `diffrax.Kvaerno5`) only while the couplings left out are
+      weak over a step ($h\gamma\|\mathbf{J}_{kl}\| \ll 1$ for the blocks between
+      filaments): filaments many lengths apart take long steps, close ones do not (four
+      clamped N = 16 cilia at the wall 20a apart took 44 steps to t = 1e3 and over 8 minutes
+      short of t = 1e4, where one alone takes 90 steps). A Rosenbrock method
       (`jaxfil.Rodas5P`) needs the exact Jacobian and refuses it.
     """
 
@@ -248,14 +251,106 @@ class Suspension(eqx.Module):
 
     def vector_field_jacobian(self, t, y, args=None) -> jax.Array:
         """The Jacobian `(M, N, 3, M, N, 3)` of `vector_field` used by implicit solvers:
-        exact (`jacobian="exact"`) or the members' own on the block diagonal
-        (`jacobian="members"`)."""
+        exact (`jacobian="exact"`, `velocity_jacobian`) or the members' own on the block
+        diagonal (`jacobian="members"`)."""
         del t, args
         if self.jacobian == "exact":
-            return jax.jacfwd(self.velocity_unchecked)(y)
+            return self._velocity_jacobian(y)
         blocks = jax.vmap(self.filament._velocity_jacobian_impl)(y)  # (M, N, 3, N, 3)
         eye = jnp.eye(self.n_filaments, dtype=y.dtype)
         return jnp.einsum("kl,knipj->knilpj", eye, blocks)
+
+    def velocity_jacobian(self, positions) -> jax.Array:
+        r"""The exact Jacobian $\partial\dot{\mathbf{R}}_{kn}/\partial\mathbf{R}_{lp}$ of
+        `velocity`, shape `(M, N, 3, M, N, 3)`, couplings between filaments and the joint pin
+        forces included.
+
+        Built as `ActiveFilament.velocity_jacobian` is, on all $MN$ beads at once: the closed-form
+        pair derivatives on the whole pair table (`jaxfil._model.pair_jacobian_full`, and the
+        wall's images by `jaxfil._model.wall_image_jacobian`), the force Jacobian (each
+        filament's bonded Hessian on the block diagonal, WCA between all pairs), the tangents'
+        block-diagonal factored Jacobian, and for pinned filaments the derivative of the joint
+        pin forces, $\partial\mathbf{F}^c = -\mu_{pp}^{-1}\,\partial\mathbf{V}_p$ with
+        $\partial\mathbf{V}_p$ the pins' rows of the Jacobian at fixed pin forces. A few
+        dense $3MN\times 3MN$ products instead of the $3MN$ forward passes of `jax.jacfwd`;
+        equal to it to round-off (tested).
+
+        **Arguments:** `positions` `(M, N, 3)` (length).
+
+        **Returns:** `(M, N, 3, M, N, 3)` (1 / time).
+        """
+        self._check(positions)
+        return self._velocity_jacobian(positions)
+
+    def _force_jacobian(self, positions):
+        """Exact `(MN, 3, MN, 3)` Jacobian of `forces`: every filament's own on the block
+        diagonal (bonds, bending, clamp, alpha t, its WCA pairs, the wall), WCA between
+        filaments off it."""
+        fil = self.filament
+        m, n = self.n_filaments, self.n_beads
+        blocks = jax.vmap(fil._force_jacobian_soa)(positions)  # (M, 3, 3, N, N)
+        eye = jnp.eye(m, dtype=positions.dtype)
+        soa = jnp.einsum("kl,kijnq->ijknlq", eye, blocks).reshape(3, 3, m * n, m * n)
+        member = np.repeat(np.arange(m), n)
+        between = jnp.asarray(member[:, None] != member[None, :])
+        soa = soa + pair_potential_force_jacobian(
+            lambda x: wca_pair_hessian(x, fil.self_avoidance_strength, fil.self_avoidance_range),
+            positions.reshape(-1, 3),
+            between,
+        )
+        soa = jax.lax.optimization_barrier(soa)
+        return jnp.transpose(soa, (2, 0, 3, 1))
+
+    def _velocity_jacobian(self, positions):
+        fil = self.filament
+        m, n = self.n_filaments, self.n_beads
+        p = m * n
+        a, eta = fil.bead_radius, fil.viscosity
+        drag = 6.0 * jnp.pi * eta * a
+        r = positions.reshape(p, 3)
+        d_f = self._force_jacobian(positions)
+        pins = np.arange(m) * n
+        if fil.hydrodynamics == "local":
+            jac = d_f / drag
+            if fil.motile:
+                dq = jax.jacfwd(lambda y: jax.vmap(fil.swimming_velocities)(y))(positions)
+                jac = jac + dq.reshape(p, 3, p, 3)
+            if self._pinned:
+                jac = jac.at[pins].set(0.0)
+            return jac.reshape(m, n, 3, m, n, 3)
+        f = self.forces(positions).reshape(p, 3)
+        if self._pinned:
+            f_c = self._constrained(positions)[1]
+            f = f.at[pins].add(f_c)  # the pins' forces enter the geometric part only
+        t, q, e = jax.vmap(_tangent_jacobian)(positions)  # (M, N, 3), (M, 3, 3, N), (M, N, N)
+        eye = jnp.eye(m, dtype=positions.dtype)
+        tangent_jacobian = (
+            t.reshape(p, 3),
+            jnp.moveaxis(q, 0, 2).reshape(3, 3, p),
+            jnp.einsum("kl,kab->kalb", eye, e).reshape(p, p),
+        )
+        s0 = jnp.tile(jnp.broadcast_to(fil.stresslet, (n,)), m)
+        jac, mobility = pair_jacobian_full(fil, r, f, d_f, tangent_jacobian, s0)
+        if fil.fluid == "wall":
+
+            def stresslets(x):
+                return self.stresslets(x.reshape(self.shape)).reshape(p, 3, 3)
+
+            def swimming(x):
+                return jax.vmap(fil.swimming_velocities)(x.reshape(self.shape)).reshape(p, 3)
+
+            jac = jac + wall_image_jacobian(fil, r, f, d_f, stresslets, swimming)
+            if self._pinned:
+                kf, sf = wall.force_image_kernel(a, fil.faxen)
+                mobility = mobility + wall._image_blocks(kf, r, sf) / (8.0 * jnp.pi * eta)
+        if not self._pinned:
+            return jac.reshape(m, n, 3, m, n, 3)
+        # V_p(R) + mu_pp(R) F^c(R) = 0 for all R: dF^c = -mu_pp^-1 (rows of the pins, F^c held)
+        columns = mobility.reshape(p, 3, p, 3)[:, :, pins].reshape(3 * p, 3 * m)
+        mu_pp = columns.reshape(p, 3, 3 * m)[pins].reshape(3 * m, 3 * m)
+        d_fc = -jnp.linalg.solve(mu_pp, jac[pins].reshape(3 * m, 3 * p))
+        jac = jac + (columns @ d_fc).reshape(p, 3, p, 3)
+        return jac.at[pins].set(0.0).reshape(m, n, 3, m, n, 3)
 
     # ------------------------------------------------------------------------------------------
     # Brownian motion (flattened to (MN, 3) for `brownian_dynamics`).
@@ -291,10 +386,11 @@ def simulate_suspension(
     r"""Integrate a suspension from `positions0` `(M, N, 3)` for a time `t_final`.
 
     Like `jaxfil.simulate`, but the default deterministic solver is the explicit
-    `diffrax.Tsit5()`: an implicit solver's Newton matrix is the dense $3MN\times 3MN$ Jacobian
-    (`jax.jacfwd`, $3MN$ forward passes), affordable only for small suspensions (pass
-    `solver=diffrax.Kvaerno5()` then). Explicit steps are limited by the fastest (bond) modes,
-    rates $\sim k/(6\pi\eta a)$, so long runs take many steps.
+    `diffrax.Tsit5()`: an implicit solver factorises the dense $3MN\times 3MN$ Jacobian
+    (`Suspension.velocity_jacobian`) every step, $O((3MN)^3)$, which pays for stiff problems of
+    up to a few hundred beads: carpets of cilia and pinned filaments, where explicit steps are
+    limited by the fastest (bond) modes, rates $\sim k/(6\pi\eta a)$ (pass
+    `solver=jaxfil.Rodas5P()`; `experiments/cilia_carpet.py`).
 
     Brownian when `temperature > 0`: Euler-Maruyama with the Cholesky factor of the
     $3MN\times 3MN$ RPY mobility (divergence-free for free filaments), `dt` defaulting to

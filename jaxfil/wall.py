@@ -160,37 +160,98 @@ def image_sum(kernel, targets, sources, w, a, block_size=None):
     return out.reshape(n_blocks * block, 3)[:n_targets]
 
 
-def image_sum_jacobian(kernel, r, w, dw, a):
+# From this many beads on, `image_sum_jacobian` uses the generated derivatives: at N = 256
+# the stresslet kernel's four derivatives take 0.13 s so and 0.8 s by forward mode; below it,
+# where both are fast, forward mode compiles in less time (a 5-bead cilium's Jacobian: 20 s,
+# against 49 s).
+_CLOSED_FORM_MIN_BEADS = 12
+
+
+def _gradient_kernel(kernel):
+    """The generated `(K, dK/dR1, dK/dR2, dK/dR3, dK/dh)` of an image kernel, or `None`."""
+    return getattr(images, kernel.__name__ + "_grad", None)
+
+
+def _closed_form_tables(grad_kernel, r, a):
+    """The kernel `(3, C, N, N)` and its four partial derivatives `(4, 3, C, N, N)` on the
+    pair table of the beads `r`, from the generated closed form `grad_kernel`.
+
+    In blocks of about 2048 pairs, in a loop whose outputs are materialised and stacked
+    afterwards: XLA:CPU runs the generated expressions (hundreds of shared subexpressions, up
+    to 90 outputs) over a whole large pair table, or fused with the stacking of their
+    outputs, many times slower per pair (the stresslet kernel with its derivatives at
+    N = 256: 1.5 s so, 0.13 s in blocks of 8 rows). Small tables too go in (two) blocks: a
+    loop of one trip is inlined.
+    """
+    n = r.shape[0]
+    h = r[None, :, 2]
+
+    def rows(y):
+        b = y.shape[0]
+        args = (
+            y[:, None, 0] - r[None, :, 0],
+            y[:, None, 1] - r[None, :, 1],
+            y[:, None, 2] + h,
+            jnp.broadcast_to(h, (b, n)),
+        )
+        return jax.tree.map(lambda e: jnp.broadcast_to(e, (b, n)), grad_kernel(*args, a))
+
+    block = min(max(1, 2048 // n), -(-n // 2))
+    n_blocks = -(-n // block)
+    pad = n_blocks * block - n
+    padded = jnp.concatenate([r, jnp.broadcast_to(r[:1], (pad, 3))])
+    out = jax.lax.map(rows, padded.reshape(n_blocks, block, 3))
+    out = jax.tree.map(lambda e: e.reshape(n_blocks * block, n)[:n], out)
+    k_table, *partials = (jnp.stack([jnp.stack(row) for row in m]) for m in out)
+    return k_table, jnp.stack(partials)
+
+
+def image_sum_jacobian(kernel, r, w, dw, a, closed_form=None):
     r"""Exact Jacobian `(N, 3, N, 3)` of $\mathbf{V}_n = \sum_m \mathbf{K}(\mathbf{R}_n -
     \mathbf{R}_m^*, h_m)\,\mathbf{w}_m(\mathbf{R})$ (`image_sum` with the beads as targets).
 
     $\mathbf{R}_n - \mathbf{R}_m^*$ moves with $\mathbf{R}_n$ as the identity and with
-    $\mathbf{R}_m$ as $-\mathrm{diag}(1, 1, -1)$, and $h_m$ with $z_m$: four forward-mode
-    tangents through the kernel on the pair table (no $3N$ tangents, no reverse mode through
-    the generated expressions), plus one product of the kernel with `dw` `(N, C, N, 3)`, the
-    Jacobian of the source values.
+    $\mathbf{R}_m$ as $-\mathrm{diag}(1, 1, -1)$, and $h_m$ with $z_m$: the kernel's four
+    partial derivatives on the pair table (generated in closed form with the kernel,
+    `jaxfil._wall_images.*_grad`, sharing its subexpressions; forward-mode tangents through
+    the kernel for one without them), contracted with the source values `w` `(N, C)`, plus
+    one product of the kernel with `dw` `(N, C, N, 3)`, the Jacobian of the source values.
+
+    `closed_form`: use the generated derivatives (`True`) or forward mode (`False`); by
+    default the first, where the kernel has them, from `_CLOSED_FORM_MIN_BEADS` beads on,
+    where they run several times faster, and forward mode below, where it compiles faster
+    (both routes are tested against `jax.jacfwd`).
     """
     n = r.shape[0]
     h = r[None, :, 2]
-    args = (
-        r[:, None, 0] - r[None, :, 0],
-        r[:, None, 1] - r[None, :, 1],
-        r[:, None, 2] + h,
-        jnp.broadcast_to(h, (n, n)),
-    )
+    grad_kernel = _gradient_kernel(kernel)
+    if closed_form is None:
+        closed_form = grad_kernel is not None and n >= _CLOSED_FORM_MIN_BEADS
+    if closed_form and grad_kernel is None:
+        raise ValueError(f"`closed_form`: {kernel.__name__} has no generated derivatives.")
+    if closed_form:
+        k_table, d_all = _closed_form_tables(grad_kernel, r, a)
+    else:
+        args = (
+            r[:, None, 0] - r[None, :, 0],
+            r[:, None, 1] - r[None, :, 1],
+            r[:, None, 2] + h,
+            jnp.broadcast_to(h, (n, n)),
+        )
 
-    def table(*xs):
-        return jnp.stack(
-            [jnp.stack([jnp.broadcast_to(e, (n, n)) for e in row]) for row in kernel(*xs, a)]
-        )  # (3, C, N, N)
+        def table(*xs):
+            return jnp.stack(
+                [jnp.stack([jnp.broadcast_to(e, (n, n)) for e in row]) for row in kernel(*xs, a)]
+            )  # (3, C, N, N)
 
-    def along(e):
-        return jax.jvp(table, args, tuple(e[i] * jnp.ones((n, n), r.dtype) for i in range(4)))[1]
+        def along(e):
+            ones = jnp.ones((n, n), r.dtype)
+            return jax.jvp(table, args, tuple(e[i] * ones for i in range(4)))[1]
 
-    # the four directions as one batched jvp: four inlined jvps compile about 8x slower, and a
-    # `lax.map` over them about 2x (the stresslet kernel: 72 s, 16 s, 9 s at N = 5)
-    k_table = table(*args)
-    d_all = jax.vmap(along)(jnp.eye(4, dtype=r.dtype))  # (4, 3, C, N, N)
+        # the four directions as one batched jvp: four inlined jvps compile about 8x slower,
+        # and a `lax.map` over them about 2x (the stresslet kernel: 72 s, 16 s, 9 s at N = 5)
+        k_table = table(*args)
+        d_all = jax.vmap(along)(jnp.eye(4, dtype=r.dtype))  # (4, 3, C, N, N)
     d_w = jnp.einsum("aicnm,mc->anmi", d_all, w)  # (4, N_n, N_m, 3)
     eye = jnp.eye(n, dtype=r.dtype)
     # with R_n: + dK/dR_j summed over m; with R_m: -M_jj dK/dR_j + delta_j2 dK/dh

@@ -253,6 +253,28 @@ def test_suspension_vector_field_is_jittable_and_differentiable():
     assert float(jnp.abs(d_s0.filament.stresslet)) > 0
 
 
+@pytest.mark.parametrize("boundary", ["free", "tethered"])
+def test_suspension_velocity_jacobian_is_exact(boundary):
+    """The structured Jacobian of all beads (pair tables, the force Jacobian with WCA between
+    filaments, the joint pins) equals `jax.jacfwd` of the velocity: three active, motile
+    filaments, two of them within WCA range of each other."""
+    fil = jaxfil.ActiveFilament(
+        n_beads=5, boundary=boundary, stresslet=0.4, self_propulsion=0.1, tangential_force=0.05
+    )
+    first = wavy(5, 1)
+    r = jnp.stack([first, first + jnp.array([[0.3, 2.1, 0.2]]), wavy(5, 2, (3.0, -9.0, 1.0))])
+    sus = jaxfil.Suspension(fil, 3)
+    wca = sus.forces(r) - jax.vmap(fil.forces)(r)
+    assert np.abs(wca).max() > 0.1  # the filaments touch
+    exact = eqx.filter_jit(lambda m, y: jax.jacfwd(m.velocity_unchecked)(y))(sus, r)
+    jac = eqx.filter_jit(lambda m, y: m.velocity_jacobian(y))(sus, r)
+    assert np.abs(exact[0, :, :, 1]).max() > 1e-3 * np.abs(exact).max()  # coupled
+    np.testing.assert_allclose(jac, exact, rtol=0, atol=1e-14 * np.abs(exact).max())
+    np.testing.assert_allclose(
+        sus.vector_field_jacobian(0.0, r), jac, rtol=0, atol=1e-14 * np.abs(exact).max()
+    )
+
+
 def test_pinned_suspension_newton_with_the_members_jacobian_matches_explicit():
     """Three tethered filaments side by side: the implicit solve whose Newton matrix is each
     filament's own exact Jacobian, as if it were alone (couplings left out), reaches the

@@ -147,6 +147,32 @@ def test_generated_image_kernels_equal_autodiff_of_blake():
             np.testing.assert_allclose(ours, value, rtol=0, atol=1e-12 * scale, err_msg=name)
 
 
+def test_generated_kernel_derivatives_equal_forward_mode_of_the_kernels():
+    """`*_grad` (the kernel and its four partial derivatives in R1, R2, R3, h, generated in
+    closed form for `image_sum_jacobian`) against `jax.jvp` of the kernel itself, at pairs
+    and a self term; evaluated eagerly (nothing to compile)."""
+    rng = np.random.default_rng(1)
+    a = 1.2
+    x, y = (np.c_[rng.uniform(-5, 5, (3, 2)), rng.uniform(1.5, 7, 3)] for _ in range(2))
+    x[2] = y[2]  # a self term: R = (0, 0, 2h)
+    args = (x[:, 0] - y[:, 0], x[:, 1] - y[:, 1], x[:, 2] + y[:, 2], y[:, 2])
+    args = tuple(jnp.asarray(v) for v in args)
+    names = [n[: -len("_grad")] for n in dir(images) if n.endswith("_grad")]
+    assert {"force_velocity", "force_flow", "stresslet_velocity", "stresslet_flow"} <= set(names)
+    for name in names:
+        kernel = getattr(images, name)
+        value, *partials = getattr(images, name + "_grad")(*args, a)
+        plain = np.array(kernel(*args, a))
+        np.testing.assert_allclose(np.array(value), plain, rtol=0, atol=1e-13 * np.abs(plain).max())
+        for k in range(4):
+            tangent = tuple(jnp.full(3, float(i == k)) for i in range(4))
+            want = np.array(jax.jvp(lambda *v: kernel(*v, a), args, tangent)[1])
+            got = np.array(partials[k])
+            np.testing.assert_allclose(
+                got, want, rtol=0, atol=1e-12 * np.abs(want).max(), err_msg=f"{name} d{k}"
+            )
+
+
 def test_no_slip_on_the_wall():
     rng = np.random.default_rng(3)
     r = _configuration(3, 6)

@@ -276,6 +276,21 @@ def test_carpet_pins_every_base_and_moves_by_the_wall_kernels():
     assert np.abs(f_c - alone).max() > 1e-4 * np.abs(alone).max()  # the neighbours matter
 
 
+def test_carpet_velocity_jacobian_is_exact():
+    """Three bent cilia 6a apart: the carpet's structured Jacobian (pair tables and images of
+    all beads, the image derivatives in closed form from 12 beads on, the joint pin forces'
+    response) equals `jax.jacfwd` of its velocity."""
+    fil = jaxfil.ActiveFilament(n_beads=4, boundary="clamped", fluid="wall", stresslet=0.3)
+    shift = jnp.array([[6.0, 1.0, 0.0]])
+    r = jnp.stack([_cilium(4, 0.8, seed=6 + k) + k * shift for k in range(3)])
+    assert r.shape[0] * r.shape[1] >= wall._CLOSED_FORM_MIN_BEADS
+    sus = jaxfil.Suspension(fil, 3)
+    exact = jax.jit(lambda x: jax.jacfwd(sus.velocity_unchecked)(x))(r)
+    jac = jax.jit(lambda x: sus.velocity_jacobian(x))(r)
+    assert np.abs(exact[0, :, :, 1]).max() > 1e-3 * np.abs(exact).max()  # coupled
+    np.testing.assert_allclose(jac, exact, rtol=0, atol=1e-14 * np.abs(exact).max())
+
+
 def test_carpet_members_decouple_as_the_spacing_grows():
     """Two cilia side by side: the change of each one's velocity by the other falls off at
     least as fast as the wall's slowest far field along it (a force parallel to the wall,
