@@ -2,7 +2,7 @@
 
     python experiments/cilia_carpet.py [--shape 4 4] [--n-beads 16] [--spacing 30]
         [--lattice square] [--activity 250] [--t-final 3e6] [--chunk 1.5e5] [--rtol 1e-6]
-        [--atol 1e-6] [--analyse]
+        [--atol 1e-6] [--analyse] [--window T0 T1]
 
 Every cilium is a clamped `ActiveFilament(fluid="wall")` standing upright from height 3a on
 the sites of the lattice (`jaxfil.lattice_carpet`), each kicked independently along x; the
@@ -93,7 +93,12 @@ def analyse(folder, tag, args):
     pos = np.concatenate([parts[0]["positions"]] + [p["positions"][1:] for p in parts[1:]])
     nx, ny = args.shape
     tip = pos[:, :, -1, 0] - pos[:, :, 0, 0]  # (T, M) tip displacement along x
-    late = t >= t[-1] * 0.5
+    # the window of the phase statistics: the second half by default, or `--window t0 t1`
+    # (e.g. a synchronised stretch before the cilia collapse)
+    if args.window is None:
+        late = t >= t[-1] * 0.5
+    else:
+        late = (t >= args.window[0]) & (t <= args.window[1])
     sig = tip - tip[late].mean(0)
     spec = np.fft.fft(sig, axis=0)
     h = np.zeros(len(t))
@@ -111,6 +116,8 @@ def analyse(folder, tag, args):
     lag_x = lag(grid[:, :, 1:] - grid[:, :, :-1])
     lag_y = lag(grid[:, 1:, :] - grid[:, :-1, :])
     amp = float(np.sqrt(2) * sig[late].std())
+    up = np.where((sig[late][:-1, 0] < 0) & (sig[late][1:, 0] >= 0))[0]
+    periods = np.diff(t[late][up])
     # collective tilt: each tip's horizontal displacement from its base, resolved towards the
     # carpet's centre (positive: leaning inwards), and the closest approach of two cilia
     base = pos[-1, :, 0, :2]
@@ -126,7 +133,11 @@ def analyse(folder, tag, args):
         "tag": tag,
         "t_final": float(t[-1]),
         "frames": len(t),
+        "window": [float(t[late][0]), float(t[late][-1])],
         "tip_amplitude": amp,
+        "mean_lean_x_in_window": [round(float(v), 3) for v in tip[late].mean(0)],
+        "periods_in_window": int(periods.size),
+        "period_in_window": float(periods.mean()) if periods.size else None,
         "order_parameter_late": float(order[late].mean()),
         "order_parameter_first_tenth": float(order[: max(1, len(t) // 10)].mean()),
         "phase_lag_x": lag_x,
@@ -185,6 +196,9 @@ def main():
     p.add_argument("--atol", type=float, default=1e-6)
     p.add_argument("--saves-per-chunk", type=int, default=50)
     p.add_argument("--analyse", action="store_true", help="analyse the saved chunks only")
+    p.add_argument(
+        "--window", type=float, nargs=2, default=None, help="time window of the phase statistics"
+    )
     args = p.parse_args()
     if args.analyse:
         _, _, tag = setup(args)

@@ -161,9 +161,11 @@ def image_sum(kernel, targets, sources, w, a, block_size=None):
 
 
 # From this many beads on, `image_sum_jacobian` uses the generated derivatives: at N = 256
-# the stresslet kernel's four derivatives take 0.13 s so and 0.8 s by forward mode; below it,
-# where both are fast, forward mode compiles in less time (a 5-bead cilium's Jacobian: 20 s,
-# against 49 s).
+# the stresslet kernel's four derivatives take 0.13 s so and 0.8 s by forward mode, and an
+# N = 32 cilium's whole Jacobian 6.5 ms against 51 ms (one core). Below it, where both are
+# fast, forward mode: it compiles about as fast with XLA's defaults (a 5-bead cilium's
+# Jacobian 53 s against 50 s) and faster with its optimisations off, as in the test suite (18 s
+# against 22 s); the suite tests both routes against `jax.jacfwd`.
 _CLOSED_FORM_MIN_BEADS = 12
 
 
@@ -219,8 +221,7 @@ def image_sum_jacobian(kernel, r, w, dw, a, closed_form=None):
 
     `closed_form`: use the generated derivatives (`True`) or forward mode (`False`); by
     default the first, where the kernel has them, from `_CLOSED_FORM_MIN_BEADS` beads on,
-    where they run several times faster, and forward mode below, where it compiles faster
-    (both routes are tested against `jax.jacfwd`).
+    where they run several times faster, and forward mode below.
     """
     n = r.shape[0]
     h = r[None, :, 2]
