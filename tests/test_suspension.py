@@ -253,13 +253,20 @@ def test_suspension_vector_field_is_jittable_and_differentiable():
     assert float(jnp.abs(d_s0.filament.stresslet)) > 0
 
 
-@pytest.mark.parametrize("boundary", ["free", "tethered"])
-def test_suspension_velocity_jacobian_is_exact(boundary):
+@pytest.mark.parametrize(
+    ("boundary", "hydrodynamics"), [("free", "full"), ("tethered", "full"), ("tethered", "local")]
+)
+def test_suspension_velocity_jacobian_is_exact(boundary, hydrodynamics):
     """The structured Jacobian of all beads (pair tables, the force Jacobian with WCA between
     filaments, the joint pins) equals `jax.jacfwd` of the velocity: three active, motile
     filaments, two of them within WCA range of each other."""
     fil = jaxfil.ActiveFilament(
-        n_beads=5, boundary=boundary, stresslet=0.4, self_propulsion=0.1, tangential_force=0.05
+        n_beads=5,
+        boundary=boundary,
+        hydrodynamics=hydrodynamics,
+        stresslet=0.4,
+        self_propulsion=0.1,
+        tangential_force=0.05,
     )
     first = wavy(5, 1)
     r = jnp.stack([first, first + jnp.array([[0.3, 2.1, 0.2]]), wavy(5, 2, (3.0, -9.0, 1.0))])
@@ -273,6 +280,8 @@ def test_suspension_velocity_jacobian_is_exact(boundary):
     np.testing.assert_allclose(
         sus.vector_field_jacobian(0.0, r), jac, rtol=0, atol=1e-14 * np.abs(exact).max()
     )
+    if boundary != "free":
+        assert np.abs(jac[:, 0]).max() == 0.0  # the pins do not move
 
 
 def test_pinned_suspension_newton_with_the_members_jacobian_matches_explicit():
@@ -284,7 +293,8 @@ def test_pinned_suspension_newton_with_the_members_jacobian_matches_explicit():
     fil = jaxfil.ActiveFilament(n_beads=4, boundary="tethered", stresslet=0.3)
     r0 = jnp.stack([wavy(4, k, (0.0, 10.0 * k, 0.0)) for k in range(3)])
     sus = jaxfil.Suspension(fil, 3, jacobian="members")
-    exact = eqx.filter_jit(lambda m, y: jax.jacfwd(m.velocity_unchecked)(y))(sus, r0)
+    # the whole exact Jacobian (structured; equal to `jax.jacfwd`, tested above)
+    exact = eqx.filter_jit(lambda m, y: m.velocity_jacobian(y))(jaxfil.Suspension(fil, 3), r0)
     approx = sus.vector_field_jacobian(0.0, r0, None)
     for k in range(3):  # each block is the filament alone, its neighbours' share left out
         alone = fil.velocity_jacobian(r0[k])
