@@ -641,21 +641,32 @@ class ActiveFilament(eqx.Module):
         )
 
     def _wall_velocity_jacobian(self, positions):
-        """Exact Jacobian `(N, 3, N, 3)` of the velocity above the wall, constraint included."""
-        jac = self._pair_jacobian_full(positions) + self._wall_image_jacobian(positions)
+        r"""Exact Jacobian `(N, 3, N, 3)` of the velocity above the wall, constraint included.
+
+        For a pinned filament the pin force $\mathbf{F}^c$ enters the geometric parts of the
+        pair and image Jacobians as a source on bead 1, and its response, from
+        $\mathbf{V}_1 + \mu_{11}\mathbf{F}^c = 0$ at every configuration,
+        $\partial\mathbf{F}^c = -\mu_{11}^{-1}\,\partial\mathbf{V}_1|_{\mathbf{F}^c}$,
+        moves every bead through the mobility column $\mu_{n1}$ (as for the joint pins of a
+        `Suspension`; no forward passes through the image kernels)."""
         if self.boundary == "free":
-            return jac
-        v_u = self._unconstrained_velocity(positions)
-
-        def force(p):
-            return -v_u[0] / self._pin_self_mobility(p)
-
-        f_c = force(positions)
-        d_fc = -jac[0] / self._pin_self_mobility(positions)[:, None, None]
-        d_fc = d_fc + jax.jacfwd(force)(positions)  # the pin's own mobility moves with its height
-        col_r = jax.jacfwd(self._pin_column, argnums=0)(positions, f_c)
-        col_f = jax.jacfwd(self._pin_column, argnums=1)(positions, f_c)  # (N, 3, 3)
-        jac = jac + col_r + jnp.einsum("nik,kpj->nipj", col_f, d_fc)
+            return self._pair_jacobian_full(positions) + self._wall_image_jacobian(positions)
+        n = self.n_beads
+        a, eta = self.bead_radius, self.viscosity
+        f = self._forces_impl(positions).at[0].add(self._constrained(positions)[1])
+        d_f = self._force_jacobian(positions)
+        s0 = jnp.broadcast_to(self.stresslet, (n,))
+        jac, mobility = pair_jacobian_full(
+            self, positions, f, d_f, _tangent_jacobian(positions), s0
+        )
+        jac = jac + wall_image_jacobian(
+            self, positions, f, d_f, self._stresslets_impl, self.swimming_velocities
+        )
+        kf, sf = wall.force_image_kernel(a, self.faxen)
+        mobility = mobility + wall._image_blocks(kf, positions, sf) / (8.0 * jnp.pi * eta)
+        column = mobility.reshape(n, 3, n, 3)[:, :, 0]  # (N, 3, 3): mu_n1
+        d_fc = -jnp.linalg.solve(column[0], jac[0].reshape(3, 3 * n)).reshape(3, n, 3)
+        jac = jac + jnp.einsum("nik,kpj->nipj", column, d_fc)
         return jac.at[0].set(0.0)
 
     def velocity_unchecked(self, positions: Positions) -> Vectors:
