@@ -9,7 +9,8 @@ the sites of the lattice (`jaxfil.lattice_carpet`), each kicked independently al
 carpet is a `jaxfil.Suspension` (the M pin forces solved jointly, all beads coupled by the
 wall's kernels), integrated by `jaxfil.Rodas5P` with the carpet's exact structured Jacobian
 (`Suspension.velocity_jacobian`). One N = 16 cilium alone at A_s = 250 beats with period
-1.53e5 (A_c = 141.8 in the unbounded fluid). The run goes in chunks of `--chunk` time units,
+1.53e5 (its threshold: A_c = 231.6 at the wall, 141.8 in the unbounded fluid); what pairs and
+carpets of them do is in the README's wall section. The run goes in chunks of `--chunk` time units,
 each saved at once under `experiments/output/carpet_<tag>/`: a killed run resumes from its
 last chunk.
 
