@@ -257,6 +257,28 @@ def wall_image_jacobian(model, positions, forces, force_jacobian, stresslets_fn,
     return jac
 
 
+def pin_response(jacobian, mobility, pins):
+    r"""The Jacobian of pinned beads' velocities with the pin forces' response added.
+
+    The pins hold $\mathbf{V}_p + \mu_{pp}\mathbf{F}^c = 0$ at every configuration, so
+    $\partial\mathbf{F}^c = -\mu_{pp}^{-1}\,\partial\mathbf{V}_p$, the pins' rows of
+    `jacobian` (taken with $\mathbf{F}^c$ held as a source in its geometric parts); it moves
+    every bead through the mobility columns $\mu_{np}$. Shared by a pinned `ActiveFilament`
+    at the wall and a `Suspension` of pinned filaments (the joint pins).
+
+    **Arguments:** `jacobian` `(P, 3, P, 3)`; `mobility` `(3P, 3P)` bead-major; `pins`, the
+    pinned beads' indices (a NumPy integer array).
+
+    **Returns:** `(P, 3, P, 3)`, the pins' rows zero.
+    """
+    p, m = jacobian.shape[0], len(pins)
+    columns = mobility.reshape(p, 3, p, 3)[:, :, pins].reshape(3 * p, 3 * m)
+    mu_pp = columns.reshape(p, 3, 3 * m)[pins].reshape(3 * m, 3 * m)
+    d_fc = -jnp.linalg.solve(mu_pp, jacobian[pins].reshape(3 * m, 3 * p))
+    jacobian = jacobian + (columns @ d_fc).reshape(p, 3, p, 3)
+    return jacobian.at[pins].set(0.0)
+
+
 class ActiveFilament(eqx.Module):
     r"""A minimally active filament (Laskar & Adhikari 2015), with its special cases.
 
@@ -664,10 +686,7 @@ class ActiveFilament(eqx.Module):
         )
         kf, sf = wall.force_image_kernel(a, self.faxen)
         mobility = mobility + wall._image_blocks(kf, positions, sf) / (8.0 * jnp.pi * eta)
-        column = mobility.reshape(n, 3, n, 3)[:, :, 0]  # (N, 3, 3): mu_n1
-        d_fc = -jnp.linalg.solve(column[0], jac[0].reshape(3, 3 * n)).reshape(3, n, 3)
-        jac = jac + jnp.einsum("nik,kpj->nipj", column, d_fc)
-        return jac.at[0].set(0.0)
+        return pin_response(jac, mobility, np.array([0]))
 
     def velocity_unchecked(self, positions: Positions) -> Vectors:
         """`velocity` without the run-time checks: the vector field used by the integrators.

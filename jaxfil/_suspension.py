@@ -25,7 +25,7 @@ from . import _hydro as hydro, wall
 from ._geometry import _check_shape_args, _tangent_jacobian
 from ._integrate import Trajectory, _finish, _ode_solution, brownian_dynamics
 from ._jacobian import pair_potential_force_jacobian
-from ._model import ActiveFilament, pair_jacobian_full, wall_image_jacobian
+from ._model import ActiveFilament, pair_jacobian_full, pin_response, wall_image_jacobian
 from ._potentials import self_avoidance_energy, self_avoidance_forces, wca_pair_hessian
 from ._rosenbrock import Rodas5P
 from ._validation import check_positive, is_concrete
@@ -346,11 +346,7 @@ class Suspension(eqx.Module):
         if not self._pinned:
             return jac.reshape(m, n, 3, m, n, 3)
         # V_p(R) + mu_pp(R) F^c(R) = 0 for all R: dF^c = -mu_pp^-1 (rows of the pins, F^c held)
-        columns = mobility.reshape(p, 3, p, 3)[:, :, pins].reshape(3 * p, 3 * m)
-        mu_pp = columns.reshape(p, 3, 3 * m)[pins].reshape(3 * m, 3 * m)
-        d_fc = -jnp.linalg.solve(mu_pp, jac[pins].reshape(3 * m, 3 * p))
-        jac = jac + (columns @ d_fc).reshape(p, 3, p, 3)
-        return jac.at[pins].set(0.0).reshape(m, n, 3, m, n, 3)
+        return pin_response(jac, mobility, pins).reshape(m, n, 3, m, n, 3)
 
     # ------------------------------------------------------------------------------------------
     # Brownian motion (flattened to (MN, 3) for `brownian_dynamics`).
