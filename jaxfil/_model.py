@@ -257,6 +257,42 @@ def wall_image_jacobian(model, positions, forces, force_jacobian, stresslets_fn,
     return jac
 
 
+def full_velocity_jacobian(
+    model,
+    positions,
+    forces,
+    force_jacobian,
+    tangent_jacobian,
+    s0,
+    stresslets_fn,
+    swimming_fn,
+    pins=None,
+    pin_forces=None,
+):
+    """The exact Jacobian `(P, 3, P, 3)` of the velocities of $P$ beads with full
+    hydrodynamics in the model's fluid: `pair_jacobian_full`, plus `wall_image_jacobian` at a
+    wall, plus for pinned beads (`pins`, indices; `pin_forces` `(len(pins), 3)`, their values)
+    the pin forces as sources in the geometric parts and their response (`pin_response`).
+    Shared by `ActiveFilament` at the wall and `Suspension`; arguments as in
+    `pair_jacobian_full` and `wall_image_jacobian`."""
+    if pins is not None:
+        forces = forces.at[pins].add(pin_forces)  # the pins' forces enter the geometric part
+    jac, mobility = pair_jacobian_full(
+        model, positions, forces, force_jacobian, tangent_jacobian, s0
+    )
+    if model.fluid == "wall":
+        jac = jac + wall_image_jacobian(
+            model, positions, forces, force_jacobian, stresslets_fn, swimming_fn
+        )
+    if pins is None:
+        return jac
+    if model.fluid == "wall":
+        a, eta = model.bead_radius, model.viscosity
+        kf, sf = wall.force_image_kernel(a, model.faxen)
+        mobility = mobility + wall._image_blocks(kf, positions, sf) / (8.0 * jnp.pi * eta)
+    return pin_response(jac, mobility, pins)
+
+
 def pin_response(jacobian, mobility, pins):
     r"""The Jacobian of pinned beads' velocities with the pin forces' response added.
 
@@ -650,18 +686,6 @@ class ActiveFilament(eqx.Module):
             column = column + image / (8.0 * jnp.pi * eta)
         return column
 
-    def _wall_image_jacobian(self, positions):
-        """Jacobian `(N, 3, N, 3)` of the image part of the unconstrained velocity above the
-        wall (forces, stresslets, quadrupoles), exact (`wall_image_jacobian`)."""
-        return wall_image_jacobian(
-            self,
-            positions,
-            self._forces_impl(positions),
-            self._force_jacobian(positions),
-            self._stresslets_impl,
-            self.swimming_velocities,
-        )
-
     def _wall_velocity_jacobian(self, positions):
         r"""Exact Jacobian `(N, 3, N, 3)` of the velocity above the wall, constraint included.
 
@@ -671,22 +695,19 @@ class ActiveFilament(eqx.Module):
         $\partial\mathbf{F}^c = -\mu_{11}^{-1}\,\partial\mathbf{V}_1|_{\mathbf{F}^c}$,
         moves every bead through the mobility column $\mu_{n1}$ (as for the joint pins of a
         `Suspension`; no forward passes through the image kernels)."""
-        if self.boundary == "free":
-            return self._pair_jacobian_full(positions) + self._wall_image_jacobian(positions)
-        n = self.n_beads
-        a, eta = self.bead_radius, self.viscosity
-        f = self._forces_impl(positions).at[0].add(self._constrained(positions)[1])
-        d_f = self._force_jacobian(positions)
-        s0 = jnp.broadcast_to(self.stresslet, (n,))
-        jac, mobility = pair_jacobian_full(
-            self, positions, f, d_f, _tangent_jacobian(positions), s0
+        pinned = self.boundary != "free"
+        return full_velocity_jacobian(
+            self,
+            positions,
+            self._forces_impl(positions),
+            self._force_jacobian(positions),
+            _tangent_jacobian(positions),
+            jnp.broadcast_to(self.stresslet, (self.n_beads,)),
+            self._stresslets_impl,
+            self.swimming_velocities,
+            np.array([0]) if pinned else None,
+            self._constrained(positions)[1][None] if pinned else None,
         )
-        jac = jac + wall_image_jacobian(
-            self, positions, f, d_f, self._stresslets_impl, self.swimming_velocities
-        )
-        kf, sf = wall.force_image_kernel(a, self.faxen)
-        mobility = mobility + wall._image_blocks(kf, positions, sf) / (8.0 * jnp.pi * eta)
-        return pin_response(jac, mobility, np.array([0]))
 
     def velocity_unchecked(self, positions: Positions) -> Vectors:
         """`velocity` without the run-time checks: the vector field used by the integrators.

@@ -21,11 +21,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _hydro as hydro, wall
+from . import _hydro as hydro
 from ._geometry import _check_shape_args, _tangent_jacobian
 from ._integrate import Trajectory, _finish, _ode_solution, brownian_dynamics
 from ._jacobian import pair_potential_force_jacobian
-from ._model import ActiveFilament, pair_jacobian_full, pin_response, wall_image_jacobian
+from ._model import ActiveFilament, full_velocity_jacobian
 from ._potentials import self_avoidance_energy, self_avoidance_forces, wca_pair_hessian
 from ._rosenbrock import Rodas5P
 from ._validation import check_positive, is_concrete
@@ -318,10 +318,6 @@ class Suspension(eqx.Module):
             if self._pinned:
                 jac = jac.at[pins].set(0.0)
             return jac.reshape(m, n, 3, m, n, 3)
-        f = self.forces(positions).reshape(p, 3)
-        if self._pinned:
-            f_c = self._constrained(positions)[1]
-            f = f.at[pins].add(f_c)  # the pins' forces enter the geometric part only
         t, q, e = jax.vmap(_tangent_jacobian)(positions)  # (M, N, 3), (M, 3, 3, N), (M, N, N)
         eye = jnp.eye(m, dtype=positions.dtype)
         tangent_jacobian = (
@@ -329,24 +325,26 @@ class Suspension(eqx.Module):
             jnp.moveaxis(q, 0, 2).reshape(3, 3, p),
             jnp.einsum("kl,kab->kalb", eye, e).reshape(p, p),
         )
-        s0 = jnp.tile(jnp.broadcast_to(fil.stresslet, (n,)), m)
-        jac, mobility = pair_jacobian_full(fil, r, f, d_f, tangent_jacobian, s0)
-        if fil.fluid == "wall":
 
-            def stresslets(x):
-                return self.stresslets(x.reshape(self.shape)).reshape(p, 3, 3)
+        def stresslets(x):
+            return self.stresslets(x.reshape(self.shape)).reshape(p, 3, 3)
 
-            def swimming(x):
-                return jax.vmap(fil.swimming_velocities)(x.reshape(self.shape)).reshape(p, 3)
+        def swimming(x):
+            return jax.vmap(fil.swimming_velocities)(x.reshape(self.shape)).reshape(p, 3)
 
-            jac = jac + wall_image_jacobian(fil, r, f, d_f, stresslets, swimming)
-            if self._pinned:
-                kf, sf = wall.force_image_kernel(a, fil.faxen)
-                mobility = mobility + wall._image_blocks(kf, r, sf) / (8.0 * jnp.pi * eta)
-        if not self._pinned:
-            return jac.reshape(m, n, 3, m, n, 3)
-        # V_p(R) + mu_pp(R) F^c(R) = 0 for all R: dF^c = -mu_pp^-1 (rows of the pins, F^c held)
-        return pin_response(jac, mobility, pins).reshape(m, n, 3, m, n, 3)
+        jac = full_velocity_jacobian(
+            fil,
+            r,
+            self.forces(positions).reshape(p, 3),
+            d_f,
+            tangent_jacobian,
+            jnp.tile(jnp.broadcast_to(fil.stresslet, (n,)), m),
+            stresslets,
+            swimming,
+            pins if self._pinned else None,
+            self._constrained(positions)[1] if self._pinned else None,
+        )
+        return jac.reshape(m, n, 3, m, n, 3)
 
     # ------------------------------------------------------------------------------------------
     # Brownian motion (flattened to (MN, 3) for `brownian_dynamics`).
