@@ -57,7 +57,13 @@ from ._flowfield import (  # noqa: E402
     plot_flow as plot_flow,
     plot_single_sphere_modes as plot_single_sphere_modes,
 )
+from ._fluctuations import (  # noqa: E402
+    gibbs_covariance as gibbs_covariance,
+    solve_lyapunov as solve_lyapunov,
+    stationary_covariance as stationary_covariance,
+)
 from ._geometry import (  # noqa: E402
+    active_axes as active_axes,
     arc as arc,
     bond_lengths as bond_lengths,
     bonds as bonds,

@@ -31,7 +31,10 @@ CONFIG is a TOML file; every key is optional and defaults to the built-in run:
               clamp_direction), wall_strength (WCA epsilon of the wall, >= 0),
               wall_range (its sigma, > 0, default bead_radius)
   [activity]  stresslet (s0: a number or n_beads numbers) or activity_number (A_s = L s0 / kappa,
-              kappa = kbar / b0), self_propulsion (v_s), tangential_force (alpha)
+              kappa = kbar / b0), self_propulsion (v_s), tangential_force (alpha),
+              active_axis ([alpha, beta, gamma]: the active axis in the Frenet frame, default
+              [1, 0, 0], the tangent), axis_curvature_scale (> 0, default 1e-3 / bead_radius:
+              below this curvature the axis turns onto the tangent)
   [initial]   shape ("straight" | "arc" | "helix"), perturbation (>= 0, random displacement
               scale), seed, radius and pitch (arc, helix); or positions_file (.npy, (N, 3));
               height (> 0, default 3 bead_radius: the first bead's height at a wall)

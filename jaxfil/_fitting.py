@@ -22,6 +22,7 @@ import numpy as np
 import optax
 from jax.flatten_util import ravel_pytree
 
+from . import _model
 from ._model import ActiveFilament
 
 __all__ = [
@@ -46,6 +47,8 @@ PARAMETERS = (
     "self_avoidance_range",
     "self_propulsion",
     "tangential_force",
+    "active_axis",
+    "axis_curvature_scale",
 )
 
 
@@ -61,25 +64,41 @@ def with_parameters(filament: ActiveFilament, **values) -> ActiveFilament:
     - `filament`: the template model.
     - `**values`: new values by name, among `PARAMETERS` (`stresslet`, `bending_rigidity`,
       `spring_constant`, `bond_length`, `bead_radius`, `viscosity`, `self_avoidance_strength`,
-      `self_avoidance_range`, `self_propulsion`, `tangential_force`); each a scalar, except
-      `stresslet` and `bending_rigidity` (scalar or `(N,)`: see `ActiveFilament`).
+      `self_avoidance_range`, `self_propulsion`, `tangential_force`, `active_axis`,
+      `axis_curvature_scale`); each a scalar, except `stresslet` and `bending_rigidity`
+      (scalar or `(N,)`: see `ActiveFilament`) and `active_axis` (direction cosines `(3,)` or
+      `(N, 3)`, normalised here, so that a derivative with respect to them is one along the
+      unit sphere's tangent plane).
 
-    **Returns:** the new `ActiveFilament`.
+    **Returns:** the new `ActiveFilament` (for a new `active_axis`, one that computes its axes
+    in the Frenet frame even if the template's were the tangents).
     """
+    n = filament.n_beads
     for name, value in values.items():
         if name not in PARAMETERS:
             raise ValueError(f"unknown parameter `{name}`; the parameters are {PARAMETERS}.")
         shape = jnp.shape(value)
-        profile = name in ("stresslet", "bending_rigidity")
-        allowed = ((), (filament.n_beads,)) if profile else ((),)
+        if name == "active_axis":
+            allowed = ((3,), (n, 3))
+        elif name in ("stresslet", "bending_rigidity"):
+            allowed = ((), (n,))
+        else:
+            allowed = ((),)
         if shape not in allowed:
             raise ValueError(f"`{name}` must have shape in {allowed}; got shape {shape}.")
+    values = {k: jnp.asarray(v, jnp.float64) for k, v in values.items()}
+    if "active_axis" in values:
+        c = values["active_axis"]
+        values["active_axis"] = c / jnp.linalg.norm(c, axis=-1, keepdims=True)
     names = tuple(values)
-    return eqx.tree_at(
+    new = eqx.tree_at(
         lambda f: tuple(getattr(f, n) for n in names),
         filament,
-        tuple(jnp.asarray(values[n], jnp.float64) for n in names),
+        tuple(values[n] for n in names),
     )
+    if "active_axis" in values and not new.off_axis:
+        new = _model._off_axis(new)
+    return new
 
 
 # ----------------------------------------------------------------------------------------------

@@ -20,6 +20,7 @@ __all__ = [
     "tangents",
     "curvature_vectors",
     "frenet_frame",
+    "active_axes",
     "straight",
     "arc",
     "helix",
@@ -148,6 +149,90 @@ def frenet_frame(positions: Positions) -> tuple[Vectors, Vectors, Vectors]:
     has_normal = jnp.sum(k_perp * k_perp, axis=-1, keepdims=True) > 1e-24
     n = jnp.where(has_normal, safe_normalize(k_perp), jax.vmap(_any_perpendicular)(t))
     return t, n, jnp.cross(t, n)
+
+
+def _smooth_curvature_vectors(positions):
+    r"""`curvature_vectors` in a form without a kink where the chain is straight:
+    $2\cos(\phi/2)(\hat{\mathbf{b}}_n - \hat{\mathbf{b}}_{n-1})/|\mathbf{R}_{n+1} -
+    \mathbf{R}_{n-1}|$ with $2\cos(\phi/2) = |\hat{\mathbf{b}}_{n-1} + \hat{\mathbf{b}}_n|$
+    (the same vector: $2\sin\phi/(2\sin(\phi/2)) = 2\cos(\phi/2)$), a smooth function of the
+    positions for non-degenerate bonds and $\phi < \pi$. The end beads take their neighbour's.
+    Shape `(N, 3)` (1 / length)."""
+    bh = safe_normalize(bonds(positions))
+    chord = safe_norm(positions[2:] - positions[:-2])
+    scale = safe_norm(bh[1:] + bh[:-1]) / jnp.where(chord > 0.0, chord, 1.0)
+    k = scale[:, None] * (bh[1:] - bh[:-1])
+    return jnp.concatenate([k[:1], k, k[-1:]])
+
+
+@jax.jit
+def active_axes(positions: Positions, direction_cosines, curvature_scale) -> Vectors:
+    r"""Unit active axes $\mathbf{p}_n$ fixed in the local Frenet frame, regularised where the
+    filament is straight; shape `(N, 3)`.
+
+    The paper's general model (section III) sets $\mathbf{p}_n = \alpha\mathbf{t}_n +
+    \beta\mathbf{n}_n + \gamma\mathbf{b}_n$ with direction cosines
+    $\alpha^2 + \beta^2 + \gamma^2 = 1$. The Frenet normal $\mathbf{n}$ is undefined where the
+    chain is locally straight, so the axis is built from the curvature vector itself: with
+    $\mathbf{k}_n$ the part of the discrete curvature vector (`curvature_vectors`; at an end
+    bead its neighbour's) normal to $\mathbf{t}_n$, $k = |\mathbf{k}_n|$ and $\varepsilon$ the
+    `curvature_scale`,
+
+    $$\mathbf{p}_n = \frac{\operatorname{sgn}(\alpha)\sqrt{\alpha^2k^2 + \varepsilon^2}\,
+      \mathbf{t}_n + \beta\,\mathbf{k}_n + \gamma\,\mathbf{t}_n\times\mathbf{k}_n}
+      {\sqrt{k^2 + \varepsilon^2}}$$
+
+    ($\operatorname{sgn} 0 = +1$). It is a unit vector at every bead and a smooth function of
+    the positions. Where $k \gg \varepsilon$ it is the Frenet axis
+    $\alpha\mathbf{t} + \beta\mathbf{n} + \gamma\mathbf{b}$ (to $O(\varepsilon^2/k^2)$); as
+    $k \to 0$ it turns continuously onto $\operatorname{sgn}(\alpha)\mathbf{t}$, tilting off it
+    in proportion to the curvature, $\mathbf{p} \approx \operatorname{sgn}(\alpha)\mathbf{t} +
+    (\beta\mathbf{k} + \gamma\mathbf{t}\times\mathbf{k})/\varepsilon$. On a straight filament
+    every axis is $\pm\mathbf{t}$, so the straight stationary states are those of the
+    tangent-only model, and $1/\varepsilon$ (a length) sets how strongly bending tilts the
+    axes about them: the linear stability of the straight filament depends on $\varepsilon$
+    when $\beta$ or $\gamma$ is nonzero.
+
+    **Arguments:**
+
+    - `positions`: `(N, 3)` (length).
+    - `direction_cosines`: $(\alpha, \beta, \gamma)$, `(3,)` or per bead `(N, 3)`, each row of
+      unit length (the caller normalises).
+    - `curvature_scale`: $\varepsilon$ (1 / length), > 0.
+
+    **Returns:** unit axes `(N, 3)`.
+    """
+    t = tangents(positions)
+    k = _smooth_curvature_vectors(positions)
+    k = k - jnp.sum(k * t, axis=-1, keepdims=True) * t
+    k2 = jnp.sum(k * k, axis=-1, keepdims=True)
+    c = jnp.broadcast_to(jnp.asarray(direction_cosines, positions.dtype), positions.shape)
+    alpha, beta, gamma = c[:, 0:1], c[:, 1:2], c[:, 2:3]
+    eps2 = jnp.asarray(curvature_scale, positions.dtype) ** 2
+    along = jnp.where(alpha >= 0.0, 1.0, -1.0) * jnp.sqrt(alpha * alpha * k2 + eps2)
+    return (along * t + beta * k + gamma * jnp.cross(t, k)) / jnp.sqrt(k2 + eps2)
+
+
+def _banded_jacobian(fn, positions, half_width):
+    r"""The Jacobian `(N, 3, N, 3)` of a chain-local map `fn` `(N, 3) -> (N, 3)` whose row
+    $n$ depends on beads $n - w..n + w$ only, by $3(2w + 1)$ forward passes: beads
+    $2w + 1$ apart share a tangent (a colouring of the band), and each output row reads its
+    entry from the tangent of the bead's colour. Exact, at $O(N)$ cost per pass."""
+    n = positions.shape[0]
+    colours = np.arange(n) % (2 * half_width + 1)
+    n_col = min(n, 2 * half_width + 1)
+    seeds = np.zeros((n_col, 3, n, 3))
+    for c in range(n_col):
+        for j in range(3):
+            seeds[c, j, colours == c, j] = 1.0
+    seeds = jnp.asarray(seeds.reshape(3 * n_col, n, 3), positions.dtype)
+    out = jax.vmap(lambda s: jax.jvp(fn, (positions,), (s,))[1])(seeds)
+    out = out.reshape(n_col, 3, n, 3)  # [colour, j, m, a]
+    rows = np.arange(n)
+    d = out[colours[None, :], :, rows[:, None], :]  # (m, p, j, a)
+    band = np.abs(rows[:, None] - rows[None, :]) <= half_width
+    d = jnp.where(band[:, :, None, None], d, 0.0)
+    return jnp.transpose(d, (0, 3, 1, 2))  # (m, a, p, j)
 
 
 # ----------------------------------------------------------------------------------------------

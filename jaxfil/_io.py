@@ -79,6 +79,8 @@ _SCHEMA = {
         "activity_number": (float, _FINITE),
         "self_propulsion": (float, _FINITE),
         "tangential_force": (float, _FINITE),
+        "active_axis": (list, ("vector3", None)),
+        "axis_curvature_scale": (float, _POSITIVE),
     },
     "initial": {
         "shape": (str, ("choice", ("straight", "arc", "helix"))),
@@ -383,6 +385,8 @@ def build(config: dict, positions: bool = True):
         "fluid": fluid["fluid"],
         "wall_strength": fluid["wall_strength"],
         "wall_range": fluid.get("wall_range"),
+        "active_axis": act.get("active_axis", (1.0, 0.0, 0.0)),
+        "axis_curvature_scale": act.get("axis_curvature_scale"),
     }
     if "activity_number" in act:
         fil = ActiveFilament.from_activity_number(act["activity_number"], **kwargs)

@@ -7,10 +7,12 @@ $$\dot{\mathbf{R}}_n = \sum_m \mu^{TT}_{nm}\cdot\mathbf{F}_m
   + \mathbf{V}^a_n + \sum_{m\ne n}(\text{quadrupole of }\mathbf{V}^a_m),$$
 
 $\mathbf{F}_n = -\nabla_n U + \alpha\mathbf{t}_n$ (+ the tether's constraint force on bead 1),
-$\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$ and
-$\mathbf{V}^a_n = v_s\mathbf{t}_n$.
+$\mathbf{s}_n = s_0(\mathbf{p}_n\mathbf{p}_n - \mathbf{I}/3)$ and
+$\mathbf{V}^a_n = v_s\mathbf{p}_n$, with the active axis $\mathbf{p}_n = \mathbf{t}_n$ or, in
+the paper's general model, fixed in the Frenet frame (`jaxfil.active_axes`).
 """
 
+import copy
 import functools
 import math
 from typing import Literal
@@ -22,7 +24,14 @@ import numpy as np
 
 from . import _hydro as hydro, wall
 from ._custom_types import Points, Positions, ScalarOrProfile, Tensors, Vectors
-from ._geometry import _tangent_jacobian, bond_lengths, check_filament_positions, tangents
+from ._geometry import (
+    _banded_jacobian,
+    _tangent_jacobian,
+    active_axes,
+    bond_lengths,
+    check_filament_positions,
+    tangents,
+)
 from ._jacobian import pair_potential_force_jacobian, pair_sum_jacobian
 from ._potentials import (
     bending_energy,
@@ -152,6 +161,34 @@ def _wall_energy_curvature(positions, strength, range_, radius):
     return jnp.where(gap[0] > 0, wca_pair_hessian(gap, strength, range_)[0, 0], 0.0)
 
 
+def _check_axis(active_axis, n_beads):
+    """`active_axis` normalised (`(3,)` or `(N, 3)`), and whether it leaves the tangent."""
+    c = jnp.asarray(active_axis, dtype=jnp.float64)
+    if c.shape not in ((3,), (n_beads, 3)):
+        raise ValueError(
+            f"`active_axis` must have shape (3,) or ({n_beads}, 3) (direction cosines "
+            f"(alpha, beta, gamma), one row per bead); got shape {c.shape}."
+        )
+    norm = jnp.linalg.norm(c, axis=-1, keepdims=True)
+    if not is_concrete(c):
+        return c / norm, True
+    if not bool(jnp.all(jnp.isfinite(c))) or bool(jnp.any(norm == 0)):
+        raise ValueError(
+            f"`active_axis` must be finite and nonzero (every row); got {active_axis!r}."
+        )
+    c = c / norm
+    tangent = bool(np.all(np.asarray(c) == np.array([1.0, 0.0, 0.0])))
+    return c, not tangent
+
+
+def _off_axis(filament):
+    """A copy of `filament` that computes its active axes in the Frenet frame
+    (`off_axis=True`) whatever their values: for axes set by `eqx.tree_at`, e.g. traced."""
+    new = copy.copy(filament)
+    object.__setattr__(new, "off_axis", True)
+    return new
+
+
 def _as_float(name, value, *, allow_zero=False, positive=True):
     if positive:
         check_positive(name, value, allow_zero=allow_zero)
@@ -162,7 +199,9 @@ def _as_float(name, value, *, allow_zero=False, positive=True):
     return jnp.asarray(value, dtype=jnp.float64)
 
 
-def pair_jacobian_full(model, positions, forces, force_jacobian, tangent_jacobian, s0):
+def pair_jacobian_full(
+    model, positions, forces, force_jacobian, tangent_jacobian, s0, axis_jacobian=None
+):
     r"""The Jacobian `(P, 3, P, 3)` of the unconstrained velocity of $P$ beads with full
     hydrodynamics in the unbounded fluid (the pair part at a wall), and their mobility matrix.
 
@@ -181,7 +220,11 @@ def pair_jacobian_full(model, positions, forces, force_jacobian, tangent_jacobia
     $v_s$; `positions` `(P, 3)`; `forces` `(P, 3)`, the values in the geometric part (a
     suspension adds its pin forces here); `force_jacobian` `(P, 3, P, 3)`, the Jacobian of
     the forces (without the pins'); `tangent_jacobian`, `(t, q, e)` as `_tangent_jacobian`
-    returns them for all $P$ beads (`e` block diagonal for several filaments); `s0` `(P,)`.
+    returns them for all $P$ beads (`e` block diagonal for several filaments); `s0` `(P,)`;
+    `axis_jacobian`, for active axes off the tangent, `(p (P, 3), dp (P, 3, P, 3))`, the unit
+    axes and their Jacobian: the stresslets and swimming velocities then lie along `p`
+    (`None`: along the tangents). A unit axis moves normal to itself, so the stresslet
+    kernel's derivative in the axis (written for unit axes) needs no trace term.
 
     **Returns:** `(jacobian (P, 3, P, 3), mobility (3P, 3P))`, the mobility bead-major with
     the self terms $\mathbf{I}/6\pi\eta a$.
@@ -194,16 +237,23 @@ def pair_jacobian_full(model, positions, forces, force_jacobian, tangent_jacobia
     off = ~jnp.eye(p, dtype=bool)[None, None]
     g_f, mu = hydro._force_pair_jacobians(x, forces.T[:, None, :], a, eta, faxen=model.faxen)
     t, q, e = tangent_jacobian
+    axis = t if axis_jacobian is None else axis_jacobian[0]
     g_s, k_t = hydro._stresslet_tangent_pair_jacobians(
-        x, t.T[:, None, :], s0[None, :], a, faxen=model.faxen
+        x, axis.T[:, None, :], s0[None, :], a, faxen=model.faxen
     )
     g = jnp.where(off, g_f + g_s, 0.0)  # (3_i, 3_j, P_n, P_m)
     mu = jnp.where(off, mu, 0.0)
     k_t = jnp.where(off, k_t, 0.0)
     geo = jnp.eye(p, dtype=dtype)[None, None] * jnp.sum(g, axis=-1, keepdims=True) - g
-    # stresslet sources: sum_m k_t[i, a, n, m] q[a, j, m] e[m, p]
-    w = jnp.sum(k_t[:, :, None] * q[None, :, :, None, :], axis=1)  # (3_i, 3_j, P_n, P_m)
-    src_s = (w.reshape(9 * p, p) @ e).reshape(3, 3, p, p)
+    if axis_jacobian is None:
+        # stresslet sources: sum_m k_t[i, a, n, m] q[a, j, m] e[m, p]
+        w = jnp.sum(k_t[:, :, None] * q[None, :, :, None, :], axis=1)  # (3_i, 3_j, P_n, P_m)
+        src_s = (w.reshape(9 * p, p) @ e).reshape(3, 3, p, p)
+    else:
+        # sum_{m, a} k_t[i, a, n, m] dp[m, a, p, j]: one (3P x 3P) product
+        k2 = jnp.transpose(k_t, (0, 2, 3, 1)).reshape(3 * p, 3 * p)
+        src_s = (k2 @ axis_jacobian[1].reshape(3 * p, 3 * p)).reshape(3, p, p, 3)
+        src_s = jnp.transpose(src_s, (0, 3, 1, 2))
     # force sources: (mobility matrix) @ (force Jacobian)
     # transposes act on materialised arrays: XLA:CPU fused into a transposing loop
     # recomputes its producers element by element, several times slower
@@ -216,11 +266,15 @@ def pair_jacobian_full(model, positions, forces, force_jacobian, tangent_jacobia
     if model.motile:
         q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
         q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
+        if axis_jacobian is None:
+            d_swim = model._swimming_jacobian(q, e)
+        else:
+            d_swim = model.self_propulsion * axis_jacobian[1]
         jac = jac + pair_sum_jacobian(
             q_kernel,
             positions,
-            model.self_propulsion * t,
-            model._swimming_jacobian(q, e),
+            model.self_propulsion * axis,
+            d_swim,
             lambda w: w,
             q_jac,
         )
@@ -268,6 +322,7 @@ def full_velocity_jacobian(
     swimming_fn,
     pins=None,
     pin_forces=None,
+    axis_jacobian=None,
 ):
     """The exact Jacobian `(P, 3, P, 3)` of the velocities of $P$ beads with full
     hydrodynamics in the model's fluid: `pair_jacobian_full`, plus `wall_image_jacobian` at a
@@ -278,7 +333,7 @@ def full_velocity_jacobian(
     if pins is not None:
         forces = forces.at[pins].add(pin_forces)  # the pins' forces enter the geometric part
     jac, mobility = pair_jacobian_full(
-        model, positions, forces, force_jacobian, tangent_jacobian, s0
+        model, positions, forces, force_jacobian, tangent_jacobian, s0, axis_jacobian
     )
     if model.fluid == "wall":
         jac = jac + wall_image_jacobian(
@@ -348,9 +403,10 @@ class ActiveFilament(eqx.Module):
     - `faxen`: keep the finite-size Faxen corrections (`False`: Jayaraman et al. 2012).
     - `self_avoidance_strength`: WCA $\epsilon$ (energy), >= 0 (0 switches it off).
     - `self_avoidance_range`: WCA $\sigma$ (length), > 0; default $2a$.
-    - `self_propulsion`: $v_s$ (length / time): motile beads swimming along the tangent,
-      $\mathbf{V}^a_n = v_s\mathbf{t}_n$, with their degenerate-quadrupole flows when
-      `hydrodynamics="full"` (Chelakkot et al. 2014 use `hydrodynamics="local"`).
+    - `self_propulsion`: $v_s$ (length / time): motile beads swimming along the active axis
+      (the tangent by default), $\mathbf{V}^a_n = v_s\mathbf{p}_n$, with their
+      degenerate-quadrupole flows when `hydrodynamics="full"` (Chelakkot et al. 2014 use
+      `hydrodynamics="local"`).
     - `tangential_force`: $\alpha$ (force): tangential active forces $\alpha\mathbf{t}_n$ on
       passive beads (Jiang & Hou 2014, with `stresslet=0`).
     - `clamp_direction`: `(3,)` direction of the clamped first bond (normalised); default $+x$
@@ -363,6 +419,17 @@ class ActiveFilament(eqx.Module):
       $z - a$ to the wall (`jaxfil._model.wall_energy`); used with `fluid="wall"` only.
     - `wall_range`: $\sigma_w$ (length), > 0, its range (repulsion for gaps below
       $2^{1/6}\sigma_w$); default $a$.
+    - `active_axis`: the direction cosines $(\alpha, \beta, \gamma)$ of each bead's active
+      axis $\mathbf{p}_n = \alpha\mathbf{t}_n + \beta\mathbf{n}_n + \gamma\mathbf{b}_n$ in
+      the Frenet frame (the paper's general model, section III): `(3,)`, or per bead `(N, 3)`;
+      each row finite and nonzero, normalised here. The stresslets are
+      $s_0(\mathbf{p}\mathbf{p} - \mathbf{I}/3)$ and motile beads swim along $\mathbf{p}$
+      (the tangential forces stay along $\mathbf{t}$). The default $(1, 0, 0)$ is the
+      tangent-only model, computed exactly as without this argument. Where the filament is
+      nearly straight the Frenet frame is regularised (`jaxfil.active_axes`): the axes turn
+      continuously onto $\pm\mathbf{t}$ as the curvature falls below `axis_curvature_scale`.
+    - `axis_curvature_scale`: that curvature $\varepsilon$ (1 / length), > 0; default
+      $10^{-3}/a$. Used only for an axis off the tangent.
     """
 
     n_beads: int = eqx.field(static=True)
@@ -379,11 +446,14 @@ class ActiveFilament(eqx.Module):
     clamp_direction: jax.Array
     wall_strength: jax.Array
     wall_range: jax.Array
+    active_axis: jax.Array
+    axis_curvature_scale: jax.Array
     boundary: str = eqx.field(static=True)
     hydrodynamics: str = eqx.field(static=True)
     faxen: bool = eqx.field(static=True)
     motile: bool = eqx.field(static=True)
     fluid: str = eqx.field(static=True, default="unbounded")
+    off_axis: bool = eqx.field(static=True, default=False)
 
     def __init__(
         self,
@@ -406,6 +476,8 @@ class ActiveFilament(eqx.Module):
         fluid: Literal["unbounded", "wall"] = "unbounded",
         wall_strength: float = 1.0,
         wall_range: float | None = None,
+        active_axis=(1.0, 0.0, 0.0),
+        axis_curvature_scale: float | None = None,
     ):
         if isinstance(n_beads, bool) or int(n_beads) != n_beads or n_beads < 3:
             raise ValueError(f"`n_beads` must be an integer >= 3; got {n_beads!r}.")
@@ -477,6 +549,10 @@ class ActiveFilament(eqx.Module):
         if wall_range is None:
             wall_range = self.bead_radius
         self.wall_range = _as_float("wall_range", wall_range)
+        self.active_axis, self.off_axis = _check_axis(active_axis, self.n_beads)
+        if axis_curvature_scale is None:
+            axis_curvature_scale = 1e-3 / self.bead_radius
+        self.axis_curvature_scale = _as_float("axis_curvature_scale", axis_curvature_scale)
 
         if is_concrete((self.bond_length, self.self_avoidance_range, self.self_avoidance_strength)):
             reach = 2.0 ** (1.0 / 6.0) * float(self.self_avoidance_range)
@@ -598,20 +674,38 @@ class ActiveFilament(eqx.Module):
         soa = jax.lax.optimization_barrier(self._force_jacobian_soa(positions))
         return jnp.transpose(soa, (2, 0, 3, 1))
 
+    def active_axes(self, positions: Positions) -> Vectors:
+        r"""The unit active axes $\mathbf{p}_n$, shape `(N, 3)`: the tangents, or for an
+        `active_axis` off the tangent the regularised Frenet axes of `jaxfil.active_axes`."""
+        return _compiled(ActiveFilament._axes_impl, self, positions)
+
+    def _axes_impl(self, positions):
+        if not self.off_axis:
+            return tangents(positions)
+        return active_axes(positions, self.active_axis, self.axis_curvature_scale)
+
+    def _axis_jacobian(self, positions):
+        """`None` for tangent axes; else `(p (N, 3), dp (N, 3, N, 3))`, exact (a colouring
+        of the chain's five-bead band, `jaxfil._geometry._banded_jacobian`)."""
+        if not self.off_axis:
+            return None
+        return self._axes_impl(positions), _banded_jacobian(self._axes_impl, positions, 2)
+
     def stresslets(self, positions: Positions) -> Tensors:
-        r"""Active stresslets $\mathbf{s}_n = s_0(\mathbf{t}_n\mathbf{t}_n - \mathbf{I}/3)$,
-        shape `(N, 3, 3)` (1 / time)."""
+        r"""Active stresslets $\mathbf{s}_n = s_0(\mathbf{p}_n\mathbf{p}_n - \mathbf{I}/3)$
+        along the active axes (the tangents by default), shape `(N, 3, 3)` (1 / time)."""
         return _compiled(ActiveFilament._stresslets_impl, self, positions)
 
     def _stresslets_impl(self, positions: Positions) -> Tensors:
-        t = tangents(positions)
+        t = self._axes_impl(positions)
         s0 = jnp.broadcast_to(self.stresslet, (self.n_beads,))
         tt = t[:, :, None] * t[:, None, :]
         return s0[:, None, None] * (tt - jnp.eye(3)[None] / 3.0)
 
     def swimming_velocities(self, positions: Positions) -> Vectors:
-        r"""Self-propulsion $\mathbf{V}^a_n = v_s\mathbf{t}_n$, shape `(N, 3)` (length / time)."""
-        return self.self_propulsion * tangents(positions)
+        r"""Self-propulsion $\mathbf{V}^a_n = v_s\mathbf{p}_n$ along the active axes (the
+        tangents by default), shape `(N, 3)` (length / time)."""
+        return self.self_propulsion * self._axes_impl(positions)
 
     # ------------------------------------------------------------------------------------------
     # Velocities.
@@ -707,6 +801,7 @@ class ActiveFilament(eqx.Module):
             self.swimming_velocities,
             np.array([0]) if pinned else None,
             self._constrained(positions)[1][None] if pinned else None,
+            self._axis_jacobian(positions),
         )
 
     def velocity_unchecked(self, positions: Positions) -> Vectors:
@@ -729,6 +824,7 @@ class ActiveFilament(eqx.Module):
             self._force_jacobian(positions),
             _tangent_jacobian(positions),
             s0,
+            self._axis_jacobian(positions),
         )
         return jac
 
@@ -755,7 +851,9 @@ class ActiveFilament(eqx.Module):
         if self.hydrodynamics == "local":
             drag = 6.0 * jnp.pi * self.viscosity * self.bead_radius
             jac = self._force_jacobian(positions) / drag
-            if self.motile:
+            if self.motile and self.off_axis:
+                jac = jac + self.self_propulsion * self._axis_jacobian(positions)[1]
+            elif self.motile:
                 _, q, e = _tangent_jacobian(positions)
                 jac = jac + self._swimming_jacobian(q, e)
         else:

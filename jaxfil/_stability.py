@@ -213,28 +213,33 @@ def jacobian(filament: ActiveFilament, positions) -> jax.Array:
 
 
 def _zero_mode_generators(filament, positions):
-    """Rigid motions `(d, g)` in the dynamical coordinates: translations and rotations."""
+    """Rigid motions `(d, g)` in the dynamical coordinates: the translations and rotations
+    that the model's symmetry allows. Unbounded fluid: all three of each (free), rotations
+    about the pivot (tethered). At a wall: the translations along it and the rotation about
+    its normal (free), that rotation about the pivot (tethered). Clamped: none."""
     if filament.boundary == "clamped":
         return jnp.zeros((3 * (filament.n_beads - 1), 0))
+    walled = filament.fluid == "wall"
     rots = []
     if _pinned(filament):
         rel = positions[1:] - positions[0:1]
     else:
         rel = positions - jnp.mean(positions, axis=0, keepdims=True)
-    for k in range(3):
+    for k in (2,) if walled else range(3):
         omega = jnp.zeros(3).at[k].set(1.0)
         rots.append(jnp.cross(jnp.broadcast_to(omega, rel.shape), rel).reshape(-1))
     gens = rots
     if not _pinned(filament):
         n = filament.n_beads
-        trans = [jnp.tile(jnp.eye(3)[k], n) for k in range(3)]
+        trans = [jnp.tile(jnp.eye(3)[k], n) for k in ((0, 1) if walled else range(3))]
         gens = trans + rots
     return jnp.stack(gens, axis=1)
 
 
 def count_zero_modes(filament: ActiveFilament, positions, rtol: float = 1e-8) -> int:
     """The number of independent rigid zero modes at `positions` (a geometric rank, not an
-    eigenvalue cut-off): 6 or 5 (collinear) free, 3 or 2 tethered, 0 clamped."""
+    eigenvalue cut-off): 6 or 5 (collinear) free, 3 or 2 tethered, 0 clamped in the unbounded
+    fluid; 3 free and 1 or 0 (standing straight) tethered at a wall."""
     g = np.asarray(_zero_mode_generators(filament, jnp.asarray(positions)))
     if g.shape[1] == 0:
         return 0
@@ -331,22 +336,51 @@ def _spectrum(filament, positions, n_zero_modes):
 
 
 def _transverse_zero_modes(filament, positions):
-    """Rigid zero modes of the in-plane (y) transverse block: `(d, k)`."""
+    """Rigid zero modes of the in-plane (y) transverse block: `(d, k)`; of the joint (y, z)
+    block, bead-major, for an active axis off the tangent (`_transverse_block`)."""
     x = positions[:, _axes(filament)[0]]
+    width = 2 if filament.off_axis else 1
     if filament.boundary == "clamped" or filament.fluid == "wall":
         # at a wall a tilt about the pivot changes the distances to the wall: no zero mode
-        return jnp.zeros((filament.n_beads - 1, 0))
+        return jnp.zeros((width * (filament.n_beads - 1), 0))
     if _pinned(filament):
-        return (x[1:] - x[0])[:, None]  # rotation about the pivot
-    return jnp.stack([jnp.ones_like(x), x - jnp.mean(x)], axis=1)  # y-translation, z-rotation
+        gens = (x[1:] - x[0])[:, None]  # rotation about the pivot
+    else:
+        gens = jnp.stack([jnp.ones_like(x), x - jnp.mean(x)], axis=1)  # translation, rotation
+    if not filament.off_axis:
+        return gens
+    zero = jnp.zeros_like(gens)
+    # the same motions in each transverse direction, interleaved bead-major
+    return jnp.concatenate(
+        [jnp.stack([gens, zero], axis=1), jnp.stack([zero, gens], axis=1)], axis=2
+    ).reshape(2 * gens.shape[0], 2 * gens.shape[1])
+
+
+def _transverse_components(filament):
+    """The transverse coordinates of the straight state: `(y, z)` in the unbounded fluid,
+    `(x, y)` standing on a wall."""
+    return (0, 1) if filament.fluid == "wall" else (1, 2)
+
+
+def _transverse_block(filament, full):
+    r"""The transverse block of the Jacobian `full` `(N, 3, N, 3)` of a straight state: the
+    in-plane one `(N, N)` (y-y; x-x at a wall), or for an active axis off the tangent, whose
+    bending tilts the axes out of the plane of bending ($\gamma$) and so couples the two
+    transverse directions, the joint one `(2N, 2N)`, bead-major."""
+    if not filament.off_axis:
+        t = _axes(filament)[1]
+        return full[:, t, :, t]
+    c = np.array(_transverse_components(filament))
+    n = filament.n_beads
+    return full[:, c][:, :, :, c].reshape(2 * n, 2 * n)
 
 
 def _transverse_reduced(filament, positions, jac=None):
     if jac is None:
-        t = _axes(filament)[1]
-        jac = filament.velocity_jacobian(positions)[:, t, :, t]  # (N, N): y-y block (x-x at a wall)
+        jac = _transverse_block(filament, filament.velocity_jacobian(positions))
     if _pinned(filament):
-        jac = jac[1:, 1:]
+        k = 2 if filament.off_axis else 1
+        jac = jac[k:, k:]
     gens = _transverse_zero_modes(filament, positions)
     return _quotient(jac, gens, gens.shape[1])
 
@@ -357,10 +391,12 @@ def transverse_spectrum(filament: ActiveFilament, positions):
     About a straight state the linearised dynamics decouples into longitudinal ($x$) and two
     identical transverse ($y$, $z$) blocks; the bending instability lives in the transverse
     block, whose eigenvalues are those of the full `spectrum` without the planar degeneracy
-    (so that they are differentiable). Rigid zero modes are projected out.
+    (so that they are differentiable). Rigid zero modes are projected out. With an active
+    axis off the tangent the two transverse directions couple, and the joint block is used.
 
     **Returns:** `(eigenvalues (M,), modes (M, N))`, sorted by decreasing real part; `modes`
-    are transverse displacements per bead (zero at a pinned bead 1).
+    are transverse displacements per bead (zero at a pinned bead 1); `(M, N, 2)` (the two
+    transverse directions, y and z, or x and y at a wall) for an axis off the tangent.
     """
     return _eigenmodes(filament, *_transverse_reduced(filament, positions))
 
@@ -372,6 +408,8 @@ def _eigenmodes(filament, reduced, basis):
     order = jnp.argsort(-w.real)
     w, v = w[order], v[:, order]
     modes = (basis @ v).T
+    if filament.off_axis:
+        modes = modes.reshape(modes.shape[0], -1, 2)
     if _pinned(filament):
         modes = jnp.concatenate([jnp.zeros_like(modes[:, :1]), modes], axis=1)
     return w, modes
@@ -431,8 +469,8 @@ def _scan(filament, stresslets):
         fil = _with_stresslet(filament, s0)
         st = straight_stationary_state(fil, method="chord")
         full = fil.velocity_jacobian(st.positions)
-        long, t = _axes(fil)
-        reduced, _ = _transverse_reduced(fil, st.positions, full[:, t, :, t])
+        long = _axes(fil)[0]
+        reduced, _ = _transverse_reduced(fil, st.positions, _transverse_block(fil, full))
         w = jnp.linalg.eigvals(reduced)
         w = w[jnp.argsort(-w.real)]
         jac = full[:, long, :, long]
@@ -477,7 +515,8 @@ class Threshold(eqx.Module):
     - `stresslet`, `activity_number`: $s_{0,c}$ and $\mathcal{A}_c$ (`nan` if none was found).
     - `eigenvalue`: the crossing eigenvalue at threshold (complex).
     - `kind`: `"simple"` (a real eigenvalue crosses zero) or `"hopf"` (a complex pair).
-    - `mode`: `(N,)` transverse shape of the unstable mode, normalised, first extremum positive.
+    - `mode`: `(N,)` transverse shape of the unstable mode, normalised, first extremum positive
+      (`(N, 2)`, both transverse directions, for an active axis off the tangent).
     - `symmetry`: `"symmetric"` or `"antisymmetric"` about the filament's centre (free), or
       `"none"` (pinned filaments have no such symmetry).
     - `growth_rate`: the largest real part at the returned threshold (should be ~0).
@@ -605,12 +644,13 @@ def stability_threshold(
     lam = complex(w[0])
     mode = np.real(np.asarray(modes[0]))
     mode = mode / np.linalg.norm(mode)
-    if mode[np.argmax(np.abs(mode))] < 0:
+    if mode.flat[np.argmax(np.abs(mode))] < 0:
         mode = -mode
     if _pinned(filament):
         symmetry = "none"
     else:
-        symmetry = "symmetric" if float(np.dot(mode, mode[::-1])) > 0 else "antisymmetric"
+        mirrored = float(np.sum(mode * mode[::-1]))
+        symmetry = "symmetric" if mirrored > 0 else "antisymmetric"
     kind = "hopf" if abs(lam.imag) > 1e-8 * max(abs(lam), 1e-300) else "simple"
     return Threshold(
         stresslet=s_c,

@@ -169,7 +169,8 @@ class Suspension(eqx.Module):
         return local + wca.reshape(self.shape)
 
     def stresslets(self, positions) -> jax.Array:
-        r"""Active stresslets along each filament's own tangents, `(M, N, 3, 3)`."""
+        r"""Active stresslets along each filament's own active axes (its tangents by default),
+        `(M, N, 3, 3)`."""
         self._check(positions)
         return jax.vmap(self.filament.stresslets)(positions)
 
@@ -326,6 +327,12 @@ class Suspension(eqx.Module):
             jnp.einsum("kl,kab->kalb", eye, e).reshape(p, p),
         )
 
+        axis_jacobian = None
+        if fil.off_axis:  # each member's banded axis Jacobian on the block diagonal
+            axes, d_axes = jax.vmap(fil._axis_jacobian)(positions)
+            d_axes = jnp.einsum("kl,kmapj->kmalpj", eye, d_axes).reshape(p, 3, p, 3)
+            axis_jacobian = (axes.reshape(p, 3), d_axes)
+
         def stresslets(x):
             return self.stresslets(x.reshape(self.shape)).reshape(p, 3, 3)
 
@@ -343,6 +350,7 @@ class Suspension(eqx.Module):
             swimming,
             pins if self._pinned else None,
             self._constrained(positions)[1] if self._pinned else None,
+            axis_jacobian,
         )
         return jac.reshape(m, n, 3, m, n, 3)
 

@@ -158,6 +158,25 @@ def _compiler_optimisation(request):
         yield
 
 
+# The longest files first: pytest-xdist's `--dist loadfile` hands whole files to the workers in
+# collection order, so a long file collected last keeps one worker busy after the other has
+# finished (about 90 s of the suite's 808 s on 2026-12-23). Longest first (the LPT rule) leaves
+# at most the last short file's time. One-core seconds per file, from
+# `pytest --durations=0` on 2026-12-23; files not listed keep their order after these.
+_FILE_SECONDS = {
+    "test_notebook_beating.py": 160,
+    "test_limit_cycle.py": 170,
+    "test_wall_model.py": 150,
+    "test_notebooks_and_cli.py": 140,
+    "test_simulate.py": 110,
+    "test_fitting.py": 108,
+}
+
+
+def pytest_collection_modifyitems(session, config, items):
+    items.sort(key=lambda item: -_FILE_SECONDS.get(item.path.name, 0))
+
+
 def pytest_unconfigure(config):
     if _CACHE_OWNED is not None:
         for _ in range(3):  # a process still writing an entry can make one attempt fail
