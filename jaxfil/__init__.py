@@ -58,6 +58,7 @@ from ._flowfield import (  # noqa: E402
     plot_single_sphere_modes as plot_single_sphere_modes,
 )
 from ._fluctuations import (  # noqa: E402
+    entropy_production_rate as entropy_production_rate,
     gibbs_covariance as gibbs_covariance,
     solve_lyapunov as solve_lyapunov,
     stationary_covariance as stationary_covariance,

@@ -28,7 +28,12 @@ from ._model import ActiveFilament
 from ._stability import _pinned, _zero_mode_generators, count_zero_modes
 from ._validation import is_concrete
 
-__all__ = ["stationary_covariance", "gibbs_covariance", "solve_lyapunov"]
+__all__ = [
+    "stationary_covariance",
+    "gibbs_covariance",
+    "entropy_production_rate",
+    "solve_lyapunov",
+]
 
 
 def solve_lyapunov(a: jax.Array, q: jax.Array) -> jax.Array:
@@ -104,6 +109,58 @@ def _stationary_covariance(filament, positions, temperature, n_zero_modes):
     rates = jnp.linalg.eigvals(j_r)
     drift = jnp.max(jnp.abs(jac @ z)) if n_zero_modes else jnp.zeros(())
     return _embed(filament, c), jnp.max(jnp.abs(residual)) / scale, rates, drift
+
+
+def _ou_entropy_production(a, d, c):
+    r"""$\operatorname{tr}(\mathbf{Q}^T\mathbf{D}^{-1}\mathbf{Q}\mathbf{C})$ with
+    $\mathbf{Q} = \mathbf{A} + \mathbf{D}\mathbf{C}^{-1}$: the entropy production rate
+    of the stationary Ornstein-Uhlenbeck process $d\mathbf{x} = \mathbf{A}\mathbf{x}\,dt
+    + \sqrt{2\mathbf{D}}\,d\mathbf{W}$ of covariance $\mathbf{C}$."""
+    q = a + d @ jnp.linalg.inv(c)
+    return jnp.trace(q.T @ jnp.linalg.solve(d, q @ c))
+
+
+@eqx.filter_jit
+def _entropy_production(filament, positions, temperature, n_zero_modes):
+    idx = _coordinates(filament)
+    n3 = 3 * filament.n_beads
+    jac = filament.velocity_jacobian(positions).reshape(n3, n3)[np.ix_(idx, idx)]
+    mu = filament._mobility_impl(positions)
+    p = filament._constraint_projection(mu)
+    mobility = (p @ mu @ p.T)[np.ix_(idx, idx)]
+    _, q = _complement(filament, positions, n_zero_modes)
+    j_r, d_r = q.T @ jac @ q, temperature * (q.T @ mobility @ q)
+    c_r = solve_lyapunov(j_r, 2.0 * d_r)
+    return _ou_entropy_production(j_r, d_r, c_r)
+
+
+def entropy_production_rate(
+    filament: ActiveFilament,
+    positions,
+    temperature=1.0,
+    *,
+    n_zero_modes: int | None = None,
+) -> jax.Array:
+    r"""The entropy production rate $\dot S/k_B$ (1 / time) of the linearised Brownian filament
+    in its stationary state (`stationary_covariance`): zero exactly when detailed balance
+    holds (the Gibbs case, $\mathbf{J} = -\mathbf{M}\mathbf{H}$), positive when activity
+    breaks it.
+
+    With $\mathbf{A} = \Pi\mathbf{J}\Pi$, $\mathbf{D} = k_BT\,\Pi\mathbf{M}\Pi$ and the
+    stationary covariance $\mathbf{C}$ (on the complement of the rigid modes), the
+    probability current is $\mathbf{j}(\mathbf{x}) = \mathbf{Q}\mathbf{x}\,p(\mathbf{x})$,
+    $\mathbf{Q} = \mathbf{A} + \mathbf{D}\mathbf{C}^{-1}$, and $\dot S/k_B =
+    \langle(\mathbf{Q}\mathbf{x})^T\mathbf{D}^{-1}\mathbf{Q}\mathbf{x}\rangle =
+    \operatorname{tr}(\mathbf{Q}^T\mathbf{D}^{-1}\mathbf{Q}\mathbf{C})$. In the linear
+    theory it does not depend on $k_BT$.
+
+    **Arguments:** as `stationary_covariance`.
+
+    **Returns:** a scalar (1 / time).
+    """
+    positions, k = _check(filament, positions, temperature, n_zero_modes)
+    stationary_covariance(filament, positions, temperature, n_zero_modes=k)  # its checks
+    return _entropy_production(filament, positions, jnp.asarray(temperature, jnp.float64), k)
 
 
 def _check(filament, positions, temperature, n_zero_modes):

@@ -651,7 +651,10 @@ def stability_threshold(
     else:
         mirrored = float(np.sum(mode * mode[::-1]))
         symmetry = "symmetric" if mirrored > 0 else "antisymmetric"
-    kind = "hopf" if abs(lam.imag) > 1e-8 * max(abs(lam), 1e-300) else "simple"
+    # the crossing eigenvalue is ~0 at the threshold: its imaginary part is judged against the
+    # spectrum's scale, not its own modulus (round-off gives a simple root ~1e-18 i)
+    scale = float(np.max(np.abs(np.asarray(w))))
+    kind = "hopf" if abs(lam.imag) > 1e-10 * max(scale, 1e-300) else "simple"
     return Threshold(
         stresslet=s_c,
         activity_number=s_c * to_a,

@@ -93,3 +93,25 @@ def test_stationary_covariance_refuses_unstable_or_moving_states_and_bad_tempera
     r = jaxfil.straight_stationary_state(unstable).positions
     with pytest.raises(ValueError, match="linearly unstable"):
         jaxfil.stationary_covariance(unstable, r, 1.0)
+
+
+def test_entropy_production_vanishes_at_equilibrium_and_matches_a_rotating_ou_process():
+    # d x = A x dt + sqrt(2) dW with A = [[-1, w], [-w, -1]]: C = I, Q = A + I, rate 2 w^2
+    w = 0.7
+    a = jnp.array([[-1.0, w], [-w, -1.0]])
+    c = jaxfil.solve_lyapunov(a, 2.0 * jnp.eye(2))
+    np.testing.assert_allclose(c, np.eye(2), atol=1e-14)
+    rate = jaxfil._fluctuations._ou_entropy_production(a, jnp.eye(2), c)
+    np.testing.assert_allclose(rate, 2 * w**2, rtol=1e-13)
+    passive = jaxfil.ActiveFilament(10, boundary="tethered", stresslet=0.0)
+    r = jaxfil.straight_stationary_state(passive).positions
+    scale = float(jnp.max(jnp.abs(jaxfil.jacobian(passive, r))))
+    assert abs(float(jaxfil.entropy_production_rate(passive, r, 1e-3))) < 1e-9 * scale
+    active = jaxfil.with_parameters(
+        passive, stresslet=100.0 * passive.kappa / passive.contour_length
+    )
+    r = jaxfil.straight_stationary_state(active).positions
+    s1 = float(jaxfil.entropy_production_rate(active, r, 1e-3))
+    s2 = float(jaxfil.entropy_production_rate(active, r, 1e-1))
+    assert s1 > 1e-6 * scale
+    np.testing.assert_allclose(s2, s1, rtol=1e-8)  # linear theory: independent of kT
