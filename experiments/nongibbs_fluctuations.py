@@ -44,21 +44,10 @@ import numpy as np
 import scipy.linalg
 
 import jaxfil
-from jaxfil._fluctuations import _complement, _coordinates
+from jaxfil._fluctuations import _coordinates, _linear_dynamics
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
 FRACTIONS = (0.0, 0.5, 0.8)  # A_s / A_c of the Brownian runs
-
-
-def dynamics(fil, r, kt):
-    """(J, M) in the dynamical coordinates (bead 1 dropped when pinned)."""
-    idx = _coordinates(fil)
-    n3 = 3 * fil.n_beads
-    jac = np.asarray(fil.velocity_jacobian(r)).reshape(n3, n3)[np.ix_(idx, idx)]
-    mu = fil._mobility_impl(r)
-    p = fil._constraint_projection(mu)
-    mob = np.asarray(p @ mu @ p.T)[np.ix_(idx, idx)]
-    return jac, mob
 
 
 def bending_modes(fil, r, count):
@@ -255,8 +244,7 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
     for frac in fractions:
         fil = jaxfil.with_parameters(base, stresslet=frac * a_c * base.kappa / base.contour_length)
         rstar = np.asarray(jaxfil.straight_stationary_state(fil).positions)
-        jac, mob = dynamics(fil, rstar, kt)
-        z, q = (np.asarray(m) for m in _complement(fil, jnp.asarray(rstar), n_zero))
+        jac, mob, _, q = (np.asarray(m) for m in _linear_dynamics(fil, jnp.asarray(rstar), n_zero))
         c_cont = np.asarray(jaxfil.stationary_covariance(fil, rstar, kt))[np.ix_(idx, idx)]
         # the Euler-Maruyama map on the complement of the rotations
         step = np.eye(q.shape[1]) + dt * (q.T @ jac @ q)

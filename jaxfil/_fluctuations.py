@@ -89,15 +89,22 @@ def _embed(filament, c):
     return jnp.zeros((n3, n3), c.dtype).at[np.ix_(idx, idx)].set(c)
 
 
-@eqx.filter_jit
-def _stationary_covariance(filament, positions, temperature, n_zero_modes):
+def _linear_dynamics(filament, positions, n_zero_modes):
+    """`(J, M, Z, Q)`: the stability matrix and the constrained mobility `P mu P^T` in the
+    dynamical coordinates, and the orthonormal bases of the rigid modes and their
+    complement (`_complement`)."""
     idx = _coordinates(filament)
     n3 = 3 * filament.n_beads
     jac = filament.velocity_jacobian(positions).reshape(n3, n3)[np.ix_(idx, idx)]
     mu = filament._mobility_impl(positions)
     p = filament._constraint_projection(mu)
     mobility = (p @ mu @ p.T)[np.ix_(idx, idx)]
-    z, q = _complement(filament, positions, n_zero_modes)
+    return (jac, mobility, *_complement(filament, positions, n_zero_modes))
+
+
+@eqx.filter_jit
+def _stationary_covariance(filament, positions, temperature, n_zero_modes):
+    jac, mobility, z, q = _linear_dynamics(filament, positions, n_zero_modes)
     j_r = q.T @ jac @ q
     c_r = solve_lyapunov(j_r, 2.0 * temperature * (q.T @ mobility @ q))
     c = q @ c_r @ q.T
@@ -122,13 +129,7 @@ def _ou_entropy_production(a, d, c):
 
 @eqx.filter_jit
 def _entropy_production(filament, positions, temperature, n_zero_modes):
-    idx = _coordinates(filament)
-    n3 = 3 * filament.n_beads
-    jac = filament.velocity_jacobian(positions).reshape(n3, n3)[np.ix_(idx, idx)]
-    mu = filament._mobility_impl(positions)
-    p = filament._constraint_projection(mu)
-    mobility = (p @ mu @ p.T)[np.ix_(idx, idx)]
-    _, q = _complement(filament, positions, n_zero_modes)
+    jac, mobility, _, q = _linear_dynamics(filament, positions, n_zero_modes)
     j_r, d_r = q.T @ jac @ q, temperature * (q.T @ mobility @ q)
     c_r = solve_lyapunov(j_r, 2.0 * d_r)
     return _ou_entropy_production(j_r, d_r, c_r)

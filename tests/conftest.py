@@ -160,16 +160,34 @@ def _compiler_optimisation(request):
 
 # The longest files first: pytest-xdist's `--dist loadfile` hands whole files to the workers in
 # collection order, so a long file collected last keeps one worker busy after the other has
-# finished (about 90 s of the suite's 808 s on 2026-12-23). Longest first (the LPT rule) leaves
-# at most the last short file's time. One-core seconds per file, from
-# `pytest --durations=0` on 2026-12-23; files not listed keep their order after these.
+# finished (about 90 s of the suite's 808 s on 2026-12-23; 63 s of 763 s with only the six
+# longest sorted). Longest first (the LPT rule) leaves at most the last short file's time.
+# One-core seconds per file, from `pytest --durations=0` on 2026-12-23; files not listed (a
+# few seconds each) keep their order after these.
 _FILE_SECONDS = {
-    "test_notebook_beating.py": 160,
-    "test_limit_cycle.py": 170,
-    "test_wall_model.py": 150,
-    "test_notebooks_and_cli.py": 140,
-    "test_simulate.py": 110,
-    "test_fitting.py": 108,
+    "test_limit_cycle.py": 167,
+    "test_notebook_beating.py": 165,
+    "test_wall_model.py": 126,
+    "test_notebooks_and_cli.py": 120,
+    "test_simulate.py": 117,
+    "test_fitting.py": 96,
+    "test_stage_tangents.py": 60,
+    "test_suspension.py": 59,
+    "test_brownian.py": 54,
+    "test_stability.py": 51,
+    "test_model.py": 48,
+    "test_active_axis.py": 45,
+    "test_fluctuations.py": 45,
+    "test_wall.py": 44,
+    "test_cache.py": 38,
+    "test_run_and_config.py": 28,
+    "test_cycle_adjoint.py": 17,
+    "test_hydrodynamics.py": 16,
+    "test_rosenbrock.py": 14,
+    "test_sharding.py": 12,
+    "test_observables.py": 11,
+    "test_power.py": 11,
+    "test_potentials_geometry.py": 10,
 }
 
 
