@@ -23,8 +23,8 @@ independent runs (blocking within runs, Flyvbjerg & Petersen 1989, is reported t
 probability current in the plane of the two softest modes, measured (binned mean velocity
 times density) and predicted (the Gaussian marginal of the linear current
 `j(x) = (J + D C^-1) x p(x)`), is drawn at the largest activity. `--boundary`, `--n-beads`,
-`--bending-rigidity` choose another filament (a pinned one pays for the Ito drift, about 30
-times the cost of a step).
+`--bending-rigidity` choose another filament; `--boundary tethered --n-beads 10
+--bending-rigidity 1 --tag _tethered` is the pinned case in the README (A_c = 278).
 
     python experiments/nongibbs_fluctuations.py --part lyapunov
     python experiments/nongibbs_fluctuations.py --part brownian

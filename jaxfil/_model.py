@@ -1066,8 +1066,13 @@ class ActiveFilament(eqx.Module):
         Zero for a free filament in an unbounded fluid (RPY is divergence-free) and for local
         hydrodynamics; for a tethered or clamped filament with hydrodynamic interactions the
         pin makes the mobility of the other beads configuration dependent in a way that is not
-        divergence-free, and this drift keeps the Gibbs distribution stationary. Computed by
-        forward-mode differentiation of $\mathbf{D}$.
+        divergence-free, and this drift keeps the Gibbs distribution stationary. In the
+        unbounded fluid $\mathbf{D} = \mu - \zeta\,\mu_{:1}\mu_{1:}$ ($\zeta = 6\pi\eta a$,
+        bead 1 fixed) and RPY is divergence-free in each pair, so only the pin's term survives:
+        $(\nabla\cdot\mathbf{D})_{n,i} = -\zeta\sum_{jk}\partial_j\mu_{ik}(\mathbf{x})\,
+        \mu_{kj}(\mathbf{x})$ with $\mathbf{x} = \mathbf{R}_n - \mathbf{R}_1$, $O(N)$ work
+        (equal to forward-mode differentiation of $\mathbf{D}$, tested). At a wall, where the
+        mobility is not divergence-free, $\mathbf{D}$ is differentiated in forward mode.
         """
         return _compiled(ActiveFilament._ito_drift_impl, self, positions, temperature)
 
@@ -1081,9 +1086,25 @@ class ActiveFilament(eqx.Module):
             p = self._constraint_projection(mu)
             return p @ mu @ p.T
 
+        if self.fluid != "wall" and self.faxen:
+            return temperature * self._pin_divergence(positions)
         jac = jax.jacfwd(constrained)(positions.reshape(n3))  # (3N, 3N, 3N)
         div = jnp.einsum("ijj->i", jac)
         return temperature * div.reshape(-1, 3)
+
+    def _pin_divergence(self, positions):
+        """$\nabla\cdot\mathbf{D}$ `(N, 3)` of a pinned filament's RPY mobility in the
+        unbounded fluid, in closed form (`ito_drift`); row 0 (the pin) is zero."""
+        a, eta = self.bead_radius, self.viscosity
+
+        def tensor(x):
+            return hydro._pair_velocity_tensor(x, a, eta, True)
+
+        x = positions[1:] - positions[0:1]
+        d_mu = jax.vmap(jax.jacfwd(tensor))(x)  # (N - 1, 3_i, 3_k, 3_j): d mu_ik / d x_j
+        mu = jax.vmap(tensor)(x)  # (N - 1, 3_k, 3_j)
+        div = -6.0 * jnp.pi * eta * a * jnp.einsum("nikj,nkj->ni", d_mu, mu)
+        return jnp.concatenate([jnp.zeros((1, 3), positions.dtype), div])
 
     def flow(self, positions: Positions, points: Points) -> Points:
         r"""Fluid velocity at field points (paper Eq. 22), shape `(P, 3)`.

@@ -185,6 +185,26 @@ def test_ito_drift_vanishes_for_free_filament_and_matches_finite_differences_whe
     assert float(drift[1, 0]) > 0
 
 
+@pytest.mark.parametrize("boundary", ["tethered", "clamped"])
+def test_closed_form_ito_drift_equals_forward_mode_divergence_also_for_overlapping_beads(boundary):
+    fil = jaxfil.ActiveFilament(n_beads=6, stresslet=0.1, boundary=boundary)
+    # beads 2 and 4 overlap the pin (r < 2a): the overlap-corrected RPY form enters
+    r = jnp.array(
+        [[0, 0, 0], [1.5, 0, 0], [2.2, 1.4, 0], [0.6, 1.0, 0.3], [2, 3.5, 1], [4.5, 4, 2.2]],
+        dtype=jnp.float64,
+    )
+
+    def constrained(flat):
+        mu = fil._mobility_impl(flat.reshape(-1, 3))
+        p = fil._constraint_projection(mu)
+        return p @ mu @ p.T
+
+    div = jnp.einsum("ijj->i", jax.jacfwd(constrained)(r.reshape(-1))).reshape(-1, 3)
+    dist = np.linalg.norm(np.asarray(r[1:] - r[0:1]), axis=1)
+    assert dist.min() < 2.0  # some bead overlaps the pin: the corrected RPY form enters
+    np.testing.assert_allclose(fil.ito_drift(r, 0.3), 0.3 * div, rtol=1e-12, atol=1e-15)
+
+
 def test_pinned_bead_never_moves_under_noise():
     fil = jaxfil.ActiveFilament(n_beads=5, stresslet=0.2, boundary="tethered")
     traj = jaxfil.simulate(fil, jaxfil.straight(5), 20.0, temperature=KT, key=7, n_saves=5)
