@@ -15,7 +15,12 @@ Lanczos error against the exact symmetric square root (eigendecomposition), and 
 `simulate` step with `noise="cholesky"` and `noise="lanczos"` (the first `--iterations`). Usage:
 
     python experiments/bench_brownian.py [--n-beads 8 32 128] [--steps 5000]
-        [--lanczos 32 64 128 256] [--iterations 16 24]
+        [--lanczos 32 64 128 256] [--iterations 16 24] [--ito 10 32 64]
+
+`--ito`: the Ito drift of a tethered filament with hydrodynamic interactions, the closed form
+of `ActiveFilament.ito_drift` (only the pin's term of the constrained mobility has a
+divergence) against forward-mode differentiation of `P mu P^T` (the former route), per call in
+a compiled loop, with their largest difference, and a whole tethered step.
 """
 
 import argparse
@@ -118,13 +123,15 @@ def lanczos_table(sizes, iterations):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n-beads", type=int, nargs="+", default=[8, 32, 128])
+    parser.add_argument("--n-beads", type=int, nargs="*", default=[8, 32, 128])
     parser.add_argument("--steps", type=int, default=5000)
     parser.add_argument("--lanczos", type=int, nargs="*", default=[])
     parser.add_argument("--iterations", type=int, nargs="+", default=[16, 24])
+    parser.add_argument("--ito", type=int, nargs="*", default=[])
     args = parser.parse_args()
     temperature, dt = 1.0, 0.02
-    print(f"{'N':>4s} {'step path':>11s} {'tree path':>11s} {'ratio':>6s}   parts of a step")
+    if args.n_beads:
+        print(f"{'N':>4s} {'step path':>11s} {'tree path':>11s} {'ratio':>6s}   parts of a step")
     for n in args.n_beads:
         steps = args.steps if n <= 32 else max(args.steps // 10, 100)
         t_final = steps * dt
@@ -148,6 +155,45 @@ def main():
         )
     if args.lanczos:
         lanczos_table(args.lanczos, args.iterations)
+    if args.ito:
+        ito_table(args.ito, args.steps)
+
+
+def ito_table(sizes, steps):
+    """Closed-form Ito drift of a tethered filament against forward mode, and a step."""
+    temperature, dt = 1.0, 0.02
+    print(
+        f"{'N':>4s} {'closed form':>12s} {'forward mode':>13s} {'ratio':>7s} {'max diff':>9s}"
+        f" {'tethered step':>14s}"
+    )
+    for n in sizes:
+        fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.0, boundary="tethered")
+        r0 = jaxfil.straight(n, perturbation=0.3, seed=0)
+
+        def forward(r, fil=fil):
+            def constrained(flat):
+                mu = fil._mobility_impl(flat.reshape(-1, 3))
+                p = fil._constraint_projection(mu)
+                return p @ mu @ p.T
+
+            jac = jax.jacfwd(constrained)(r.reshape(-1))
+            return temperature * jnp.einsum("ijj->i", jac).reshape(-1, 3)
+
+        closed = per_call(lambda r, fil=fil: fil._ito_drift_impl(r, temperature), r0)
+        fwd = per_call(forward, r0, loops=20 if n > 32 else 200)
+        diff = float(jnp.max(jnp.abs(fil.ito_drift(r0, temperature) - jax.jit(forward)(r0))))
+        s = max(steps // (10 if n > 32 else 1), 100)
+
+        def step_solve(key, fil=fil, r0=r0, s=s):
+            return jaxfil.simulate(
+                fil, r0, s * dt, temperature=temperature, key=key, dt=dt, n_saves=2
+            ).positions
+
+        step = best_of(jax.jit(step_solve), jax.random.key(0)) / s
+        print(
+            f"{n:4d} {closed * 1e6:9.1f} us {fwd * 1e6:10.1f} us {fwd / closed:6.1f}x "
+            f"{diff:9.1e} {step * 1e6:11.1f} us"
+        )
 
 
 if __name__ == "__main__":
