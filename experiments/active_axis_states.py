@@ -17,8 +17,9 @@ in the second transverse direction (t-n tilts leave the two transverse direction
 
 Part 2 (`--part states`): runs from a slightly perturbed straight shape (3-d random kick) at a
 given A_s above threshold, classified (`jaxfil.classify`) over the last half, with the late
-shape's planarity, mean curvature and torsion, the handedness (sign of the torsion) and the
-pitch and radius of the helix of that curvature and torsion.
+shapes' planarity, mean curvature and torsion (averaged over the frames of the last half), the
+handedness (sign of the torsion) and the pitch and radius of the helix of that curvature and
+torsion.
 
     python experiments/active_axis_states.py --part thresholds
     python experiments/active_axis_states.py --part states
@@ -201,10 +202,14 @@ STATE_RUNS = (
     # boundary, theta, plane, A_s (the tangent-only thresholds: tethered 27.8, free 70.1)
     ("tethered", 0.0, "n", 200.0),
     ("tethered", 10.0, "n", 200.0),
+    ("tethered", 1.0, "b", 200.0),  # the smallest binormal tilts: where the beat leaves
+    ("tethered", 2.0, "b", 200.0),  # its plane
+    ("tethered", 5.0, "b", 200.0),
     ("tethered", 10.0, "b", 200.0),
     ("tethered", 10.0, "b", 40.0),
     ("free", 0.0, "n", 200.0),
     ("free", 10.0, "b", 200.0),
+    ("free", -10.0, "b", 200.0),  # the mirror image (z -> -z start): the opposite handedness
 )
 
 
@@ -212,7 +217,9 @@ def analyse(fil, boundary, theta, plane, a_s, eps, t, r, steps, wall):
     """The measures of one run's saved frames `r` `(T, N, 3)` at times `t`."""
     v = np.asarray(jaxfil.bead_velocities(fil, jnp.asarray(r)))
     cls = jaxfil.classify(t, r, v, boundary=boundary, window=0.5)
-    kappa, tau = torsion_curvature(r[-1])
+    # averaged over the frames of the last half (a beat's torsion changes within a period)
+    kappa, tau = np.mean([torsion_curvature(f) for f in r[len(r) // 2 :]], axis=0)
+    kappa, tau = float(kappa), float(tau)
     plan = np.asarray(jaxfil.planarity(r[len(r) // 2 :]))
     planar = float(plan.max()) < 1e-3 * float(fil.contour_length)
     return {
@@ -254,6 +261,8 @@ def states(fresh, t_final, eps):
         else:
             rng = np.random.default_rng(1)
             kick = 0.05 * jnp.asarray(rng.standard_normal((N, 3))).at[0].set(0.0)
+            if plane == "b" and theta < 0:  # the mirror image (z -> -z) of the +theta run's
+                kick = kick * jnp.array([[1.0, 1.0, -1.0]])
             t0 = time.perf_counter()
             traj = jaxfil.simulate(
                 fil, jaxfil.straight(N) + kick, t_final, n_saves=401, max_steps=400_000

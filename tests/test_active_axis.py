@@ -98,6 +98,20 @@ def test_off_axis_velocity_jacobian_is_exact(kwargs):
     np.testing.assert_allclose(exact, plain, rtol=0, atol=1e-13 * float(jnp.max(jnp.abs(plain))))
 
 
+def test_a_mirror_image_with_the_binormal_cosine_reversed_moves_as_the_mirror_image():
+    # under a reflection t and n reflect but b = t x n reflects with a sign: the mirror image of
+    # a filament with axis (alpha, beta, gamma) is one with (alpha, beta, -gamma)
+    mirror = jnp.array([[1.0, 1.0, -1.0]])
+    r = _shape(8, 4)
+    kw = {"stresslet": 0.3, "self_propulsion": 0.05, "axis_curvature_scale": 0.02}
+    left = jaxfil.ActiveFilament(8, active_axis=TILTED, **kw)
+    right = jaxfil.ActiveFilament(8, active_axis=TILTED * np.array([1, 1, -1]), **kw)
+    v = left.velocity(r)
+    np.testing.assert_allclose(right.velocity(r * mirror), v * mirror, atol=1e-15)
+    # and it is not the same filament: the chirality shows
+    assert float(jnp.max(jnp.abs(left.velocity(r * mirror) - v * mirror))) > 1e-4
+
+
 def test_off_axis_suspension_velocity_jacobian_is_exact():
     fil = jaxfil.ActiveFilament(5, stresslet=0.3, active_axis=TILTED, axis_curvature_scale=0.02)
     sus = jaxfil.Suspension(fil, 2)
