@@ -198,7 +198,8 @@ def stationary_covariance(
     \mathbf{P}\mu\mathbf{P}^T$ the mobility of the constrained filament, the covariance of
     its Brownian displacements (`ActiveFilament.noise_factor`); $\Pi$ projects out the rigid
     translations and rotations that the model's symmetry allows, which have no stationary
-    variance. The linearisation drops the Ito drift, a shift of the mean at $O(k_BT)$.
+    variance. The linearisation drops the Ito drift of a pinned filament: it shifts the mean at
+    $O(k_BT)$ and the covariance only at $O(k_BT^2)$.
 
     **Arguments:**
 
