@@ -244,7 +244,9 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
     for frac in fractions:
         fil = jaxfil.with_parameters(base, stresslet=frac * a_c * base.kappa / base.contour_length)
         rstar = np.asarray(jaxfil.straight_stationary_state(fil).positions)
-        jac, mob, _, q = (np.asarray(m) for m in _linear_dynamics(fil, jnp.asarray(rstar), n_zero))
+        jac, mob, _, q, _ = (
+            np.asarray(m) for m in _linear_dynamics(fil, jnp.asarray(rstar), n_zero)
+        )
         c_cont = np.asarray(jaxfil.stationary_covariance(fil, rstar, kt))[np.ix_(idx, idx)]
         # the Euler-Maruyama map on the complement of the rotations
         step = np.eye(q.shape[1]) + dt * (q.T @ jac @ q)

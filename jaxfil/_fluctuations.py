@@ -90,32 +90,40 @@ def _embed(filament, c):
 
 
 def _linear_dynamics(filament, positions, n_zero_modes):
-    """`(J, M, Z, Q)`: the stability matrix and the constrained mobility `P mu P^T` in the
-    dynamical coordinates, and the orthonormal bases of the rigid modes and their
-    complement (`_complement`)."""
+    """`(J, M, Z, Q, J_max)`: the stability matrix and the constrained mobility `P mu P^T` in
+    the dynamical coordinates, the orthonormal bases of the rigid modes and their complement
+    (`_complement`), and the largest entry of the whole `(3N, 3N)` stability matrix."""
     idx = _coordinates(filament)
     n3 = 3 * filament.n_beads
-    jac = filament.velocity_jacobian(positions).reshape(n3, n3)[np.ix_(idx, idx)]
+    full = filament.velocity_jacobian(positions).reshape(n3, n3)
     mu = filament._mobility_impl(positions)
     p = filament._constraint_projection(mu)
     mobility = (p @ mu @ p.T)[np.ix_(idx, idx)]
-    return (jac, mobility, *_complement(filament, positions, n_zero_modes))
+    z, q = _complement(filament, positions, n_zero_modes)
+    return full[np.ix_(idx, idx)], mobility, z, q, jnp.max(jnp.abs(full))
 
 
 @eqx.filter_jit
 def _stationary_covariance(filament, positions, temperature, n_zero_modes):
-    jac, mobility, z, q = _linear_dynamics(filament, positions, n_zero_modes)
-    j_r = q.T @ jac @ q
-    c_r = solve_lyapunov(j_r, 2.0 * temperature * (q.T @ mobility @ q))
+    """The covariance `(3N, 3N)`, the entropy production rate, and what `_solve` checks: the
+    relative residual, the reduced rates, `max |J Z|`, `max |J|` and the largest speed."""
+    jac, mobility, z, q, jac_max = _linear_dynamics(filament, positions, n_zero_modes)
+    j_r, d_r = q.T @ jac @ q, temperature * (q.T @ mobility @ q)
+    c_r = solve_lyapunov(j_r, 2.0 * d_r)
     c = q @ c_r @ q.T
     c = 0.5 * (c + c.T)
     proj = q @ q.T
     flux = proj @ jac @ c
     residual = flux + flux.T + 2.0 * temperature * proj @ mobility @ proj
     scale = 2.0 * temperature * jnp.max(jnp.abs(mobility))
-    rates = jnp.linalg.eigvals(j_r)
-    drift = jnp.max(jnp.abs(jac @ z)) if n_zero_modes else jnp.zeros(())
-    return _embed(filament, c), jnp.max(jnp.abs(residual)) / scale, rates, drift
+    checks = {
+        "residual": jnp.max(jnp.abs(residual)) / scale,
+        "rates": jnp.linalg.eigvals(j_r),
+        "drift": jnp.max(jnp.abs(jac @ z)) if n_zero_modes else jnp.zeros(()),
+        "jac_max": jac_max,
+        "speed": jnp.max(jnp.abs(filament.velocity_unchecked(positions))),
+    }
+    return _embed(filament, c), _ou_entropy_production(j_r, d_r, c_r), checks
 
 
 def _ou_entropy_production(a, d, c):
@@ -125,14 +133,6 @@ def _ou_entropy_production(a, d, c):
     + \sqrt{2\mathbf{D}}\,d\mathbf{W}$ of covariance $\mathbf{C}$."""
     q = a + d @ jnp.linalg.inv(c)
     return jnp.trace(q.T @ jnp.linalg.solve(d, q @ c))
-
-
-@eqx.filter_jit
-def _entropy_production(filament, positions, temperature, n_zero_modes):
-    jac, mobility, _, q = _linear_dynamics(filament, positions, n_zero_modes)
-    j_r, d_r = q.T @ jac @ q, temperature * (q.T @ mobility @ q)
-    c_r = solve_lyapunov(j_r, 2.0 * d_r)
-    return _ou_entropy_production(j_r, d_r, c_r)
 
 
 def entropy_production_rate(
@@ -159,9 +159,7 @@ def entropy_production_rate(
 
     **Returns:** a scalar (1 / time).
     """
-    positions, k = _check(filament, positions, temperature, n_zero_modes)
-    stationary_covariance(filament, positions, temperature, n_zero_modes=k)  # its checks
-    return _entropy_production(filament, positions, jnp.asarray(temperature, jnp.float64), k)
+    return _solve(filament, positions, temperature, n_zero_modes)[1]
 
 
 def _check(filament, positions, temperature, n_zero_modes):
@@ -219,37 +217,44 @@ def stationary_covariance(
     linearly unstable (a growth rate >= 0: no stationary distribution exists), or the solve
     did not satisfy the equation to $10^{-8}$ of its scale.
     """
+    return _solve(filament, positions, temperature, n_zero_modes)[0]
+
+
+def _solve(filament, positions, temperature, n_zero_modes):
+    """`(C, entropy production rate)` of `_stationary_covariance`, after the argument checks
+    and, for concrete values, the checks that `stationary_covariance` documents."""
     positions, k = _check(filament, positions, temperature, n_zero_modes)
-    c, residual, rates, drift = _stationary_covariance(
+    c, entropy, checks = _stationary_covariance(
         filament, positions, jnp.asarray(temperature, jnp.float64), k
     )
     if is_concrete(c):
         n3 = 3 * filament.n_beads
-        jac_scale = float(jnp.max(jnp.abs(filament.velocity_jacobian(positions))))
-        speed = float(jnp.max(jnp.abs(filament.velocity_unchecked(positions))))
+        jac_scale = float(checks["jac_max"])
+        speed = float(checks["speed"])
+        drift, residual = float(checks["drift"]), float(checks["residual"])
         tol = 1e-6 * jac_scale * float(filament.bond_length)
         if speed > tol:
             raise ValueError(
                 f"`positions` are not a stationary state: the largest bead speed is {speed:.3e}, "
                 f"above {tol:.3e}; solve for one with `jaxfil.stationary_state` first."
             )
-        if float(drift) > 1e-6 * jac_scale * math.sqrt(n3):
+        if drift > 1e-6 * jac_scale * math.sqrt(n3):
             raise ValueError(
                 f"the rigid modes are not zero modes of the Jacobian here (|J Z| = "
-                f"{float(drift):.3e}); give `n_zero_modes` or a stationary state."
+                f"{drift:.3e}); give `n_zero_modes` or a stationary state."
             )
-        growth = float(jnp.max(rates.real))
+        growth = float(jnp.max(checks["rates"].real))
         if growth >= 0:
             raise ValueError(
                 f"the state is linearly unstable (largest growth rate {growth:.3e} >= 0): it "
                 "has no stationary distribution."
             )
-        if float(residual) > 1e-8:
+        if residual > 1e-8:
             raise ValueError(
-                f"the Lyapunov solve failed: relative residual {float(residual):.3e} > 1e-8 "
+                f"the Lyapunov solve failed: relative residual {residual:.3e} > 1e-8 "
                 "(the state may be too close to its instability threshold)."
             )
-    return c
+    return c, entropy
 
 
 def gibbs_covariance(

@@ -214,10 +214,11 @@ def active_axes(positions: Positions, direction_cosines, curvature_scale) -> Vec
 
 
 def _banded_jacobian(fn, positions, half_width):
-    r"""The Jacobian `(N, 3, N, 3)` of a chain-local map `fn` `(N, 3) -> (N, 3)` whose row
-    $n$ depends on beads $n - w..n + w$ only, by $3(2w + 1)$ forward passes: beads
-    $2w + 1$ apart share a tangent (a colouring of the band), and each output row reads its
-    entry from the tangent of the bead's colour. Exact, at $O(N)$ cost per pass."""
+    r"""`fn(positions)` and its Jacobian `(N, 3, N, 3)`, for a chain-local map `fn`
+    `(N, 3) -> (N, 3)` whose row $n$ depends on beads $n - w..n + w$ only, by $3(2w + 1)$
+    forward passes of its linearisation: beads $2w + 1$ apart share a tangent (a colouring of
+    the band), and each output row reads its entry from the tangent of the bead's colour.
+    Exact, at $O(N)$ cost per pass."""
     n = positions.shape[0]
     colours = np.arange(n) % (2 * half_width + 1)
     n_col = min(n, 2 * half_width + 1)
@@ -226,13 +227,14 @@ def _banded_jacobian(fn, positions, half_width):
         for j in range(3):
             seeds[c, j, colours == c, j] = 1.0
     seeds = jnp.asarray(seeds.reshape(3 * n_col, n, 3), positions.dtype)
-    out = jax.vmap(lambda s: jax.jvp(fn, (positions,), (s,))[1])(seeds)
+    value, linear = jax.linearize(fn, positions)
+    out = jax.vmap(linear)(seeds)
     out = out.reshape(n_col, 3, n, 3)  # [colour, j, m, a]
     rows = np.arange(n)
     d = out[colours[None, :], :, rows[:, None], :]  # (m, p, j, a)
     band = np.abs(rows[:, None] - rows[None, :]) <= half_width
     d = jnp.where(band[:, :, None, None], d, 0.0)
-    return jnp.transpose(d, (0, 3, 1, 2))  # (m, a, p, j)
+    return value, jnp.transpose(d, (0, 3, 1, 2))  # (m, a, p, j)
 
 
 # ----------------------------------------------------------------------------------------------

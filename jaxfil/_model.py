@@ -689,7 +689,7 @@ class ActiveFilament(eqx.Module):
         of the chain's five-bead band, `jaxfil._geometry._banded_jacobian`)."""
         if not self.off_axis:
             return None
-        return self._axes_impl(positions), _banded_jacobian(self._axes_impl, positions, 2)
+        return _banded_jacobian(self._axes_impl, positions, 2)
 
     def stresslets(self, positions: Positions) -> Tensors:
         r"""Active stresslets $\mathbf{s}_n = s_0(\mathbf{p}_n\mathbf{p}_n - \mathbf{I}/3)$

@@ -357,9 +357,9 @@ def _transverse_zero_modes(filament, positions):
 
 
 def _transverse_components(filament):
-    """The transverse coordinates of the straight state: `(y, z)` in the unbounded fluid,
-    `(x, y)` standing on a wall."""
-    return (0, 1) if filament.fluid == "wall" else (1, 2)
+    """The two coordinates normal to the straight state's axis (`_axes`): `(y, z)` in the
+    unbounded fluid, `(x, y)` standing on a wall."""
+    return tuple(k for k in range(3) if k != _axes(filament)[0])
 
 
 def _transverse_block(filament, full):
