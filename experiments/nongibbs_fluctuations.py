@@ -48,6 +48,8 @@ from jaxfil._fluctuations import _coordinates, _linear_dynamics
 
 OUT = pathlib.Path(__file__).resolve().parent / "output"
 FRACTIONS = (0.0, 0.5, 0.8)  # A_s / A_c of the Brownian runs
+SLOWING_FROM = 0.8  # runs closer to A_c than this are lengthened
+ESCAPE_SIGMAS = 8.0  # a run beyond this many linear standard deviations has escaped
 
 
 def bending_modes(fil, r, count):
@@ -206,6 +208,45 @@ def transient_mean(step, c_inf, save_every, burn, n_frames):
     return c_inf - acc / (n_frames - burn)
 
 
+def var_matrix(modes, c):
+    """The covariance of the mode amplitudes, `modes^T C modes`."""
+    return modes.T @ c @ modes
+
+
+def measured_current(amps, lag):
+    """The mode amplitudes' covariance and the antisymmetric part of their correlation at one
+    frame's lag, `<a(t+h) a^T(t) - a(t) a^T(t+h)> / 2h`, pooled over the runs `amps`."""
+    frames = sum(len(a) for a in amps)
+    pairs = sum(len(a) - 1 for a in amps)
+    c = sum(a.T @ a for a in amps) / frames
+    w = sum(a[1:].T @ a[:-1] - a[:-1].T @ a[1:] for a in amps) / (2 * lag * pairs)
+    return c, w
+
+
+def mode_entropy_production(c, w, d):
+    """`tr(C^-1 W^T D^-1 W)`: the entropy production rate (units of k_B per time) of a
+    stationary Gaussian Markov process with covariance `C`, diffusion `D` and irreversible
+    flux `W = Q C` (the current is `j(x) = W C^-1 x p(x)`)."""
+    return float(np.trace(np.linalg.solve(c, w.T) @ np.linalg.solve(d, w)))
+
+
+def jackknife(estimate, runs):
+    """The estimate from all `runs` and its jackknife standard error (leaving one run out)."""
+    full = estimate(runs)
+    loo = np.array([estimate(runs[:b] + runs[b + 1 :]) for b in range(len(runs))])
+    return full, float(np.sqrt((len(runs) - 1) * np.mean((loo - loo.mean()) ** 2)))
+
+
+def line_threshold(a1, v1, e1, a2, v2, e2):
+    """The zero of the straight line through `1 / v` at the activities `a1`, `a2`, and its
+    error propagated from the variances' independent errors `e1`, `e2`."""
+    y1, y2 = 1.0 / v1, 1.0 / v2
+    est = a1 + y1 * (a2 - a1) / (y1 - y2)
+    d1 = -(a2 - a1) * y2 / (y1 - y2) ** 2
+    d2 = (a2 - a1) * y1 / (y1 - y2) ** 2
+    return float(est), float(np.hypot(d1 * e1 * y1**2, d2 * e2 * y2**2))
+
+
 def align(frames, ref, pinned):
     """Each frame moved rigidly onto the straight `ref` (along x): translated to its centroid
     (or pivot, bead 1, when `pinned`) and turned by the smallest rotation that takes its
@@ -227,7 +268,7 @@ def align(frames, ref, pinned):
     return out
 
 
-def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions, tag):
+def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions, tag, current_at):
     base = jaxfil.ActiveFilament(n, boundary=boundary, stresslet=0.0, bending_rigidity=kbar)
     pinned = boundary != "free"
     th = jaxfil.stability_threshold(base, (0.0, 1500.0), n_scan=31)
@@ -240,6 +281,7 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
     modes, _ = bending_modes(base, r_pass, 3)
     idx = _coordinates(base)
     save_every = 20  # steps between saved frames
+    lag = dt * save_every
     results = []
     for frac in fractions:
         fil = jaxfil.with_parameters(base, stresslet=frac * a_c * base.kappa / base.contour_length)
@@ -252,8 +294,13 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         step = np.eye(q.shape[1]) + dt * (q.T @ jac @ q)
         c_em_r = scipy.linalg.solve_discrete_lyapunov(step, 2 * kt * dt * (q.T @ mob @ q))
         c_em = q @ c_em_r @ q.T
+        # critical slowing down: the critical mode relaxes in a time ~ 1 / (1 - A_s/A_c), so
+        # runs above SLOWING_FROM A_c are lengthened in proportion (the same number of
+        # relaxation times, and so about the same relative error, at every activity)
+        stretch = max(1, int(round((1 - SLOWING_FROM) / (1 - frac))))
+        t_run, n_chunks = stretch * t_final, stretch * chunks
         npz = OUT / (
-            f"nongibbs_run_{boundary}_N{n}_k{kbar:g}_f{frac:g}_B{members}_T{t_final:g}"
+            f"nongibbs_run_{boundary}_N{n}_k{kbar:g}_f{frac:g}_B{members}_T{t_run:g}"
             f"_dt{dt:g}_kT{kt:g}.npz"
         )
         if npz.exists():
@@ -265,15 +312,18 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
             t0 = time.perf_counter()
             per = t_final / chunks
             n_saves = int(round(per / (dt * save_every))) + 1
-            for k in range(chunks):
-                keys = [10_000 * k + 100 * b + int(frac * 10) for b in range(members)]
+            for k in range(n_chunks):
+                # a seed per (chunk, member, activity); the hundredths digit keeps 0.9 and
+                # 0.95 apart while the tenths keep the seeds of the first runs
+                f_id = int(frac * 10) + 10 * (int(round(frac * 100)) % 10)
+                keys = [10_000 * k + 100 * b + f_id for b in range(members)]
                 tr = jaxfil.simulate_ensemble(
                     fil, r, per, keys=keys, temperature=kt, dt=dt, n_saves=n_saves
                 )
                 pieces.append(np.asarray(tr.positions[:, 1:]))
                 r = tr.positions[:, -1]
                 print(
-                    f"  f={frac}: chunk {k + 1}/{chunks} ({time.perf_counter() - t0:.0f} s)",
+                    f"  f={frac}: chunk {k + 1}/{n_chunks} ({time.perf_counter() - t0:.0f} s)",
                     flush=True,
                 )
             frames = np.concatenate(pieces, axis=1)  # (B, T, N, 3)
@@ -281,11 +331,28 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
             np.savez_compressed(npz, positions=frames, seconds=wall)
         burn = frames.shape[1] // 20
         amps, xs, aligned_all = [], [], []
+        # a run that leaves the straight state's basin (the critical mode beyond ESCAPE_SIGMAS
+        # of its linear standard deviation, probability ~1e-15 a frame for the Gaussian) is
+        # not the linear process: near A_c the tethered filament's instability is subcritical
+        # and noise carries it over the barrier onto the rotating state. Such runs are
+        # counted, with their first-passage times, and left out of the statistics
+        sigma1 = float(np.sqrt(modes[:, 0] @ c_cont @ modes[:, 0]))
+        escape_times = []
         for member in frames:
             aligned = align(member[burn:], rstar, pinned)
             x = (aligned - rstar).reshape(len(aligned), -1)[:, idx]
+            out = np.flatnonzero(np.abs(x @ modes[:, 0]) > ESCAPE_SIGMAS * sigma1)
+            if out.size:
+                escape_times.append(float((burn + out[0] + 1) * lag))
+                continue
             xs.append(x)
             aligned_all.append(aligned)
+        escaped = {"escaped": len(escape_times), "escape_times": sorted(escape_times)}
+        if escape_times:
+            print(f"  f={frac}: {len(escape_times)} of {members} runs escaped", flush=True)
+        if len(xs) < 4:
+            results.append({"fraction": frac, "A_s": frac * a_c, "members": members, **escaped})
+            continue
         mean = np.mean([x.mean(axis=0) for x in xs], axis=0)
         amps = [(x - mean) @ modes for x in xs]  # per member (T, 3) mode amplitudes
         amp = np.concatenate(amps)
@@ -326,12 +393,27 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         e = e[:, idx]
         bond_cont = float(np.mean(np.einsum("bi,ij,bj->b", e, c_cont, e)))
         bond_em = float(np.mean(np.einsum("bi,ij,bj->b", e, c_em, e)))
+        # entropy production in the space of the softest modes, from the measured current:
+        # the antisymmetric part of the lagged correlation, W = <a(t+h) a^T(t) - a(t) a^T(t+h)>
+        # / 2h, is Q C projected (h -> 0), so tr(C^-1 W^T D^-1 W) with the projected diffusion
+        # D = kT P M P^T is the entropy production of the modes' Gaussian Markov process (a
+        # lower bound on the whole filament's), compared with the same quantity of the
+        # Euler-Maruyama map over the same window and lag
+        d_k = kt * modes.T @ mob @ modes
+        hop = np.linalg.matrix_power(step, save_every)
+        c_win_r = q.T @ c_win @ q
+        w_pred = modes.T @ q @ (hop @ c_win_r - c_win_r @ hop.T) @ q.T @ modes / (2 * lag)
+        ep_pred = mode_entropy_production(var_matrix(modes, c_win), w_pred, d_k)
+        ep_sim, ep_err = jackknife(
+            lambda sub, d=d_k: mode_entropy_production(*measured_current(sub, lag), d), amps
+        )
         results.append(
             {
                 "fraction": frac,
                 "A_s": frac * a_c,
                 "frames": int(len(x)),
                 "members": members,
+                **escaped,
                 "seconds": wall,
                 "mode_var_sim": var_sim.tolist(),
                 "mode_var_err": err_sim.tolist(),
@@ -344,10 +426,13 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
                 "bond_var_lyapunov": bond_cont,
                 "bond_var_em": bond_em,
                 "entropy_production": float(jaxfil.entropy_production_rate(fil, rstar, kt)),
+                "entropy_production_modes_sim": ep_sim,
+                "entropy_production_modes_err": ep_err,
+                "entropy_production_modes_em": ep_pred,
             }
         )
         print(json.dumps(results[-1]), flush=True)
-        if frac == fractions[-1]:
+        if abs(frac - current_at) < 1e-9:
             # the two softest modes of the same parity under the filament's reversal (a
             # current between modes of opposite parity vanishes by that symmetry)
             y = np.arange(1, len(idx), 3)
@@ -365,16 +450,25 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
                 q,
                 dt * save_every,
                 [k + 1 for k in pair],
+                frac,
                 tag,
             )
-    # noise-based threshold from the simulated critical-mode variances (mode 1)
-    active = [r_ for r_ in results if r_["fraction"] > 0]
-    estimate = estimate_l = float("nan")
+    # noise-based threshold from the simulated critical-mode variances (mode 1): the line
+    # through 1 / variance at the two activities closest to A_c (the variance is
+    # ~ 1 / (A_c - A) only near A_c, so farther points bias the line)
+    # (only activities where no run escaped: escapes select the runs that stayed)
+    linear = [r_ for r_ in results if r_["escaped"] == 0]
+    active = sorted((r_ for r_ in linear if r_["fraction"] > 0), key=lambda r_: r_["A_s"])
+    estimate = estimate_err = estimate_l = float("nan")
     if len(active) >= 2:
-        xs = np.array([r_["A_s"] for r_ in active])
-        slope, icpt = np.polyfit(xs, [1.0 / r_["mode_var_sim"][0] for r_ in active], 1)
-        slope_l, icpt_l = np.polyfit(xs, [1.0 / r_["mode_var_lyapunov"][0] for r_ in active], 1)
-        estimate, estimate_l = float(-icpt / slope), float(-icpt_l / slope_l)
+        lo, hi = active[-2], active[-1]
+        estimate, estimate_err = line_threshold(
+            lo["A_s"], lo["mode_var_sim"][0], lo["mode_var_err"][0],
+            hi["A_s"], hi["mode_var_sim"][0], hi["mode_var_err"][0],
+        )  # fmt: skip
+        estimate_l, _ = line_threshold(
+            lo["A_s"], lo["mode_var_lyapunov"][0], 0.0, hi["A_s"], hi["mode_var_lyapunov"][0], 0.0
+        )
     summary = {
         "boundary": boundary,
         "n_beads": n,
@@ -384,6 +478,7 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         "t_final": t_final,
         "A_c": a_c,
         "A_c_from_simulated_variance": estimate,
+        "A_c_from_simulated_variance_err": estimate_err,
         "A_c_from_lyapunov_variance_same_points": estimate_l,
         "runs": results,
     }
@@ -398,9 +493,25 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         "",
     ]
     for r_ in results:
+        if r_["escaped"]:
+            times_ = ", ".join(f"{t_:.3g}" for t_ in r_["escape_times"])
+            lines.append(
+                f"A_s/A_c = {r_['fraction']:g}: {r_['escaped']} of {r_['members']} runs left "
+                f"the straight state (first passage beyond {ESCAPE_SIGMAS:g} sigma at t = "
+                f"{times_}); {'the others are' if 'mode_var_sim' in r_ else 'too few left:'} "
+                f"{'analysed below' if 'mode_var_sim' in r_ else 'no statistics'}"
+            )
+        if "mode_var_sim" not in r_:
+            continue
         lines.append(
-            f"A_s/A_c = {r_['fraction']:.1f} (A_s = {r_['A_s']:.2f}), "
-            f"{r_['frames']} frames, dS/dt = {r_['entropy_production']:.3e}"
+            f"A_s/A_c = {r_['fraction']:g} (A_s = {r_['A_s']:.2f}), "
+            f"{r_['frames']} frames, dS/dt = {r_['entropy_production']:.3e} k_B per unit time"
+        )
+        lines.append(
+            f"  entropy production of the {len(r_['mode_var_sim'])} softest modes from the "
+            f"measured current: {r_['entropy_production_modes_sim']:.3e} +- "
+            f"{r_['entropy_production_modes_err']:.1e}   EM map "
+            f"{r_['entropy_production_modes_em']:.3e}"
         )
         for k in range(len(r_["mode_var_sim"])):
             s, e_, c, m, w = (
@@ -421,15 +532,61 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
     lines.append("")
     lines.append(
         f"A_c from a line through 1 / (mode 1 variance) at A_s/A_c = "
-        f"{[r_['fraction'] for r_ in active]}: simulated "
-        f"{summary['A_c_from_simulated_variance']:.2f}, Lyapunov at the same points "
+        f"{[r_['fraction'] for r_ in active[-2:]]}: simulated "
+        f"{estimate:.2f} +- {estimate_err:.2f}, Lyapunov at the same points "
         f"{summary['A_c_from_lyapunov_variance_same_points']:.2f}, deterministic {a_c:.2f}"
     )
     (OUT / f"nongibbs_brownian{tag}.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
 
-def current_picture(fil, rstar, amp, plane, c, jac, mob, kt, q, lag, labels, tag=""):
+def sag(r):
+    """Contour length minus end-to-end distance of one frame `(N, 3)` (bead radii)."""
+    return float(np.linalg.norm(np.diff(r, axis=0), axis=1).sum() - np.linalg.norm(r[-1] - r[0]))
+
+
+def hysteresis_part(t_final, dt, kt, members, boundary, n, kbar, frac, fractions, tag):
+    """The state the escaped runs reached, followed without noise as the activity is lowered:
+    from the last frame of an escaped run at `frac` A_c, deterministic runs of 4e5 at each of
+    `fractions` (descending), each started from the previous one's end, classified on their
+    second half. A state other than straight below A_c is the subcritical branch."""
+    base = jaxfil.ActiveFilament(n, boundary=boundary, stresslet=0.0, bending_rigidity=kbar)
+    a_c = jaxfil.stability_threshold(base, (0.0, 1500.0), n_scan=31).activity_number
+    stretch = max(1, int(round((1 - SLOWING_FROM) / (1 - frac))))
+    npz = OUT / (
+        f"nongibbs_run_{boundary}_N{n}_k{kbar:g}_f{frac:g}_B{members}_T{stretch * t_final:g}"
+        f"_dt{dt:g}_kT{kt:g}.npz"
+    )
+    frames = np.load(npz)["positions"]
+    # the escaped run whose end is farthest from straight
+    x = jnp.asarray(frames[int(np.argmax([sag(m[-1]) for m in frames]))][-1])
+    rows = []
+    for f in sorted(fractions, reverse=True):
+        fil = jaxfil.with_parameters(base, stresslet=f * a_c * base.kappa / base.contour_length)
+        run = jaxfil.simulate(fil, x, 4e5, n_saves=201, rtol=1e-8, atol=1e-10)
+        c = jaxfil.classify_run(fil, run.t[100:], run.positions[100:])
+        sag_end = sag(np.asarray(run.positions[-1]))
+        rows.append(
+            {"fraction": f, "A_s": f * a_c, "state": c.state, "sag": float(sag_end),
+             "angular_speed": float(c.angular_speed)}
+        )  # fmt: skip
+        print(json.dumps(rows[-1]), flush=True)
+        x = run.positions[-1]
+    (OUT / f"nongibbs_hysteresis{tag}.json").write_text(json.dumps(rows, indent=1))
+    lines = [
+        f"{boundary} N = {n}, kbar = {kbar}, A_c = {a_c:.3f}: from an escaped run at {frac:g} A_c, "
+        "noiseless runs of 4e5 at descending activity (each from the last one's end)",
+        "sag = contour length - end-to-end distance (a)",
+    ] + [
+        f"  A_s/A_c = {r_['fraction']:g}: {r_['state']}, sag {r_['sag']:.3f}, "
+        f"|Omega| {r_['angular_speed']:.3e}"
+        for r_ in rows
+    ]
+    (OUT / f"nongibbs_hysteresis{tag}.txt").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+def current_picture(fil, rstar, amp, plane, c, jac, mob, kt, q, lag, labels, frac, tag=""):
     """Probability current in the plane of two modes: measured and predicted."""
     import matplotlib
 
@@ -476,7 +633,7 @@ def current_picture(fil, rstar, amp, plane, c, jac, mob, kt, q, lag, labels, tag
     ax[0].set_ylabel(f"mode {labels[1]} amplitude (a)")
     fig.suptitle(
         f"probability current in the plane of two bending modes, {fil.boundary} "
-        f"N = {fil.n_beads} at {FRACTIONS[-1]:g} A_c",
+        f"N = {fil.n_beads} at {frac:g} A_c",
         fontsize=9,
     )
     fig.tight_layout()
@@ -492,7 +649,10 @@ def current_picture(fil, rstar, amp, plane, c, jac, mob, kt, q, lag, labels, tag
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--part", choices=("lyapunov", "brownian"), required=True)
+    parser.add_argument("--part", choices=("lyapunov", "brownian", "hysteresis"), required=True)
+    parser.add_argument(
+        "--escaped-at", type=float, default=0.95, help="hysteresis: A_s / A_c of the escaped runs"
+    )
     parser.add_argument("--t-final", type=float, default=2e5, help="per member")
     parser.add_argument("--dt", type=float, default=1.0)
     parser.add_argument("--kT", type=float, default=1e-4)
@@ -503,12 +663,28 @@ def main():
         "--fractions", type=float, nargs="+", default=FRACTIONS, help="A_s / A_c of the runs"
     )
     parser.add_argument("--tag", default="", help="suffix of the output files")
+    parser.add_argument(
+        "--current-at", type=float, default=0.8, help="A_s / A_c of the current picture"
+    )
     parser.add_argument("--chunks", type=int, default=10)
     parser.add_argument("--members", type=int, default=16, help="independent runs per activity")
     args = parser.parse_args()
     OUT.mkdir(exist_ok=True)
     if args.part == "lyapunov":
         lyapunov_part()
+    elif args.part == "hysteresis":
+        hysteresis_part(
+            args.t_final,
+            args.dt,
+            args.kT,
+            args.members,
+            args.boundary,
+            args.n_beads,
+            args.bending_rigidity,
+            args.escaped_at,
+            tuple(args.fractions),
+            args.tag,
+        )
     else:
         brownian_part(
             args.t_final,
@@ -521,6 +697,7 @@ def main():
             args.bending_rigidity,
             tuple(args.fractions),
             args.tag,
+            args.current_at,
         )
 
 

@@ -77,7 +77,7 @@ def with_parameters(filament: ActiveFilament, **values) -> ActiveFilament:
     for name, value in values.items():
         if name not in PARAMETERS:
             raise ValueError(f"unknown parameter `{name}`; the parameters are {PARAMETERS}.")
-        shape = jnp.shape(value)
+        shape = np.shape(value)
         if name == "active_axis":
             allowed = ((3,), (n, 3))
         elif name in ("stresslet", "bending_rigidity"):

@@ -1093,7 +1093,7 @@ class ActiveFilament(eqx.Module):
         return temperature * div.reshape(-1, 3)
 
     def _pin_divergence(self, positions):
-        """$\nabla\cdot\mathbf{D}$ `(N, 3)` of a pinned filament's RPY mobility in the
+        r"""$\nabla\cdot\mathbf{D}$ `(N, 3)` of a pinned filament's RPY mobility in the
         unbounded fluid, in closed form (`ito_drift`); row 0 (the pin) is zero."""
         a, eta = self.bead_radius, self.viscosity
 

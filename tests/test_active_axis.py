@@ -190,3 +190,33 @@ def test_active_axis_in_the_configuration_and_bad_input():
     assert eqx.tree_equal(
         jaxfil.ActiveFilament(6, active_axis=TILTED), jaxfil.ActiveFilament(6, active_axis=TILTED)
     )
+
+
+def test_limit_cycle_finds_a_tilted_axis_filament_turning_rigidly_out_of_its_plane():
+    """A tethered N = 10 filament (kbar = 1) at 0.9 of its tangent threshold, axis tilted 10 deg
+    toward the binormal, reached from a bent start a non-planar shape turning rigidly about the
+    pivot (a noiseless run of 1.2e6; the last frame is stored). `limit_cycle(relative=True)`
+    through the Frenet-axis Jacobian finds it a relative equilibrium, the turn per period is
+    Omega T, and the shape is out of a plane (the tangent model's turning shapes are planar)."""
+    import pathlib
+
+    x0 = jnp.asarray(
+        np.load(pathlib.Path(__file__).parent / "data" / "tethered_N10_kbar1_tb10_rotating.npy")
+    )
+    base = jaxfil.ActiveFilament(10, boundary="tethered", stresslet=0.0, bending_rigidity=1.0)
+    tilt = np.deg2rad(10.0)
+    fil = jaxfil.with_parameters(
+        base,
+        stresslet=0.9 * 277.8189628 * base.kappa / base.contour_length,
+        active_axis=(np.cos(tilt), 0.0, np.sin(tilt)),
+    )
+    assert fil.off_axis
+    cycle = jaxfil.limit_cycle(
+        fil, x0, 2000.0, relative=True, tol=1e-6, rtol=1e-9, atol=1e-11, throw=False
+    )
+    assert float(cycle.residual) <= 1e-6 and int(cycle.status) == 2
+    turn = np.asarray(jaxfil.angular_velocity(fil, cycle.positions)) * float(cycle.period)
+    np.testing.assert_allclose(cycle.rigid_motion[:3], turn, rtol=1e-6)
+    origin, normal, _, _ = jaxfil.best_fit_plane(cycle.positions)
+    out_of_plane = np.abs((np.asarray(cycle.positions) - origin) @ normal).max()
+    assert out_of_plane > 0.05  # 0.11 bead radii; a planar shape has round-off
