@@ -148,6 +148,15 @@ from ._suspension import (  # noqa: E402
     plot_suspension as plot_suspension,
     simulate_suspension as simulate_suspension,
 )
+from ._sweep import (  # noqa: E402
+    load_sweep as load_sweep,
+    plot_sweep as plot_sweep,
+    read_member as read_member,
+    read_sweep as read_sweep,
+    run_member as run_member,
+    sweep as sweep,
+    sweep_members as sweep_members,
+)
 
 try:
     __version__ = importlib.metadata.version("jaxfil")

@@ -98,6 +98,42 @@ threshold, or the largest one scanned), derivatives, and the filament's paramete
 """
 
 
+SWEEP_DESCRIPTION = """\
+Run a parameter sweep: many `jaxfil run` members, on local worker processes or a Dask cluster.
+
+SWEEP is a `jaxfil run` TOML file (the base configuration of every member) with a [sweep]
+table:
+
+  [sweep]
+  output = "sweep"           # directory of the member files and the index sweep.json
+  grid = { "activity.activity_number" = [100, 200, 400], "filament.n_beads" = [32, 64] }
+  points = [ { "activity.activity_number" = 50, "filament.boundary" = "tethered" } ]
+  name = "{filament.boundary}_N{filament.n_beads}_A{activity.activity_number:g}"  # optional
+  settle = true              # continue members still aperiodic at their end ...
+  t_max = 1.6e7              # ... doubling their duration up to t_max (default 16 t_final)
+  window = 0.4               # fraction of the frames classified (widened while aperiodic)
+  e_folds = 40; t_min = 1e6  # optional: first duration = e_folds e-foldings of the
+                             # linear instability, within [t_min, t_max / 2]
+
+Every combination of the grid is a member, then every point. Each member is one ordinary run
+file (`<name>.h5`, continuations `<name>.cont<k>.h5`), written chunk by chunk; sweep.json lists
+every member with its parameters, status (pending, complete, failed), error, and classified
+state and observables, rewritten as each member finishes. A failed member is reported and the
+others go on. After an interruption (even SIGKILL), --resume keeps every finished member,
+resumes unfinished ones from their last chunk, and runs the rest.
+
+Local workers (--workers, default one per core) are separate JAX processes, each pinned to its
+share of the cores. With --scheduler ADDRESS the members are tasks of an existing Dask
+distributed cluster (pip install 'jaxfil[cluster]'; the workers need jaxfil and the sweep
+directory on a shared file system); a member whose worker is lost is started again elsewhere
+and resumes from its last chunk. On SLURM, start the cluster with dask-jobqueue and pass its
+scheduler address (see the README).
+
+--plot draws state_diagram.png (each member's state against the swept keys, the period as
+colour, speeds as labels) and conformations.png (late shapes) in the sweep directory.
+"""
+
+
 EXPORT_DESCRIPTION = """\
 Write a `jaxfil run` trajectory in the formats viewers open.
 
@@ -262,6 +298,24 @@ def _parser() -> argparse.ArgumentParser:
     cy.add_argument("--quiet", "-q", action="store_true", help="no line per Newton pass")
     cy.add_argument("--json", action="store_true", help="last line of stdout: one JSON object")
     _add_cache_option(cy)
+    sw = sub.add_parser(
+        "sweep",
+        help="a parameter sweep of runs (local worker processes or a Dask cluster)",
+        description=SWEEP_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sw.add_argument("sweep", metavar="SWEEP.toml", help="base configuration with a [sweep] table")
+    sw.add_argument("--workers", type=int, metavar="N", help="local worker processes")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="a Dask distributed scheduler")
+    sw.add_argument("--resume", action="store_true", help="take up an existing sweep")
+    sw.add_argument("--output", "-o", metavar="DIR", help="sweep directory (sweep.output)")
+    sw.add_argument("--plot", action="store_true", help="draw the state diagram at the end")
+    sw.add_argument(
+        "--plot-only", action="store_true", help="draw from the files present; run nothing"
+    )
+    sw.add_argument("--quiet", "-q", action="store_true", help="no progress bar or messages")
+    _add_cache_option(sw)
+
     ex = sub.add_parser(
         "export",
         help="a run's trajectory for viewers: extended XYZ (OVITO, ASE) or VTK (ParaView)",
@@ -280,6 +334,53 @@ def _parser() -> argparse.ArgumentParser:
         "--stride", type=int, default=1, metavar="K", help="every K-th frame (default 1)"
     )
     return parser
+
+
+def _sweep(args) -> int:
+    from ._sweep import load_sweep, plot_sweep, sweep
+
+    def log(message):
+        if not args.quiet:
+            from tqdm import tqdm
+
+            tqdm.write(f"jaxfil sweep: {message}", file=sys.stderr)
+            sys.stderr.flush()
+
+    start = time.perf_counter()
+    try:
+        if args.workers is not None and args.workers < 1:
+            raise ValueError(f"--workers must be >= 1; got {args.workers}.")
+        if args.workers is not None and args.scheduler is not None:
+            raise ValueError("--workers is for local workers; a --scheduler has its own.")
+        directory = args.output or load_sweep(args.sweep)["sweep"]["output"]
+        if not args.plot_only:
+            index = sweep(
+                args.sweep,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                resume=args.resume,
+                output=directory,
+                log=log,
+                progress=not args.quiet,
+            )
+        if args.plot or args.plot_only:
+            written = plot_sweep(directory)
+            log("wrote " + ", ".join(str(p) for p in written))
+    except (ValueError, RuntimeError) as e:
+        print(f"jaxfil sweep: error: {e}", file=sys.stderr)
+        return 2
+    if args.plot_only:
+        return 0
+    failed = [m for m in index["members"] if m["status"] != "complete"]
+    if not args.quiet:
+        print(
+            f"jaxfil sweep: {len(index['members']) - len(failed)} of {len(index['members'])} "
+            f"members complete in {time.perf_counter() - start:.1f} s; index "
+            f"{directory}/sweep.json"
+        )
+    for m in failed:
+        print(f"jaxfil sweep: {m['name']}: {m['status']}: {m.get('error')}", file=sys.stderr)
+    return 1 if failed else 0
 
 
 def _export(args) -> int:
@@ -702,6 +803,8 @@ def main(argv=None) -> int:
         return _flow(args)
     if args.command == "cycle":
         return _cycle(args)
+    if args.command == "sweep":
+        return _sweep(args)
     if args.command == "export":
         return _export(args)
     parser.error(f"unknown command {args.command!r}")  # pragma: no cover
