@@ -108,7 +108,7 @@ class Run:
 
 
 def read_h5_runs(path):
-    """Every run in a `fig3_state_diagram.py` output file, with its recorded state."""
+    """Every run in a single-file sweep output (groups of runs), with its recorded state."""
     import h5py
 
     runs = []
@@ -342,7 +342,7 @@ def main(argv=None):
         print(f"reading {RUNS}")
         try:
             stored = read_h5_runs(RUNS)
-        except OSError as err:  # e.g. locked while fig3_state_diagram.py is writing it
+        except OSError as err:  # e.g. locked while a sweep is writing it
             if args.source == "h5":
                 p.error(f"cannot read {RUNS}: {err}")
             print(f"  cannot read it ({err}); simulating instead")

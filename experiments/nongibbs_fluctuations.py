@@ -331,17 +331,32 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
             np.savez_compressed(npz, positions=frames, seconds=wall)
         burn = frames.shape[1] // 20
         amps, xs, aligned_all = [], [], []
-        # a run that leaves the straight state's basin (the critical mode beyond ESCAPE_SIGMAS
-        # of its linear standard deviation, probability ~1e-15 a frame for the Gaussian) is
-        # not the linear process: near A_c the tethered filament's instability is subcritical
-        # and noise carries it over the barrier onto the rotating state. Such runs are
-        # counted, with their first-passage times, and left out of the statistics
-        sigma1 = float(np.sqrt(modes[:, 0] @ c_cont @ modes[:, 0]))
+        # a run that leaves the straight state's basin (a mode beyond ESCAPE_SIGMAS of its
+        # linear standard deviation, probability ~1e-15 a frame for the Gaussian) is not the
+        # linear process: near A_c the instability is subcritical and noise carries the
+        # filament over the barrier onto a large-amplitude state (the tethered one's rotation,
+        # a free one's S shape). Such runs are counted, with their first-passage times, and
+        # left out of the statistics
+        # (the bond lengths too: a strongly bent active filament is stretched)
+        t_hat = np.diff(rstar, axis=0)
+        t_hat /= np.linalg.norm(t_hat, axis=1, keepdims=True)
+        e = np.zeros((n - 1, 3 * n))
+        for b in range(n - 1):
+            e[b, 3 * b : 3 * b + 3] -= t_hat[b]
+            e[b, 3 * b + 3 : 3 * b + 6] += t_hat[b]
+        e = e[:, idx]
+        sigma = np.sqrt(np.einsum("ik,ij,jk->k", modes, c_em, modes))
+        sigma_bond = np.sqrt(np.einsum("bi,ij,bj->b", e, c_em, e))
+        bond0 = np.linalg.norm(np.diff(rstar, axis=0), axis=1)
         escape_times = []
         for member in frames:
             aligned = align(member[burn:], rstar, pinned)
             x = (aligned - rstar).reshape(len(aligned), -1)[:, idx]
-            out = np.flatnonzero(np.abs(x @ modes[:, 0]) > ESCAPE_SIGMAS * sigma1)
+            stretch_ = np.linalg.norm(np.diff(aligned, axis=1), axis=2) - bond0
+            out = np.flatnonzero(
+                np.any(np.abs(x @ modes) > ESCAPE_SIGMAS * sigma, axis=1)
+                | np.any(np.abs(stretch_) > ESCAPE_SIGMAS * sigma_bond, axis=1)
+            )
             if out.size:
                 escape_times.append(float((burn + out[0] + 1) * lag))
                 continue
@@ -384,13 +399,6 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         # error of the bond-pooled variance: the spread of the members' values
         per_member = ((bl - bl.mean(axis=0)) ** 2).mean(axis=1).reshape(len(amps), -1)
         bond_err = float(per_member.mean(axis=1).std(ddof=1) / np.sqrt(len(amps)))
-        t_hat = np.diff(rstar, axis=0)
-        t_hat /= np.linalg.norm(t_hat, axis=1, keepdims=True)
-        e = np.zeros((n - 1, 3 * n))
-        for b in range(n - 1):
-            e[b, 3 * b : 3 * b + 3] -= t_hat[b]
-            e[b, 3 * b + 3 : 3 * b + 6] += t_hat[b]
-        e = e[:, idx]
         bond_cont = float(np.mean(np.einsum("bi,ij,bj->b", e, c_cont, e)))
         bond_em = float(np.mean(np.einsum("bi,ij,bj->b", e, c_em, e)))
         # entropy production in the space of the softest modes, from the measured current:
@@ -456,7 +464,7 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
     # noise-based threshold from the simulated critical-mode variances (mode 1): the line
     # through 1 / variance at the two activities closest to A_c (the variance is
     # ~ 1 / (A_c - A) only near A_c, so farther points bias the line)
-    # (only activities where no run escaped: escapes select the runs that stayed)
+    # (only activities where no run escaped: the runs that stay are a selection)
     linear = [r_ for r_ in results if r_["escaped"] == 0]
     active = sorted((r_ for r_ in linear if r_["fraction"] > 0), key=lambda r_: r_["A_s"])
     estimate = estimate_err = estimate_l = float("nan")
@@ -469,6 +477,19 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         estimate_l, _ = line_threshold(
             lo["A_s"], lo["mode_var_lyapunov"][0], 0.0, hi["A_s"], hi["mode_var_lyapunov"][0], 0.0
         )
+    # the same from the runs that stayed, where some escaped (conditioned on staying)
+    kept = sorted((r_ for r_ in results if r_["fraction"] > 0 and "mode_var_sim" in r_),
+                  key=lambda r_: r_["A_s"])  # fmt: skip
+    conditioned = conditioned_err = float("nan")
+    if len(kept) >= 2 and kept[-2:] != active[-2:]:
+        lo, hi = kept[-2], kept[-1]
+        conditioned, conditioned_err = line_threshold(
+            lo["A_s"], lo["mode_var_sim"][0], lo["mode_var_err"][0],
+            hi["A_s"], hi["mode_var_sim"][0], hi["mode_var_err"][0],
+        )  # fmt: skip
+        conditioned_l, _ = line_threshold(
+            lo["A_s"], lo["mode_var_lyapunov"][0], 0.0, hi["A_s"], hi["mode_var_lyapunov"][0], 0.0
+        )
     summary = {
         "boundary": boundary,
         "n_beads": n,
@@ -479,6 +500,8 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         "A_c": a_c,
         "A_c_from_simulated_variance": estimate,
         "A_c_from_simulated_variance_err": estimate_err,
+        "A_c_from_runs_that_stayed": conditioned,
+        "A_c_from_runs_that_stayed_err": conditioned_err,
         "A_c_from_lyapunov_variance_same_points": estimate_l,
         "runs": results,
     }
@@ -536,6 +559,12 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
         f"{estimate:.2f} +- {estimate_err:.2f}, Lyapunov at the same points "
         f"{summary['A_c_from_lyapunov_variance_same_points']:.2f}, deterministic {a_c:.2f}"
     )
+    if np.isfinite(conditioned):
+        lines.append(
+            f"the same through {[r_['fraction'] for r_ in kept[-2:]]}, from the runs that did "
+            f"not escape: {conditioned:.2f} +- {conditioned_err:.2f}, Lyapunov at the same "
+            f"points {conditioned_l:.2f}"
+        )
     (OUT / f"nongibbs_brownian{tag}.txt").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -6,7 +6,7 @@ into a planar state that the run classification calls oscillating, with a centro
 about 2e-3 and a turning rate of about 1.6e-4. Its shape is periodic; its position and
 orientation are not. `jaxfil.limit_cycle(..., relative=True)` solves for the shape's period
 and the rigid motion per period together, from the run's last frame and the period of the
-sweep's classification (`experiments/output/fig3_states.json`). The result is checked against
+sweep's classification (`experiments/output/fig3_runs/sweep.json`). The result is checked against
 the run itself: the swimming speed and turning rate measured from its saved frames over the
 last period.
 
@@ -43,12 +43,8 @@ def main():
     fil = jaxfil.ActiveFilament.from_activity_number(480.0, n_beads=48, boundary="free")
     # the Fig. 3 sweep classified both segments of the run together (the last 40 % of
     # t = 3.4e6): oscillating, with its period; this segment alone holds too few periods
-    sweep = json.loads((OUT / "fig3_states.json").read_text())
-    (record,) = [
-        r
-        for r in sweep
-        if (r["boundary"], r["n_beads"], r["activity_number"]) == ("free", 48, 480.0)
-    ]
+    sweep = jaxfil.read_sweep(OUT / "fig3_runs")  # `jaxfil sweep experiments/fig3_sweep.toml`
+    (record,) = [m for m in sweep["members"] if m["name"] == "free_N48_A480"]
     print(
         f"run: {record['state']}, period {record['period']:.6g}, speed {record['speed']:.3g}, "
         f"angular speed {record['angular_speed']:.3g}",

@@ -364,7 +364,8 @@ def run_member(spec: dict) -> dict:
     aperiodic), `state` and the `jaxfil.classify` observables, `window_fraction`, `t_final`
     (its whole duration), `segments`, `num_steps`, `wall_time_s`, `bending_mode_rms` (the rms
     amplitudes of `jaxfil.bending_modes` 1 to min(6, N - 2) over the classified window),
-    `dominant_mode`.
+    `dominant_mode`, and `resumed`: the segments taken up where a run had stopped, with the
+    frames they held (`[{"segment", "frames_on_disk"}]`).
     """
     from ._h5md import read_run
     from ._io import build
@@ -396,11 +397,17 @@ def run_member(spec: dict) -> dict:
                     "or change `sweep.output`."
                 )
         directory.mkdir(parents=True, exist_ok=True)
+        resumed = record["resumed"] = []
         k = 0
         while True:
             path = _segment(directory, name, k)
             state = _status(path)
             if state == "running":
+                import h5py
+
+                with h5py.File(path, "r") as f:
+                    on_disk = int(f["t"].shape[0])
+                resumed.append({"segment": k, "frames_on_disk": on_disk})
                 resume(path)
             elif state == "unreadable":
                 raise ValueError(f"{str(path)!r} exists but is not a readable run file.")
@@ -468,10 +475,23 @@ def _plain(value):
 
 
 def _worker_init(cores):
-    """Pin a local worker to its share of the cores before JAX starts its thread pool."""
+    """Pin a local worker to its share of the cores before JAX starts its thread pool, and
+    make it exit when the sweep that started it dies (however it is killed), so that a
+    resumed sweep never shares a member file with an orphaned worker."""
+    import threading
+
     share = cores.get()
     if share and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, share)
+    parent = os.getppid()
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 def _run_local(specs, workers, on_done):
@@ -705,7 +725,7 @@ def plot_sweep(directory, *, suffix=""):
     of periodic states (the beat period, or `2 pi / |Omega|` of a rotation), and translating
     members are labelled with their speed. The grid shows six late frames of each finished
     member in the plane that fits them best (about the pivot for pinned filaments, about the
-    centre of mass for free ones).
+    centre of mass for free ones), each row's members in order of their x value.
 
     **Returns:** the paths written, `state_diagram<suffix>.png` and
     `conformations<suffix>.png` in `directory`.
@@ -740,7 +760,7 @@ def plot_sweep(directory, *, suffix=""):
             return 2 * np.pi / m["angular_speed"]
         return None
 
-    fig, ax = plt.subplots(figsize=(7.5, 1.2 + 0.7 * len(rows)), dpi=130)
+    fig, ax = plt.subplots(figsize=(7.5, 1.9 + 0.7 * len(rows)), dpi=130)
     periods = [p for p in map(period, members) if p]
     norm = matplotlib.colors.LogNorm(min(periods), max(periods) * 1.0001) if periods else None
     for m in members:
@@ -759,18 +779,23 @@ def plot_sweep(directory, *, suffix=""):
                        label=state)  # fmt: skip
     if norm is not None:
         sm = plt.cm.ScalarMappable(norm=norm, cmap="viridis")
-        fig.colorbar(sm, ax=ax, label="period", pad=0.25 if len(rows) < 3 else 0.2)
+        fig.colorbar(sm, ax=ax, label="period", pad=0.02)
     ax.set_yticks(range(len(rows)), rows)
     ax.set_ylim(-0.5, len(rows) - 0.5)
     if x_key is not None:
         if min(xs) > 0 and max(xs) / min(xs) > 8:
             ax.set_xscale("log")
-            ax.set_xticks(xs, [_format_value(x) for x in xs])
+            ticks = xs
+            if len(xs) > 6:  # the 1-2-5 sequence over the range, not every value
+                lo, hi = math.floor(math.log10(min(xs))), math.ceil(math.log10(max(xs)))
+                ticks = [m * 10.0**e for e in range(lo, hi + 1) for m in (1, 2, 5)]
+                ticks = [x for x in ticks if min(xs) / 1.5 <= x <= max(xs) * 1.5]
+            ax.set_xticks(ticks, [_format_value(float(x)) for x in ticks])
             ax.minorticks_off()
         ax.set_xlabel(x_key)
     else:
         ax.set_xticks(range(len(xs)), xs, rotation=30, fontsize=7)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=4)
     ax.set_title("long-time states (jaxfil.classify), speeds as labels", fontsize=9)
     fig.tight_layout()
     diagram = directory / f"state_diagram{suffix}.png"
@@ -778,7 +803,10 @@ def plot_sweep(directory, *, suffix=""):
     plt.close(fig)
 
     done = [m for m in members if m.get("status") == "complete"]
-    cols = len(xs)
+    # each row's members in order of the x value, left to right
+    in_row = {r: sorted((m for m in members if _row_label(m, row_keys) == r), key=x_of)
+              for r in rows}  # fmt: skip
+    cols = max(len(v) for v in in_row.values())
     fig, axes = plt.subplots(len(rows), cols, figsize=(2.6 * cols, 2.4 * len(rows)), dpi=110,
                              squeeze=False)  # fmt: skip
     for a in axes.ravel():
@@ -792,8 +820,8 @@ def plot_sweep(directory, *, suffix=""):
         ref = late[:, :1] if pinned else late.mean(axis=1, keepdims=True)
         rel = late - ref
         _, _, e1, e2 = best_fit_plane(rel)
-        x = xs.index(x_of(m)) if x_key is not None else xs.index(m["name"])
-        a = axes[rows.index(_row_label(m, row_keys)), x]
+        row = _row_label(m, row_keys)
+        a = axes[rows.index(row), in_row[row].index(m)]
         a.set_axis_on()
         for j, k in enumerate(np.linspace(0, late.shape[0] - 1, 6).astype(int)):
             a.plot(rel[k] @ e1, rel[k] @ e2, "-", lw=1.2, color=plt.cm.viridis(j / 5))

@@ -93,13 +93,52 @@ def test_a_two_key_sweep_runs_locally_and_on_a_dask_cluster_with_the_same_result
                                "initial.positions_file"]  # fmt: skip
     with pytest.raises(ValueError, match="already holds a sweep"):
         jaxfil.sweep(source, workers=1)
+    # on the cluster, one more member long enough to lose its worker halfway: the scheduler
+    # starts it again on another, where it resumes from the chunks on disk
+    slow = {"run.t_final": 3000.0, "run.n_saves": 201, "run.chunks": 50}
+    slow_file = tmp_path / "dask" / "t_final-3000_n_saves-201_chunks-50.h5"
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
+        killed = []
+
+        def kill_the_slow_members_worker():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+                try:
+                    run = jaxfil.read_run(slow_file)
+                except ValueError:  # not there yet, or being written
+                    continue
+                if len(run.t) > 20 and run.attrs["status"] == "running":
+                    break
+            else:
+                return
+            client = distributed.Client(cluster.scheduler_address)
+            for address, tasks in client.processing().items():
+                if any("t_final-3000" in str(t) for t in tasks):
+                    pid = client.run(os.getpid, workers=[address])[address]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(address)
+            client.close()
+
+        import threading
+
+        killer = threading.Thread(target=kill_the_slow_members_worker)
+        killer.start()
         remote = jaxfil.sweep(
-            _sweep(tmp_path / "dask"), scheduler=cluster.scheduler_address, log=lines.append
+            _sweep(tmp_path / "dask", points=[slow]),
+            scheduler=cluster.scheduler_address,
+            log=lines.append,
         )
+        killer.join()
+    assert killed, "the slow member finished before its worker could be killed"
+    (again,) = [m for m in remote["members"] if m["name"].startswith("t_final-3000")]
+    assert again["status"] == "complete" and again["t_final"] == 3000.0
+    assert again["resumed"] and again["resumed"][0]["frames_on_disk"] > 20
     for m in remote["members"]:
+        if m is again:
+            continue
         assert m["status"] == "complete"
         assert m["state"] == by_name[m["name"]]["state"]
         t_a, r_a, _ = jaxfil.read_member(tmp_path / "local", m["name"])
@@ -158,8 +197,17 @@ def test_a_killed_sweep_resumes_losing_no_finished_member(tmp_path):
             continue
         done = [m["name"] for m in members if m["status"] == "complete"]
     assert proc.poll() is None, proc.stderr.read().decode()
-    os.killpg(proc.pid, signal.SIGKILL)
+    os.kill(proc.pid, signal.SIGKILL)  # the sweep only: its worker must notice and exit
     proc.wait()
+    for _ in range(100):
+        try:
+            os.killpg(proc.pid, 0)  # any process of the sweep's group still alive?
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise AssertionError("a worker outlived the killed sweep")
     assert done, "no member finished before the deadline"
     hashes = {name: _sha(tmp_path / "out" / f"{name}.h5") for name in done}
     before = {m["name"]: m for m in json.loads(index.read_text())["members"]}
@@ -179,3 +227,18 @@ def test_a_killed_sweep_resumes_losing_no_finished_member(tmp_path):
     for m in after:
         t, r, _ = jaxfil.read_member(tmp_path / "out", m["name"])
         assert len(t) == 81 and np.all(np.isfinite(r))
+
+
+def test_the_sweep_command_reports_bad_input(tmp_path, capsys):
+    from jaxfil._cli import main
+
+    assert main(["sweep", str(tmp_path / "none.toml")]) == 2
+    assert "sweep file" in capsys.readouterr().err
+    toml = tmp_path / "s.toml"
+    toml.write_text(
+        f'[sweep]\noutput = "{tmp_path / "out"}"\ngrid = {{ "filament.n_beads" = [5] }}\n'
+    )
+    assert main(["sweep", str(toml), "--workers", "0"]) == 2
+    assert "--workers must be >= 1" in capsys.readouterr().err
+    assert main(["sweep", str(toml), "--plot-only"]) == 2
+    assert "no sweep index" in capsys.readouterr().err
