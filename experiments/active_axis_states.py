@@ -202,8 +202,11 @@ STATE_RUNS = (
     # boundary, theta, plane, A_s (the tangent-only thresholds: tethered 27.8, free 70.1)
     ("tethered", 0.0, "n", 200.0),
     ("tethered", 10.0, "n", 200.0),
-    ("tethered", 1.0, "b", 200.0),  # the smallest binormal tilts: where the beat leaves
-    ("tethered", 2.0, "b", 200.0),  # its plane
+    ("tethered", 0.01, "b", 200.0),  # the smallest binormal tilts: where the beat leaves
+    ("tethered", 0.1, "b", 200.0),  # its plane
+    ("tethered", 0.3, "b", 200.0),
+    ("tethered", 1.0, "b", 200.0),
+    ("tethered", 2.0, "b", 200.0),
     ("tethered", 5.0, "b", 200.0),
     ("tethered", 10.0, "b", 200.0),
     ("tethered", 10.0, "b", 40.0),
@@ -303,9 +306,10 @@ def plot_states(shapes):
     import matplotlib.pyplot as plt
 
     keys = list(shapes)
-    fig = plt.figure(figsize=(3 * len(keys), 3.4))
+    cols = (len(keys) + 1) // 2
+    fig = plt.figure(figsize=(2.8 * cols, 6.6))
     for i, key in enumerate(keys):
-        ax = fig.add_subplot(1, len(keys), i + 1, projection="3d")
+        ax = fig.add_subplot(2, cols, i + 1, projection="3d")
         r = shapes[key] - shapes[key].mean(axis=0)
         ax.plot(*r.T, "-o", ms=2)
         lim = np.abs(r).max()

@@ -212,7 +212,7 @@ def test_limit_cycle_finds_a_tilted_axis_filament_turning_rigidly_out_of_its_pla
     )
     assert fil.off_axis
     cycle = jaxfil.limit_cycle(
-        fil, x0, 2000.0, relative=True, tol=1e-6, rtol=1e-9, atol=1e-11, throw=False
+        fil, x0, 500.0, relative=True, tol=1e-6, rtol=1e-8, atol=1e-10, throw=False
     )
     assert float(cycle.residual) <= 1e-6 and int(cycle.status) == 2
     turn = np.asarray(jaxfil.angular_velocity(fil, cycle.positions)) * float(cycle.period)

@@ -74,113 +74,20 @@ def test_sweep_files_are_checked_and_members_named():
 
 
 @pytest.mark.optimized
-def test_a_two_key_sweep_runs_locally_and_on_a_dask_cluster_with_the_same_results(tmp_path):
+def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_path):
+    """A two-key sweep (activity x rigidity) by `jaxfil sweep` on local workers, SIGKILLed as
+    soon as one member is complete and resumed; then the same members, a failing one and a
+    longer one whose worker is killed halfway, on a `distributed.LocalCluster`."""
     distributed = pytest.importorskip("distributed")
-    failing = {"activity.activity_number": 10.0, "initial.positions_file": str(tmp_path / "no.npy")}
-    source = _sweep(tmp_path / "local", points=[failing])
-    lines = []
-    index = jaxfil.sweep(source, workers=2, log=lines.append)
-    by_name = {m["name"]: m for m in index["members"]}
-    assert len(by_name) == 5 and len(lines) == 5
-    bad = by_name["activity_number-10_positions_file-no.npy"]
-    assert bad["status"] == "failed" and "no.npy" in bad["error"]
-    good = [m for m in index["members"] if m is not bad]
-    assert all(m["status"] == "complete" and m["settled"] and m["segments"] == 1 for m in good)
-    assert {m["state"] for m in good} <= set(jaxfil.STATES)
-    on_disk = jaxfil.read_sweep(tmp_path / "local")
-    assert on_disk["members"] == index["members"]
-    assert on_disk["keys"] == ["activity.activity_number", "filament.bending_rigidity",
-                               "initial.positions_file"]  # fmt: skip
-    with pytest.raises(ValueError, match="already holds a sweep"):
-        jaxfil.sweep(source, workers=1)
-    # on the cluster, one more member long enough to lose its worker halfway: the scheduler
-    # starts it again on another, where it resumes from the chunks on disk
-    slow = {"run.t_final": 3000.0, "run.n_saves": 201, "run.chunks": 50}
-    slow_file = tmp_path / "dask" / "t_final-3000_n_saves-201_chunks-50.h5"
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster:
-        killed = []
-
-        def kill_the_slow_members_worker():
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline:
-                time.sleep(0.05)
-                try:
-                    run = jaxfil.read_run(slow_file)
-                except ValueError:  # not there yet, or being written
-                    continue
-                if len(run.t) > 20 and run.attrs["status"] == "running":
-                    break
-            else:
-                return
-            client = distributed.Client(cluster.scheduler_address)
-            for address, tasks in client.processing().items():
-                if any("t_final-3000" in str(t) for t in tasks):
-                    pid = client.run(os.getpid, workers=[address])[address]
-                    os.kill(pid, signal.SIGKILL)
-                    killed.append(address)
-            client.close()
-
-        import threading
-
-        killer = threading.Thread(target=kill_the_slow_members_worker)
-        killer.start()
-        remote = jaxfil.sweep(
-            _sweep(tmp_path / "dask", points=[slow]),
-            scheduler=cluster.scheduler_address,
-            log=lines.append,
-        )
-        killer.join()
-    assert killed, "the slow member finished before its worker could be killed"
-    (again,) = [m for m in remote["members"] if m["name"].startswith("t_final-3000")]
-    assert again["status"] == "complete" and again["t_final"] == 3000.0
-    assert again["resumed"] and again["resumed"][0]["frames_on_disk"] > 20
-    for m in remote["members"]:
-        if m is again:
-            continue
-        assert m["status"] == "complete"
-        assert m["state"] == by_name[m["name"]]["state"]
-        t_a, r_a, _ = jaxfil.read_member(tmp_path / "local", m["name"])
-        t_b, r_b, _ = jaxfil.read_member(tmp_path / "dask", m["name"])
-        np.testing.assert_array_equal(t_a, t_b)
-        np.testing.assert_allclose(r_a, r_b, rtol=0, atol=1e-12)
-        # and each member is the run `jaxfil run` makes of its configuration
-        assert jaxfil.read_run(tmp_path / "dask" / f"{m['name']}.h5").attrs["status"] == "complete"
-    for png in jaxfil.plot_sweep(tmp_path / "local"):
-        assert png.stat().st_size > 10_000
-
-
-def test_an_unsettled_member_is_continued_from_its_last_frame(tmp_path):
-    """A passive filament relaxing from an arc is still changing shape (aperiodic) at its end:
-    it is continued, as long again, up to `t_max`, each continuation its own run file that
-    starts at its parent's last frame."""
-    source = {
-        "filament": {"n_beads": 5},
-        "initial": {"shape": "arc", "radius": 12.0},
-        "run": {"t_final": 150.0, "n_saves": 21, "chunks": 4},
-        "sweep": {"output": str(tmp_path), "t_max": 300.0, "points": [{"filament.n_beads": 5}]},
-    }
-    (m,) = jaxfil.sweep(source, workers=1)["members"]
-    assert m["status"] == "complete", m["error"]
-    assert m["segments"] == 2 and m["t_final"] == 300.0
-    first = jaxfil.read_run(tmp_path / "n_beads-5.h5")
-    cont = jaxfil.read_run(tmp_path / "n_beads-5.cont1.h5")
-    np.testing.assert_array_equal(cont.positions[0], first.positions[-1])
-    t, r, totals = jaxfil.read_member(tmp_path, "n_beads-5")
-    assert np.all(np.diff(t) > 0) and t[-1] == 300.0 and len(t) == 41 and totals["segments"] == 2
-    np.testing.assert_array_equal(r[20:], cont.positions)
-
-
-def test_a_killed_sweep_resumes_losing_no_finished_member(tmp_path):
     toml = tmp_path / "sweep.toml"
     grid = ", ".join(f'"{k}" = {json.dumps(v)}' for k, v in GRID.items())
     toml.write_text(
         "[filament]\nn_beads = 5\n[initial]\nperturbation = 0.05\nseed = 2\n"
         "[run]\nt_final = 300.0\nn_saves = 81\nchunks = 16\n"
-        f'[sweep]\noutput = "{tmp_path / "out"}"\ngrid = {{ {grid} }}\n'
+        f'[sweep]\noutput = "{tmp_path / "local"}"\ngrid = {{ {grid} }}\n'
     )
-    index = tmp_path / "out" / "sweep.json"
+    local = tmp_path / "local"
+    index = local / "sweep.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "jaxfil", "sweep", str(toml), "--workers", "1", "-q"],
         start_new_session=True,
@@ -209,24 +116,109 @@ def test_a_killed_sweep_resumes_losing_no_finished_member(tmp_path):
         os.killpg(proc.pid, signal.SIGKILL)
         raise AssertionError("a worker outlived the killed sweep")
     assert done, "no member finished before the deadline"
-    hashes = {name: _sha(tmp_path / "out" / f"{name}.h5") for name in done}
+    hashes = {name: _sha(local / f"{name}.h5") for name in done}
     before = {m["name"]: m for m in json.loads(index.read_text())["members"]}
     assert sum(m["status"] == "complete" for m in before.values()) < 4  # killed mid-sweep
+    with pytest.raises(ValueError, match="already holds a sweep"):
+        jaxfil.sweep(toml, workers=1)
     result = subprocess.run(
-        [sys.executable, "-m", "jaxfil", "sweep", str(toml), "--resume", "--workers", "1"],
+        [sys.executable, "-m", "jaxfil", "sweep", str(toml), "--resume", "--workers", "2",
+         "--plot"],
         capture_output=True,
         text=True,
-    )
+    )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "members already complete" in result.stderr
-    after = jaxfil.read_sweep(tmp_path / "out")["members"]
-    assert all(m["status"] == "complete" for m in after)
+    after = jaxfil.read_sweep(local)
+    assert after["keys"] == ["activity.activity_number", "filament.bending_rigidity"]
+    assert all(m["status"] == "complete" and m["settled"] for m in after["members"])
+    assert {m["state"] for m in after["members"]} <= set(jaxfil.STATES)
     for name, digest in hashes.items():
-        assert _sha(tmp_path / "out" / f"{name}.h5") == digest  # not run again
-        assert next(m for m in after if m["name"] == name) == before[name]
-    for m in after:
-        t, r, _ = jaxfil.read_member(tmp_path / "out", m["name"])
-        assert len(t) == 81 and np.all(np.isfinite(r))
+        assert _sha(local / f"{name}.h5") == digest  # not run again
+        assert next(m for m in after["members"] if m["name"] == name) == before[name]
+    for png in ("state_diagram.png", "conformations.png"):
+        assert (local / png).stat().st_size > 10_000
+
+    # the cluster: the same members, one that fails (its initial file is missing: recorded,
+    # the others go on) and one long enough to lose its worker halfway (the scheduler starts it
+    # again on another worker, where it resumes from the chunks on disk)
+    failing = {"activity.activity_number": 10.0, "initial.positions_file": str(tmp_path / "no.npy")}
+    slow = {"run.t_final": 30000.0, "run.n_saves": 201, "run.chunks": 50}
+    slow_file = tmp_path / "dask" / "t_final-30000_n_saves-201_chunks-50.h5"
+    base = {**BASE, "run": {"t_final": 300.0, "n_saves": 81, "chunks": 16}}
+    source = {**base, "sweep": {"output": str(tmp_path / "dask"), "grid": GRID,
+                                "points": [failing, slow]}}  # fmt: skip
+    lines = []
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        killed = []
+
+        def kill_the_slow_members_worker():
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+                try:
+                    run = jaxfil.read_run(slow_file)
+                except ValueError:  # not there yet, or being written
+                    continue
+                if run.attrs["status"] == "complete":
+                    return  # too late
+                if len(run.t) > 20:
+                    break
+            else:
+                return
+            client = distributed.Client(cluster.scheduler_address)
+            for address, tasks in client.processing().items():
+                if any("t_final-30000" in str(t) for t in tasks):
+                    pid = client.run(os.getpid, workers=[address])[address]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(address)
+            client.close()
+
+        import threading
+
+        killer = threading.Thread(target=kill_the_slow_members_worker)
+        killer.start()
+        remote = jaxfil.sweep(source, scheduler=cluster.scheduler_address, log=lines.append)
+        killer.join()
+    assert len(lines) == 6
+    by_name = {m["name"]: m for m in remote["members"]}
+    bad = by_name.pop("activity_number-10_positions_file-no.npy")
+    assert bad["status"] == "failed" and "no.npy" in bad["error"]
+    assert killed, "the slow member finished before its worker could be killed"
+    again = by_name.pop("t_final-30000_n_saves-201_chunks-50")
+    assert again["status"] == "complete" and again["t_final"] == 30000.0
+    assert again["resumed"] and again["resumed"][0]["frames_on_disk"] > 20
+    assert jaxfil.read_sweep(tmp_path / "dask")["members"] == remote["members"]
+    for m in after["members"]:
+        assert by_name[m["name"]]["status"] == "complete"
+        assert by_name[m["name"]]["state"] == m["state"]
+        t_a, r_a, _ = jaxfil.read_member(local, m["name"])
+        t_b, r_b, _ = jaxfil.read_member(tmp_path / "dask", m["name"])
+        np.testing.assert_array_equal(t_a, t_b)
+        np.testing.assert_allclose(r_a, r_b, rtol=0, atol=1e-12)
+
+
+def test_an_unsettled_member_is_continued_from_its_last_frame(tmp_path):
+    """A passive filament relaxing from an arc is still changing shape (aperiodic) at its end:
+    it is continued, as long again, up to `t_max`, each continuation its own run file that
+    starts at its parent's last frame."""
+    source = {
+        "filament": {"n_beads": 5},
+        "initial": {"shape": "arc", "radius": 12.0},
+        "run": {"t_final": 150.0, "n_saves": 21, "chunks": 4},
+        "sweep": {"output": str(tmp_path), "t_max": 300.0, "points": [{"filament.n_beads": 5}]},
+    }
+    (m,) = jaxfil.sweep(source, workers=1)["members"]
+    assert m["status"] == "complete", m["error"]
+    assert m["segments"] == 2 and m["t_final"] == 300.0
+    first = jaxfil.read_run(tmp_path / "n_beads-5.h5")
+    cont = jaxfil.read_run(tmp_path / "n_beads-5.cont1.h5")
+    np.testing.assert_array_equal(cont.positions[0], first.positions[-1])
+    t, r, totals = jaxfil.read_member(tmp_path, "n_beads-5")
+    assert np.all(np.diff(t) > 0) and t[-1] == 300.0 and len(t) == 41 and totals["segments"] == 2
+    np.testing.assert_array_equal(r[20:], cont.positions)
 
 
 def test_the_sweep_command_reports_bad_input(tmp_path, capsys):
