@@ -247,6 +247,19 @@ def line_threshold(a1, v1, e1, a2, v2, e2):
     return float(est), float(np.hypot(d1 * e1 * y1**2, d2 * e2 * y2**2))
 
 
+def two_point_threshold(lo, hi):
+    """`line_threshold` through the critical mode's simulated variances of two result rows,
+    with its error, and through their Lyapunov variances: `(estimate, error, Lyapunov's)`."""
+    est, err = line_threshold(
+        lo["A_s"], lo["mode_var_sim"][0], lo["mode_var_err"][0],
+        hi["A_s"], hi["mode_var_sim"][0], hi["mode_var_err"][0],
+    )  # fmt: skip
+    exact, _ = line_threshold(
+        lo["A_s"], lo["mode_var_lyapunov"][0], 0.0, hi["A_s"], hi["mode_var_lyapunov"][0], 0.0
+    )
+    return est, err, exact
+
+
 def align(frames, ref, pinned):
     """Each frame moved rigidly onto the straight `ref` (along x): translated to its centroid
     (or pivot, bead 1, when `pinned`) and turned by the smallest rotation that takes its
@@ -469,27 +482,13 @@ def brownian_part(t_final, dt, kt, chunks, members, boundary, n, kbar, fractions
     active = sorted((r_ for r_ in linear if r_["fraction"] > 0), key=lambda r_: r_["A_s"])
     estimate = estimate_err = estimate_l = float("nan")
     if len(active) >= 2:
-        lo, hi = active[-2], active[-1]
-        estimate, estimate_err = line_threshold(
-            lo["A_s"], lo["mode_var_sim"][0], lo["mode_var_err"][0],
-            hi["A_s"], hi["mode_var_sim"][0], hi["mode_var_err"][0],
-        )  # fmt: skip
-        estimate_l, _ = line_threshold(
-            lo["A_s"], lo["mode_var_lyapunov"][0], 0.0, hi["A_s"], hi["mode_var_lyapunov"][0], 0.0
-        )
+        estimate, estimate_err, estimate_l = two_point_threshold(active[-2], active[-1])
     # the same from the runs that stayed, where some escaped (conditioned on staying)
     kept = sorted((r_ for r_ in results if r_["fraction"] > 0 and "mode_var_sim" in r_),
                   key=lambda r_: r_["A_s"])  # fmt: skip
-    conditioned = conditioned_err = float("nan")
+    conditioned = conditioned_err = conditioned_l = float("nan")
     if len(kept) >= 2 and kept[-2:] != active[-2:]:
-        lo, hi = kept[-2], kept[-1]
-        conditioned, conditioned_err = line_threshold(
-            lo["A_s"], lo["mode_var_sim"][0], lo["mode_var_err"][0],
-            hi["A_s"], hi["mode_var_sim"][0], hi["mode_var_err"][0],
-        )  # fmt: skip
-        conditioned_l, _ = line_threshold(
-            lo["A_s"], lo["mode_var_lyapunov"][0], 0.0, hi["A_s"], hi["mode_var_lyapunov"][0], 0.0
-        )
+        conditioned, conditioned_err, conditioned_l = two_point_threshold(kept[-2], kept[-1])
     summary = {
         "boundary": boundary,
         "n_beads": n,

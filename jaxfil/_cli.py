@@ -336,16 +336,23 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _logger(command, quiet):
+    """One-line messages on stderr that keep a tqdm progress bar intact (none when quiet)."""
+
+    def log(message):
+        if not quiet:
+            from tqdm import tqdm
+
+            tqdm.write(f"jaxfil {command}: {message}", file=sys.stderr)
+            sys.stderr.flush()
+
+    return log
+
+
 def _sweep(args) -> int:
     from ._sweep import load_sweep, plot_sweep, sweep
 
-    def log(message):
-        if not args.quiet:
-            from tqdm import tqdm
-
-            tqdm.write(f"jaxfil sweep: {message}", file=sys.stderr)
-            sys.stderr.flush()
-
+    log = _logger("sweep", args.quiet)
     start = time.perf_counter()
     try:
         if args.workers is not None and args.workers < 1:
@@ -623,12 +630,7 @@ def _run(args) -> int:
     from ._io import load_config, resolve_config
     from ._run import resume, run
 
-    def log(message):
-        if not args.quiet:
-            from tqdm import tqdm
-
-            tqdm.write(f"jaxfil run: {message}", file=sys.stderr)
-            sys.stderr.flush()
+    log = _logger("run", args.quiet)
 
     start = time.perf_counter()
     try:
