@@ -584,7 +584,8 @@ def _outputs(path, config, quiet):
     from .plotting import animate, plot_conformations
 
     with h5py.File(path, "r") as f:
-        t, positions = f["t"][...], f["positions"][...]
+        t = f["t"][...]
+        positions = f["positions"][: t.size]  # times are written last (`append`)
     if "suspension" in config:
         return _suspension_outputs(path, config, t, positions)
     fil = config["filament"]

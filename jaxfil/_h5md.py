@@ -136,13 +136,13 @@ def append(path, t, positions, steps, wall):
     steps and wall time to `num_steps` and `wall_time_s`.
 
     The file is open only while a finished chunk is appended: a run killed while computing
-    leaves a consistent file holding every chunk completed so far."""
+    leaves a consistent file holding every chunk completed so far. The times are written
+    last: their length is what `resume` counts as done, so a kill in the middle of an append
+    leaves the frames before it (longer position arrays are cut back by the next append)."""
     positions = np.asarray(positions, np.float64)
     with h5py.File(path, "a") as f:
         old = f["t"].shape[0]
         new = old + len(t)
-        f["t"].resize((new,))
-        f["t"][old:] = t
         if "particles" in f:
             position = f[f"particles/{next(iter(f['particles']))}/position"]
             value = position["value"]
@@ -155,6 +155,8 @@ def append(path, t, positions, steps, wall):
         else:  # a file written before the H5MD layout
             f["positions"].resize((new, *f["positions"].shape[1:]))
             f["positions"][old:] = positions
+        f["t"].resize((new,))
+        f["t"][old:] = t
         f.attrs["num_steps"] = int(f.attrs["num_steps"]) + steps
         f.attrs["wall_time_s"] = float(f.attrs["wall_time_s"]) + wall
 
@@ -175,7 +177,8 @@ def read_run(path) -> RunFile:
 
     try:
         with h5py.File(path, "r") as f:
-            t, positions = f["t"][...], f["positions"][...]
+            t = f["t"][...]
+            positions = f["positions"][: t.size]  # times are written last (`append`)
             attrs = dict(f.attrs)
             text = attrs["config"]
     except (OSError, KeyError) as e:

@@ -120,7 +120,8 @@ def _record_state(path, fil, log):
     import json
 
     with h5py.File(path, "r") as f:
-        t, positions = f["t"][...], f["positions"][...]
+        t = f["t"][...]
+        positions = f["positions"][: t.size]  # times are written last (`append`)
     if isinstance(fil, Suspension):
         state = {"state": "unclassified", "reason": "suspension (not classified)"}
         summary = "unclassified (suspensions are not classified)"

@@ -273,7 +273,8 @@ def read_member(directory, name):
     k = 0
     while _status(_segment(directory, name, k)) == "complete":
         with h5py.File(_segment(directory, name, k), "r") as f:
-            t, pos = f["t"][...], f["positions"][...]
+            t = f["t"][...]
+            pos = f["positions"][: t.size]  # times are written last
             totals["num_steps"] += int(f.attrs["num_steps"])
             totals["wall_time_s"] += float(f.attrs["wall_time_s"])
         skip = 0 if k == 0 else 1

@@ -2,6 +2,7 @@
 
 import os
 import pathlib
+import shutil
 import signal
 import subprocess
 import sys
@@ -15,7 +16,14 @@ import pytest
 import jaxfil
 from jaxfil import _run
 from jaxfil._cli import main
-from jaxfil._io import _SCHEMA, DEFAULT_CONFIG, config_to_toml, load_config, resolve_config
+from jaxfil._io import (
+    _SCHEMA,
+    DEFAULT_CONFIG,
+    chunk_edges,
+    config_to_toml,
+    load_config,
+    resolve_config,
+)
 
 
 def write(path, text):
@@ -339,3 +347,27 @@ def test_suspension_run_writes_all_filaments_and_picture(tmp_path):
         assert f.attrs["status"] == "complete"
         np.testing.assert_allclose(f["positions"][0], r0)
     assert out.with_suffix(".png").exists() and not out.with_suffix(".gif").exists()
+
+
+def test_a_run_killed_in_the_middle_of_an_append_resumes_from_the_chunks_before_it(tmp_path):
+    """`append` writes the times last: a kill after a chunk's positions but before its times
+    leaves a file whose times say what is done; `read_run` sees only those frames, `resume`
+    rewrites the rest, and the run is the uninterrupted one."""
+    whole = tmp_path / "whole.h5"
+    config = resolve_config(tomllib.loads(SMALL))
+    _run.run(config, whole)
+    ref = jaxfil.read_run(whole)
+    edges = chunk_edges(config["run"]["n_saves"], config["run"]["chunks"])
+    assert len(edges) >= 4
+    cut = tmp_path / "cut.h5"
+    shutil.copy(whole, cut)
+    with h5py.File(cut, "a") as f:  # the state of a kill inside the third chunk's append
+        f["t"].resize((edges[2] + 1,))
+        f.attrs["status"] = "running"
+    part = jaxfil.read_run(cut)
+    assert part.positions.shape[0] == part.t.shape[0] == edges[2] + 1
+    _run.resume(cut)
+    done = jaxfil.read_run(cut)
+    assert done.attrs["status"] == "complete"
+    np.testing.assert_array_equal(done.t, ref.t)
+    np.testing.assert_allclose(done.positions, ref.positions, rtol=1e-12)
