@@ -365,8 +365,8 @@ def run_member(spec: dict) -> dict:
     aperiodic), `state` and the `jaxfil.classify` observables, `window_fraction`, `t_final`
     (its whole duration), `segments`, `num_steps`, `wall_time_s`, `bending_mode_rms` (the rms
     amplitudes of `jaxfil.bending_modes` 1 to min(6, N - 2) over the classified window),
-    `dominant_mode`, and `resumed`: the segments taken up where a run had stopped, with the
-    frames they held (`[{"segment", "frames_on_disk"}]`).
+    `dominant_mode`, `boundary`, and `resumed`: the segments taken up where a run had
+    stopped, with the frames they held (`[{"segment", "frames_on_disk"}]`).
     """
     from ._h5md import read_run
     from ._io import build
@@ -399,6 +399,8 @@ def run_member(spec: dict) -> dict:
                 )
         directory.mkdir(parents=True, exist_ok=True)
         resumed = record["resumed"] = []
+        fil, _ = build(config, positions=False)
+        record["boundary"] = fil.boundary
         k = 0
         while True:
             path = _segment(directory, name, k)
@@ -416,9 +418,9 @@ def run_member(spec: dict) -> dict:
                 if k == 0:
                     run(config, path)
                 else:
-                    t, pos, _ = read_member(directory, name)
-                    fil, _ = build(config, positions=False)
-                    c, _ = _settled_state(fil, t, pos, spec["window"])
+                    # the joined segments' state: the member's, if it is not continued
+                    t, pos, totals = read_member(directory, name)
+                    c, used = _settled_state(fil, t, pos, spec["window"])
                     dt = float(t[1] - t[0])
                     frames = int(round(min(t[-1], t_max - t[-1]) / dt))
                     if not spec["settle"] or brownian or c.state != "aperiodic" or frames < 1:
@@ -435,9 +437,7 @@ def run_member(spec: dict) -> dict:
                     cont["run"]["chunks"] = max(1, min(frames, round(frames / per)))
                     run(resolve_config(cont), path)
             k += 1
-        t, pos, totals = read_member(directory, name)
-        fil, _ = build(config, positions=False)
-        c, used = _settled_state(fil, t, pos, spec["window"])
+        # the loop ends only where the joined segments were classified, just above
         from ._observables import bending_modes
 
         late = pos[int(np.floor((1 - used) * (t.size - 1))) :]
@@ -817,7 +817,7 @@ def plot_sweep(directory, *, suffix=""):
         if t is None:
             continue
         late = pos[int(np.floor((1 - m["window_fraction"]) * (t.size - 1))) :]
-        pinned = m.get("state") is not None and _pinned(directory, m["name"])
+        pinned = m["boundary"] != "free"
         ref = late[:, :1] if pinned else late.mean(axis=1, keepdims=True)
         rel = late - ref
         _, _, e1, e2 = best_fit_plane(rel)
@@ -835,9 +835,3 @@ def plot_sweep(directory, *, suffix=""):
     fig.savefig(shapes)
     plt.close(fig)
     return [diagram, shapes]
-
-
-def _pinned(directory, name):
-    from ._h5md import read_run
-
-    return read_run(_segment(directory, name, 0)).config["filament"]["boundary"] != "free"
