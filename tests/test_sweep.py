@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -153,10 +154,12 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
         killed = []
+        finished = threading.Event()  # the sweep returned: stop watching
 
         def kill_the_slow_members_worker():
-            deadline = time.monotonic() + 120
-            while time.monotonic() < deadline:
+            # no fixed deadline: on a loaded machine the workers may start late (a 120 s
+            # deadline once passed before the slow member had written 20 frames)
+            while not finished.is_set():
                 time.sleep(0.05)
                 try:
                     run = jaxfil.read_run(slow_file)
@@ -176,12 +179,13 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
                     killed.append(address)
             client.close()
 
-        import threading
-
         killer = threading.Thread(target=kill_the_slow_members_worker)
         killer.start()
-        remote = jaxfil.sweep(source, scheduler=cluster.scheduler_address, log=lines.append)
-        killer.join()
+        try:
+            remote = jaxfil.sweep(source, scheduler=cluster.scheduler_address, log=lines.append)
+        finally:
+            finished.set()
+            killer.join()
     assert len(lines) == 6
     by_name = {m["name"]: m for m in remote["members"]}
     bad = by_name.pop("activity_number-10_positions_file-no.npy")
