@@ -17,6 +17,10 @@ Lanczos error against the exact symmetric square root (eigendecomposition), and 
     python experiments/bench_brownian.py [--n-beads 8 32 128] [--steps 5000]
         [--lanczos 32 64 128 256] [--iterations 16 24] [--ito 10 32 64]
 
+If PyStokes 2.3.2 is importable, each N also times its correlated-noise helper
+`Rbm.noiseTT(v, r)` (one OpenMP thread; a Cholesky factor of its RPY mobility per call) in the
+same process, the baseline of a step's cost.
+
 `--ito`: the Ito drift of a tethered filament with hydrodynamic interactions, the closed form
 of `ActiveFilament.ito_drift` (only the pin's term of the constrained mobility has a
 divergence) against forward-mode differentiation of `P mu P^T` (the former route), per call in
@@ -24,6 +28,7 @@ a compiled loop, with their largest difference, and a whole tethered step.
 """
 
 import argparse
+import time
 
 import jax
 
@@ -31,6 +36,7 @@ jax.config.update("jax_enable_x64", True)
 import diffrax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
+from _pystokes_pipeline import load_pystokes, to_flat  # noqa: E402
 from _timing import best_of, per_call  # noqa: E402
 
 import jaxfil  # noqa: E402
@@ -130,6 +136,7 @@ def main():
     parser.add_argument("--ito", type=int, nargs="*", default=[])
     args = parser.parse_args()
     temperature, dt = 1.0, 0.02
+    pystokes = load_pystokes(1)  # before anything loads OpenMP
     if args.n_beads:
         print(f"{'N':>4s} {'step path':>11s} {'tree path':>11s} {'ratio':>6s}   parts of a step")
     for n in args.n_beads:
@@ -153,6 +160,21 @@ def main():
             f"drift {drift * 1e6:.1f} us, mobility {mob * 1e6:.1f} us, "
             f"mobility + Cholesky {chol * 1e6:.1f} us"
         )
+        if pystokes is not None:
+            rbm = pystokes.unbounded.Rbm(radius=1.0, particles=n, viscosity=1.0 / 6.0)
+            flat, v = to_flat(r0), np.zeros(3 * n)
+            calls = 2000 if n <= 32 else 50
+            times = []
+            for _ in range(5):
+                t0 = time.perf_counter()
+                for _ in range(calls):
+                    rbm.noiseTT(v, flat)
+                times.append((time.perf_counter() - t0) / calls)
+            noise = float(np.median(times))
+            print(
+                f"     PyStokes noiseTT (one thread, same process) {noise * 1e6:.1f} us a call: "
+                f"a jaxfil step is {ours / noise:.2f} of it"
+            )
     if args.lanczos:
         lanczos_table(args.lanczos, args.iterations)
     if args.ito:

@@ -1,5 +1,5 @@
-"""Rodas5P (linearly implicit, `jaxfil.Rodas5P`) against Kvaerno5 (implicit, chord Newton) on
-the project's benchmark problems, at equal tolerances, in one process.
+"""Rodas5P (linearly implicit, `jaxfil.Rodas5P`), Kvaerno5 (implicit, chord Newton) and the
+PyStokes + SciPy BDF pipeline on the project's benchmark problems, in one process.
 
 Problems (paper parameters: a = 1, b0 = 4, k = 1, kbar = 0.4, eta = 1/6, WCA):
 
@@ -18,8 +18,16 @@ Kvaerno5 at rtol 1e-11, whose distance from it bounds the reference's own error)
 Rodas5P evaluates eight right-hand sides, one Jacobian and one LU factorisation; Kvaerno5 one
 Jacobian and LU and 1 + 6 x (chord iterations) right-hand sides, about 13.
 
+`pystokes` (in `--solvers`) is the baseline the project measures itself against: PyStokes
+2.3.2's kernels, NumPy forces and `solve_ivp(method="BDF")` with its finite-difference Jacobian
+(`_pystokes_pipeline.py`; one OpenMP thread), its right-hand side checked against
+`fil.velocity` to 1e-10 first, run once per tolerance (`--pystokes-repeats`). Solvers are
+compared at equal *error*, not equal tolerance: for each jaxfil run the PyStokes time at the
+same error is interpolated (log-log, between the PyStokes runs that bracket it) and the ratio
+printed; a jaxfil error outside the PyStokes runs' range is not compared.
+
     python experiments/bench_rosenbrock.py [--problems free32,tethered32] [--rtols 1e-6,1e-8]
-        [--repeats 2] [--json] [--step-parts]
+        [--solvers kvaerno5,rodas5p,pystokes] [--repeats 2] [--json] [--step-parts]
 
 `--step-parts` also splits a Rodas5P step (the solve's time per step at each rtol) into its
 parts, each timed in a compiled loop at the run's last state: one structured Jacobian, one LU
@@ -37,6 +45,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _pystokes_pipeline import PyStokesFilament, load_pystokes
 from _timing import per_call
 
 import jaxfil
@@ -51,6 +60,7 @@ PROBLEMS = {
     "free48": ("free", 48, 480.0, None, 1.0e6),
 }
 SOLVERS = {"kvaerno5": StageTangentKvaerno5, "rodas5p": jaxfil.Rodas5P}
+LABELS = (*SOLVERS, "pystokes")
 
 
 def problem(name):
@@ -113,16 +123,61 @@ def step_parts(fil, r, per_step):
     return dict(per_step=per_step, rest=rest, **parts)
 
 
+def equal_error_ratios(results):
+    """{label: PyStokes seconds / label's seconds at label's error} over one problem's runs
+    (`results`: {rtol: {label: row}}), for each jaxfil run whose error lies between two
+    PyStokes runs' errors (log-log interpolation of PyStokes' time against its error)."""
+    ps = sorted(
+        (r["pystokes"]["error"], r["pystokes"]["seconds"])
+        for r in results.values()
+        if "pystokes" in r
+    )
+    out = {}
+    if len(ps) < 2:
+        return out
+    log_e, log_s = np.log([e for e, _ in ps]), np.log([s for _, s in ps])
+    for rtol, row in results.items():
+        for label in SOLVERS:
+            if label not in row:
+                continue
+            e = np.log(row[label]["error"])
+            if not log_e[0] <= e <= log_e[-1]:
+                continue
+            seconds = float(np.exp(np.interp(e, log_e, log_s)))
+            out[(rtol, label)] = seconds / row[label]["seconds"]
+    return out
+
+
+def run_pystokes(fil, r0, t_final, rtol):
+    """The PyStokes + BDF solve of the problem at `rtol` (atol = rtol / 100), as a Trajectory
+    and its seconds; its right-hand side checked against `fil.velocity` first."""
+    pipeline = PyStokesFilament(fil)
+    rng = np.random.default_rng(1)
+    bent = np.asarray(jaxfil.arc(fil.n_beads, float(fil.bond_length), radius=60.0))
+    pipeline.check_against(fil, [np.asarray(r0), bent + 0.05 * rng.standard_normal(bent.shape)])
+    ts = np.linspace(0.0, t_final, 101)
+    positions, seconds, stats = pipeline.solve(np.asarray(r0), ts, rtol, rtol * 1e-2)
+    traj = jaxfil.Trajectory(t=ts, positions=jnp.asarray(positions), stats=stats, result=None)
+    return traj, seconds
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", default="free32,tethered32,free48,free64")
     parser.add_argument("--rtols", default="1e-6,1e-8,1e-10")
     parser.add_argument("--reference-rtol", type=float, default=1e-11)
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--pystokes-repeats", type=int, default=1)
     parser.add_argument("--solvers", default="kvaerno5,rodas5p")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--step-parts", action="store_true")
     args = parser.parse_args()
+    labels = args.solvers.split(",")
+    for label in labels:
+        if label not in LABELS:
+            parser.error(f"--solvers: {label!r} is not one of {', '.join(LABELS)}")
+    if "pystokes" in labels and load_pystokes(1) is None:
+        parser.error("--solvers pystokes: PyStokes 2.3.2 is not importable")
     path = OUT / "bench_rosenbrock.json"
     rows = json.loads(path.read_text()) if path.exists() else []
     for name in args.problems.split(","):
@@ -152,22 +207,36 @@ def main():
             flush=True,
         )
         scale = float(jnp.max(jnp.abs(ref.positions[-1] - ref.positions[-1, 0])))
+        by_rtol = {}
         for rtol in (float(r) for r in args.rtols.split(",")):
             results = {}
-            for label in args.solvers.split(","):
-                cls = SOLVERS[label]
-                out, best = timed(solve, args.repeats, fil, r0, t_final, cls(), rtol)
+            for label in labels:
+                if label == "pystokes":
+                    best = np.inf
+                    for _ in range(max(1, args.pystokes_repeats)):
+                        out, seconds = run_pystokes(fil, r0, t_final, rtol)
+                        best = min(best, seconds)
+                    st = out.stats
+                    steps, rejected = None, None  # BDF's counts are in its stats below
+                    extra = f"nfev {st['nfev']}, njev {st['njev']}, nlu {st['nlu']} "
+                    extra += f"({st['calls']} right-hand sides with the FD Jacobians)"
+                else:
+                    out, best = timed(solve, args.repeats, fil, r0, t_final, SOLVERS[label](), rtol)
+                    steps = int(out.stats["num_steps"])
+                    rejected = int(out.stats["num_rejected_steps"])
+                    extra = f"{steps:7d} steps ({rejected} rejected)"
                 err = float(jnp.max(jnp.abs(out.positions - ref.positions)))
                 results[label] = dict(
-                    steps=int(out.stats["num_steps"]),
-                    rejected=int(out.stats["num_rejected_steps"]),
+                    steps=steps,
+                    rejected=rejected,
                     seconds=best,
                     error=err,
                     relative_error=err / scale,
                 )
+                if label == "pystokes":
+                    results[label].update(out.stats)
                 print(
-                    f"  rtol {rtol:g} {label:9s}: {results[label]['steps']:7d} steps "
-                    f"({results[label]['rejected']} rejected), {best:8.2f} s, max error "
+                    f"  rtol {rtol:g} {label:9s}: {extra}, {best:8.2f} s, max error "
                     f"{err:.2e} ({err / scale:.1e} of the size)",
                     flush=True,
                 )
@@ -176,11 +245,12 @@ def main():
                     results[label]["step_parts"] = step_parts(fil, out.positions[-1], per_step)
             # a solver not run this time keeps its row from an earlier run
             old = [r for r in rows if r["problem"] == name and r["rtol"] == rtol]
-            results = {**{k: v for r in old for k, v in r.items() if k in SOLVERS}, **results}
+            results = {**{k: v for r in old for k, v in r.items() if k in LABELS}, **results}
             ratio = None
-            if len(results) == 2:
+            if "kvaerno5" in results and "rodas5p" in results:
                 ratio = results["kvaerno5"]["seconds"] / results["rodas5p"]["seconds"]
                 print(f"  rtol {rtol:g}: Kvaerno5 / Rodas5P time {ratio:.2f}", flush=True)
+            by_rtol[rtol] = results
             rows = [r for r in rows if not (r["problem"] == name and r["rtol"] == rtol)]
             rows.append(
                 dict(
@@ -196,6 +266,17 @@ def main():
                 )
             )
             path.write_text(json.dumps(rows, indent=1))
+        for (rtol, label), ratio in equal_error_ratios(by_rtol).items():
+            err = by_rtol[rtol][label]["error"]
+            print(
+                f"  {name}: PyStokes + BDF / {label} at its rtol {rtol:g} error {err:.1e}: "
+                f"{ratio:.2f}x",
+                flush=True,
+            )
+            for r in rows:
+                if r["problem"] == name and r["rtol"] == rtol:
+                    r.setdefault("pystokes_over_at_equal_error", {})[label] = ratio
+        path.write_text(json.dumps(rows, indent=1))
     if args.json:
         print(json.dumps(rows, indent=1))
 

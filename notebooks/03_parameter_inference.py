@@ -26,8 +26,9 @@
 # 6. data seen in an unknown, drifting frame (each frame its own rigid motion): fit a loss
 #    built from `jaxfil.aligned_distance`, blind to rigid motions, and recover the same values.
 #
-# `JAXFIL_TEST_MODE=1` runs a tiny version (the test suite does): an $N = 8$ filament relaxing
-# and turning from a bent shape over $t = 3000$, as in `tests/test_fitting.py`.
+# `JAXFIL_TEST_MODE=1` runs a tiny version (the test suite does; it is the suite's check of
+# `jaxfil.fit` on a simulated run): an $N = 8$ filament relaxing and turning from a bent shape
+# over $t = 3000$.
 
 # %%
 import os
@@ -335,6 +336,8 @@ print(
 assert res.converged and res.gradient_norm < 1e-3 * float(np.max(np.abs(grad)))
 assert abs(res.noise_std - SIGMA) < 0.15 * SIGMA  # the residuals are the noise
 assert chi2 < CHI2_99, chi2
+assert np.all(std < 0.02 if TEST_MODE else np.inf), std  # an informative ellipse: to 2 %
+assert "true" in res.summary({"log_kbar": TRUTH[1], "log_s0": TRUTH[0]})
 
 # %%
 fig, ax = plt.subplots(figsize=(5, 3.5))

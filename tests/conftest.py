@@ -170,7 +170,7 @@ _FILE_SECONDS = {
     "test_wall_model.py": 126,
     "test_notebooks_and_cli.py": 120,
     "test_simulate.py": 117,
-    "test_fitting.py": 96,
+    "test_fitting.py": 60,
     "test_sweep.py": 90,
     "test_stage_tangents.py": 60,
     "test_suspension.py": 59,

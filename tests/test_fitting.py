@@ -251,34 +251,6 @@ def test_fit_argument_errors_name_the_argument():
 
 
 @pytest.mark.slow
-def test_fit_recovers_activity_and_rigidity_from_a_noisy_simulated_run():
-    # data: a tethered N = 8 filament (s0 = 1, kbar = 0.4) relaxing and turning from a bent
-    # shape, observed at 10 times with positional noise sigma = 0.05 bead radii
-    n, sigma = 8, 0.05
-    truth = {"log_s0": np.log(1.0), "log_kbar": np.log(0.4)}
-    fil0 = jaxfil.ActiveFilament(n_beads=n, boundary="tethered")
-    r0 = jaxfil.straight(n, perturbation=1.0, seed=3)
-
-    def run(p):
-        fil = jaxfil.with_parameters(
-            fil0, stresslet=jnp.exp(p["log_s0"]), bending_rigidity=jnp.exp(p["log_kbar"])
-        )
-        return jaxfil.simulate(fil, r0, 3000.0, n_saves=11, rtol=1e-6, atol=1e-8).positions[1:]
-
-    clean = run(truth)
-    data = clean + sigma * np.random.default_rng(0).standard_normal(clean.shape)
-    res = jaxfil.fit(lambda p: run(p) - data, {"log_s0": np.log(0.6), "log_kbar": np.log(0.7)})
-    assert res.converged and res.gradient_norm < 1e-4
-    assert abs(res.noise_std - sigma) < 0.15 * sigma  # residuals are the noise
-    est = np.array([res.params["log_kbar"], res.params["log_s0"]])  # ravel order: sorted keys
-    delta = est - np.array([truth["log_kbar"], truth["log_s0"]])
-    chi2 = float(delta @ np.linalg.solve(res.covariance, delta))
-    assert chi2 < 9.21  # truth inside the 99 % Laplace credible ellipse (chi-square, 2 dof)
-    stds = np.array([res.std["log_kbar"], res.std["log_s0"]])
-    assert np.all(stds < 0.02)  # and the ellipse is informative: both known to 2 %
-    assert "true" in res.summary(truth)
-
-
 def test_refitting_new_data_through_args_does_not_recompile():
     traces = []
     x = jnp.linspace(0.0, 1.0, 20)
