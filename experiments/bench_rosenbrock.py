@@ -148,6 +148,25 @@ def equal_error_ratios(results):
     return out
 
 
+def print_table(rows):
+    """The stored rows that have a PyStokes run, as the README's Markdown table."""
+    print(
+        "| problem | rtol | PyStokes + BDF: time, error | Kvaerno5: time, error | "
+        "Rodas5P: time, error | PyStokes time at equal error / jaxfil's (Kvaerno5, Rodas5P) |"
+    )
+    print("|---|---|---|---|---|---|")
+    for r in sorted(rows, key=lambda r: (r["problem"], -r["rtol"])):
+        if "pystokes" not in r:
+            continue
+        cells = [
+            f"{r[k]['seconds']:.2f} s, {r[k]['error']:.1e}" if k in r else "-"
+            for k in ("pystokes", "kvaerno5", "rodas5p")
+        ]
+        eq = r.get("pystokes_over_at_equal_error", {})
+        ratios = ", ".join(f"{eq[k]:.2f}x" if k in eq else "-" for k in ("kvaerno5", "rodas5p"))
+        print(f"| {r['problem']} | {r['rtol']:g} | " + " | ".join(cells) + f" | {ratios} |")
+
+
 def run_pystokes(fil, r0, t_final, rtol):
     """The PyStokes + BDF solve of the problem at `rtol` (atol = rtol / 100), as a Trajectory
     and its seconds; its right-hand side checked against `fil.velocity` first."""
@@ -171,7 +190,13 @@ def main():
     parser.add_argument("--solvers", default="kvaerno5,rodas5p")
     parser.add_argument("--json", action="store_true")
     parser.add_argument("--step-parts", action="store_true")
+    parser.add_argument(
+        "--table", action="store_true", help="print the stored results as a Markdown table"
+    )
     args = parser.parse_args()
+    if args.table:
+        print_table(json.loads((OUT / "bench_rosenbrock.json").read_text()))
+        return
     labels = args.solvers.split(",")
     for label in labels:
         if label not in LABELS:
@@ -207,7 +232,6 @@ def main():
             flush=True,
         )
         scale = float(jnp.max(jnp.abs(ref.positions[-1] - ref.positions[-1, 0])))
-        by_rtol = {}
         for rtol in (float(r) for r in args.rtols.split(",")):
             results = {}
             for label in labels:
@@ -250,7 +274,6 @@ def main():
             if "kvaerno5" in results and "rodas5p" in results:
                 ratio = results["kvaerno5"]["seconds"] / results["rodas5p"]["seconds"]
                 print(f"  rtol {rtol:g}: Kvaerno5 / Rodas5P time {ratio:.2f}", flush=True)
-            by_rtol[rtol] = results
             rows = [r for r in rows if not (r["problem"] == name and r["rtol"] == rtol)]
             rows.append(
                 dict(
@@ -266,6 +289,8 @@ def main():
                 )
             )
             path.write_text(json.dumps(rows, indent=1))
+        # every stored tolerance of the problem (earlier runs too) brackets the errors
+        by_rtol = {r["rtol"]: r for r in rows if r["problem"] == name}
         for (rtol, label), ratio in equal_error_ratios(by_rtol).items():
             err = by_rtol[rtol][label]["error"]
             print(
