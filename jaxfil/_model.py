@@ -199,6 +199,49 @@ def _as_float(name, value, *, allow_zero=False, positive=True):
     return jnp.asarray(value, dtype=jnp.float64)
 
 
+# the bonded forces (springs, bending, a clamp, tangential forces) couple beads at most two apart
+_FORCE_JACOBIAN_BAND = 2
+
+
+def _times_tridiagonal(w, e):
+    """`w @ e` over the last axis, `(..., P) @ (P, P)`, for a tridiagonal `e` (the tangents'
+    `E`: a tangent moves with its bead's neighbours only, also for several filaments side by
+    side), as three shifted products instead of a dense `O(P^3)` one."""
+    lead = (1,) * (w.ndim - 1)
+    out = w * jnp.diagonal(e).reshape(lead + (-1,))
+    # e[m + 1, m] w[..., m + 1] and e[m - 1, m] w[..., m - 1] into column m
+    lower = w[..., 1:] * jnp.diagonal(e, -1).reshape(lead + (-1,))
+    upper = w[..., :-1] * jnp.diagonal(e, 1).reshape(lead + (-1,))
+    pad = [(0, 0)] * (w.ndim - 1)
+    return out + jnp.pad(lower, pad + [(0, 1)]) + jnp.pad(upper, pad + [(1, 0)])
+
+
+def _times_banded(mobility, k, width):
+    r"""`mobility @ k` as `(P, 3, P, 3)`, for `mobility` `(3P, 3P)` and a force Jacobian
+    `k` `(P, 3, P, 3)` whose bead blocks within `width` beads of the diagonal are the bonded
+    forces' and the rest the pair forces' (WCA, zero unless beads touch).
+
+    The band as gathered `(3P, P, 2w + 1, 3)` products, `O(P^2 w)`; the blocks beyond it by
+    one dense `O(P^3)` product only when one of them is nonzero (a `lax.cond`: under `vmap` both
+    branches run). Exact either way."""
+    p = k.shape[0]
+    offsets = jnp.arange(-width, width + 1)
+    cols = jnp.arange(p)
+    rows = cols[:, None] + offsets[None, :]  # (P, 2w + 1): the bead m of block K[m, :, p, :]
+    inside = (rows >= 0) & (rows < p)
+    rows = jnp.clip(rows, 0, p - 1)
+    blocks = jnp.where(inside[..., None, None], k[rows, :, cols[:, None], :], 0.0)
+    mu = mobility.reshape(3 * p, p, 3)[:, rows, :]  # (3P, P, 2w + 1, 3)
+    band = jnp.einsum("rpdi,pdij->rpj", mu, blocks).reshape(p, 3, p, 3)
+    far = (jnp.abs(cols[:, None] - cols[None, :]) > width)[:, None, :, None]
+    k_far = jnp.where(far, k, 0.0)
+    return band + jax.lax.cond(
+        jnp.any(k_far != 0.0),
+        lambda: (mobility @ k_far.reshape(3 * p, 3 * p)).reshape(p, 3, p, 3),
+        lambda: jnp.zeros_like(k),
+    )
+
+
 def pair_jacobian_full(
     model, positions, forces, force_jacobian, tangent_jacobian, s0, axis_jacobian=None
 ):
@@ -211,10 +254,12 @@ def pair_jacobian_full(
 
     - geometric part: each pair kernel moves with both of its beads,
       $\sum_{m\ne n} \partial_{\mathbf{x}}\mathbf{K}_{nm}(\delta_{np} - \delta_{mp})$;
-    - forces: the mobility matrix times the force Jacobian, one $3P \times 3P$ product;
+    - forces: the mobility matrix times the force Jacobian (`_times_banded`: the bonded
+      forces' band of five beads in $O(P^2)$, the pair forces beyond it by a dense product
+      only while beads touch);
     - stresslets $s_0(\mathbf{t}\mathbf{t} - \mathbf{I}/3)$: through the tangents,
       $\sum_m \partial\mathbf{K}_{nm}/\partial\mathbf{t}_m\,Q_m E_{mp}$
-      (`_tangent_jacobian`), a product with the constant two-band matrix $E$.
+      (`_tangent_jacobian`), three shifted products with the constant tridiagonal $E$.
 
     **Arguments:** `model`, an `ActiveFilament` giving $a$, $\eta$, `faxen`, `motile` and
     $v_s$; `positions` `(P, 3)`; `forces` `(P, 3)`, the values in the geometric part (a
@@ -248,7 +293,7 @@ def pair_jacobian_full(
     if axis_jacobian is None:
         # stresslet sources: sum_m k_t[i, a, n, m] q[a, j, m] e[m, p]
         w = jnp.sum(k_t[:, :, None] * q[None, :, :, None, :], axis=1)  # (3_i, 3_j, P_n, P_m)
-        src_s = (w.reshape(9 * p, p) @ e).reshape(3, 3, p, p)
+        src_s = _times_tridiagonal(w, e)
     else:
         # sum_{m, a} k_t[i, a, n, m] dp[m, a, p, j]: one (3P x 3P) product
         k2 = jnp.transpose(k_t, (0, 2, 3, 1)).reshape(3 * p, 3 * p)
@@ -261,8 +306,8 @@ def pair_jacobian_full(
     mobility = (
         jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * p, 3 * p) + jnp.eye(3 * p, dtype=dtype) / drag
     )
-    src_f = mobility @ force_jacobian.reshape(3 * p, 3 * p)
-    jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f.reshape(p, 3, p, 3)
+    src_f = _times_banded(mobility, force_jacobian, _FORCE_JACOBIAN_BAND)
+    jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f
     if model.motile:
         q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
         q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
