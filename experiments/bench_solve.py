@@ -42,6 +42,7 @@ import diffrax
 import equinox as eqx
 import jax
 import numpy as np
+from _pystokes_pipeline import PyStokesFilament, from_flat, load_pystokes as _load_pystokes, to_flat
 from scipy.integrate import solve_ivp
 
 import jaxfil
@@ -52,8 +53,8 @@ jax.config.update("jax_enable_compilation_cache", False)
 
 pystokes = None  # imported in `load_pystokes`, after OMP_NUM_THREADS is set
 
-A, B0, K, KBAR, ETA, EPS = 1.0, 4.0, 1.0, 0.4, 1.0 / 6.0, 1.0
-SIGMA = 2.0 * A
+# the paper's parameters (jaxfil's defaults, which the PyStokes pipeline reads from the model)
+A, B0, KBAR, ETA = 1.0, 4.0, 0.4, 1.0 / 6.0
 S0 = 0.3
 RTOL = ATOL = 1e-8
 CHECK_RTOL = 1e-10
@@ -72,79 +73,25 @@ class _Linear(eqx.Module):
         return (self.matrix @ y.reshape(-1)).reshape(y.shape)
 
 
-def numpy_forces(R):
-    """-grad U of bonds, bending and WCA self-avoidance, (N, 3)."""
-    n = R.shape[0]
-    F = np.zeros_like(R)
-    b = R[1:] - R[:-1]
-    lb = np.linalg.norm(b, axis=1)
-    bh = b / lb[:, None]
-    # bonds: U = k/2 (|b| - b0)^2; dU/db = k (|b| - b0) bh
-    gb = K * (lb - B0)[:, None] * bh
-    # bending: U = kbar (1 - bh_i . bh_{i+1}); dcos/db_i = (bh_{i+1} - cos bh_i) / |b_i|
-    c = np.sum(bh[1:] * bh[:-1], axis=1)[:, None]
-    gb[:-1] -= KBAR * (bh[1:] - c * bh[:-1]) / lb[:-1, None]
-    gb[1:] -= KBAR * (bh[:-1] - c * bh[1:]) / lb[1:, None]
-    # b_n = R_{n+1} - R_n
-    F[1:] -= gb
-    F[:-1] += gb
-    # WCA: 4 eps [(sig/r)^12 - (sig/r)^6] + eps for r < 2^(1/6) sig, |i - j| >= 2
-    i, j = np.triu_indices(n, k=2)
-    d = R[i] - R[j]
-    r2 = np.sum(d * d, axis=1)
-    on = r2 < 2.0 ** (1.0 / 3.0) * SIGMA**2
-    if np.any(on):
-        i, j, d, r2 = i[on], j[on], d[on], r2[on]
-        s6 = (SIGMA**2 / r2) ** 3
-        f = (24.0 * EPS * (2.0 * s6 * s6 - s6) / r2)[:, None] * d  # force on i
-        np.add.at(F, i, f)
-        np.add.at(F, j, -f)
-    return F
-
-
-def numpy_tangents(R):
-    d = np.concatenate([R[1:2] - R[0:1], R[2:] - R[:-2], R[-1:] - R[-2:-1]])
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
 def load_pystokes(omp_threads):
     """Import PyStokes (None if it is missing), with OpenMP limited to `omp_threads` threads."""
     global pystokes
-    # read by libgomp when it loads, which is at PyStokes' import (nothing earlier loads it)
-    os.environ["OMP_NUM_THREADS"] = str(omp_threads)
-    try:
-        import pystokes.unbounded
-    except ImportError:
-        return None
+    pystokes = _load_pystokes(omp_threads)
     return pystokes
 
 
 def make_pystokes_rhs(n, s0=S0):
-    rbm = pystokes.unbounded.Rbm(radius=A, particles=n, viscosity=ETA)
+    """The PyStokes user's right-hand side of the free filament at the paper's parameters
+    (`_pystokes_pipeline.PyStokesFilament`, flat layout) and a one-element list counting its
+    calls."""
+    pipeline = PyStokesFilament(jaxfil.ActiveFilament(n_beads=n, stresslet=s0))
     calls = [0]
 
     def rhs(t, y):
         calls[0] += 1
-        R = y.reshape(3, n).T
-        F = numpy_forces(R).T.ravel()
-        tt = numpy_tangents(R)
-        s = s0 * (tt[:, :, None] * tt[:, None, :] - np.eye(3) / 3.0)
-        S = np.concatenate([s[:, 0, 0], s[:, 1, 1], s[:, 0, 1], s[:, 0, 2], s[:, 1, 2]])
-        S *= -A  # PyStokes 2.3.2: V^(2s) = a s, and the opposite sign to Laskar & Adhikari
-        v = np.zeros(3 * n)  # both kernels accumulate into v
-        rbm.mobilityTT(v, y, F)
-        rbm.propulsionT2s(v, y, S)
-        return v
+        return pipeline.rhs(t, y)
 
     return rhs, calls
-
-
-def to_flat(R):
-    return np.ascontiguousarray(np.asarray(R, dtype=np.float64).T.ravel())
-
-
-def from_flat(y, n):
-    return y.reshape(3, n).T
 
 
 # ----------------------------------------------------------------------------------------------
@@ -361,7 +308,7 @@ def main():
         )
     runs = ", ".join(f"{x:.2f}" for x in t_jax)
     print(
-        f"{'(b) jaxfil.simulate (Kvaerno5)':34s} {out['jaxfil_solve_s']:>10.2f} {runs:>22s}  "
+        f"{'(b) jaxfil.simulate (Rodas5P)':34s} {out['jaxfil_solve_s']:>10.2f} {runs:>22s}  "
         f"num_steps {st['num_steps']} (accepted {st['num_accepted_steps']}, "
         f"rejected {st['num_rejected_steps']})"
     )

@@ -144,8 +144,9 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
     # the others go on) and one long enough to lose its worker halfway (the scheduler starts it
     # again on another worker, where it resumes from the chunks on disk)
     failing = {"activity.activity_number": 10.0, "initial.positions_file": str(tmp_path / "no.npy")}
-    slow = {"run.t_final": 30000.0, "run.n_saves": 201, "run.chunks": 50}
-    slow_file = tmp_path / "dask" / "t_final-30000_n_saves-201_chunks-50.h5"
+    # 200 chunks: seconds of work left after its 20th frame, whatever the machine's speed
+    slow = {"run.t_final": 30000.0, "run.n_saves": 401, "run.chunks": 200}
+    slow_file = tmp_path / "dask" / "t_final-30000_n_saves-401_chunks-200.h5"
     base = {**BASE, "run": {"t_final": 300.0, "n_saves": 81, "chunks": 16}}
     source = {**base, "sweep": {"output": str(tmp_path / "dask"), "grid": GRID,
                                 "points": [failing, slow]}}  # fmt: skip
@@ -155,10 +156,13 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
     ) as cluster:
         killed = []
         finished = threading.Event()  # the sweep returned: stop watching
+        # connected, with the workers' process ids, before the sweep starts: connecting when
+        # the member had written 20 frames took longer than the rest of the member
+        client = distributed.Client(cluster.scheduler_address)
+        pids = client.run(os.getpid)
 
         def kill_the_slow_members_worker():
-            # no fixed deadline: on a loaded machine the workers may start late (a 120 s
-            # deadline once passed before the slow member had written 20 frames)
+            # no fixed deadline: on a loaded machine the workers may start late
             while not finished.is_set():
                 time.sleep(0.05)
                 try:
@@ -171,13 +175,10 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
                     break
             else:
                 return
-            client = distributed.Client(cluster.scheduler_address)
             for address, tasks in client.processing().items():
                 if any("t_final-30000" in str(t) for t in tasks):
-                    pid = client.run(os.getpid, workers=[address])[address]
-                    os.kill(pid, signal.SIGKILL)
+                    os.kill(pids[address], signal.SIGKILL)
                     killed.append(address)
-            client.close()
 
         killer = threading.Thread(target=kill_the_slow_members_worker)
         killer.start()
@@ -186,12 +187,13 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
         finally:
             finished.set()
             killer.join()
+            client.close()
     assert len(lines) == 6
     by_name = {m["name"]: m for m in remote["members"]}
     bad = by_name.pop("activity_number-10_positions_file-no.npy")
     assert bad["status"] == "failed" and "no.npy" in bad["error"]
     assert killed, "the slow member finished before its worker could be killed"
-    again = by_name.pop("t_final-30000_n_saves-201_chunks-50")
+    again = by_name.pop("t_final-30000_n_saves-401_chunks-200")
     assert again["status"] == "complete" and again["t_final"] == 30000.0
     assert again["resumed"] and again["resumed"][0]["frames_on_disk"] > 20
     assert jaxfil.read_sweep(tmp_path / "dask")["members"] == remote["members"]
