@@ -49,6 +49,25 @@ def from_flat(y, n):
     return np.asarray(y).reshape(3, n).T
 
 
+def check_rhs(rhs, fil, configurations, rtol=1e-10):
+    """Raise unless the flat right-hand side `rhs(t, y)` equals `fil.velocity` to `rtol` at
+    each `(N, 3)` configuration of the dict `configurations` (name: positions); returns
+    {name: largest difference relative to the largest velocity}."""
+    import jax.numpy as jnp
+
+    errors = {}
+    for name, r in configurations.items():
+        ours = from_flat(rhs(0.0, to_flat(r)), fil.n_beads)
+        ref = np.asarray(fil.velocity(jnp.asarray(r)))
+        errors[name] = float(np.abs(ours - ref).max() / np.abs(ref).max())
+        if not errors[name] < rtol:
+            raise AssertionError(
+                f"PyStokes right-hand side differs from fil.velocity at {name}: relative "
+                f"error {errors[name]:.3e} > {rtol:g}"
+            )
+    return errors
+
+
 class PyStokesFilament:
     """The right-hand side of `fil` (a `jaxfil.ActiveFilament`) from PyStokes kernels and NumPy.
 
@@ -123,19 +142,8 @@ class PyStokesFilament:
         return v
 
     def check_against(self, fil, configurations, rtol=1e-10):
-        """Raise unless `rhs` equals `fil.velocity` to `rtol` at each `(N, 3)` configuration;
-        returns the largest relative difference."""
-        import jax.numpy as jnp
-
-        worst = 0.0
-        for r in configurations:
-            ours = from_flat(self.rhs(0.0, to_flat(r)), self.n)
-            ref = np.asarray(fil.velocity(jnp.asarray(r)))
-            err = float(np.abs(ours - ref).max() / np.abs(ref).max())
-            if not err < rtol:
-                raise AssertionError(f"PyStokes right-hand side differs by {err:.2e} > {rtol:g}")
-            worst = max(worst, err)
-        return worst
+        """`check_rhs` of this pipeline's right-hand side."""
+        return check_rhs(self.rhs, fil, configurations, rtol)
 
     def solve(self, r0, ts, rtol, atol):
         """BDF from `r0` `(N, 3)` over the save times `ts`: (positions (len(ts), N, 3), seconds,

@@ -31,3 +31,23 @@ def per_call(fn, arg, loops=200):
         return jax.lax.fori_loop(0, loops, body, jnp.zeros_like(x))
 
     return best_of(jax.jit(loop), arg) / loops
+
+
+def timings(fn, repeats):
+    """Wall times (s) of `repeats` calls of `fn()` (any Python callable: a host-side pipeline)."""
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return np.array(out)
+
+
+def host_per_call(fn, repeats, inner):
+    """Seconds per call of `fn()`, for `repeats` batches of `inner` calls each, `(repeats,)`."""
+
+    def batch():
+        for _ in range(inner):
+            fn()
+
+    return timings(batch, repeats) / inner

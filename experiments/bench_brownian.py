@@ -28,7 +28,6 @@ a compiled loop, with their largest difference, and a whole tethered step.
 """
 
 import argparse
-import time
 
 import jax
 
@@ -37,7 +36,7 @@ import diffrax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from _pystokes_pipeline import load_pystokes, to_flat  # noqa: E402
-from _timing import best_of, per_call  # noqa: E402
+from _timing import best_of, host_per_call, per_call  # noqa: E402
 
 import jaxfil  # noqa: E402
 from jaxfil._integrate import _FilamentDrift  # noqa: E402
@@ -164,13 +163,11 @@ def main():
             rbm = pystokes.unbounded.Rbm(radius=1.0, particles=n, viscosity=1.0 / 6.0)
             flat, v = to_flat(r0), np.zeros(3 * n)
             calls = 2000 if n <= 32 else 50
-            times = []
-            for _ in range(5):
-                t0 = time.perf_counter()
-                for _ in range(calls):
-                    rbm.noiseTT(v, flat)
-                times.append((time.perf_counter() - t0) / calls)
-            noise = float(np.median(times))
+
+            def noise_call(rbm=rbm, v=v, flat=flat):
+                rbm.noiseTT(v, flat)
+
+            noise = float(np.median(host_per_call(noise_call, 5, calls)))
             print(
                 f"     PyStokes noiseTT (one thread, same process) {noise * 1e6:.1f} us a call: "
                 f"a jaxfil step is {ours / noise:.2f} of it"

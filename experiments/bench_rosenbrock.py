@@ -167,13 +167,19 @@ def print_table(rows):
         print(f"| {r['problem']} | {r['rtol']:g} | " + " | ".join(cells) + f" | {ratios} |")
 
 
-def run_pystokes(fil, r0, t_final, rtol):
-    """The PyStokes + BDF solve of the problem at `rtol` (atol = rtol / 100), as a Trajectory
-    and its seconds; its right-hand side checked against `fil.velocity` first."""
+def pystokes_pipeline(fil, r0):
+    """The problem's PyStokes + BDF pipeline, its right-hand side checked against
+    `fil.velocity` at the start and on a noisy arc."""
     pipeline = PyStokesFilament(fil)
     rng = np.random.default_rng(1)
     bent = np.asarray(jaxfil.arc(fil.n_beads, float(fil.bond_length), radius=60.0))
-    pipeline.check_against(fil, [np.asarray(r0), bent + 0.05 * rng.standard_normal(bent.shape)])
+    configurations = {"start": np.asarray(r0), "arc": bent + 0.05 * rng.standard_normal(bent.shape)}
+    pipeline.check_against(fil, configurations)
+    return pipeline
+
+
+def run_pystokes(pipeline, r0, t_final, rtol):
+    """The PyStokes + BDF solve at `rtol` (atol = rtol / 100), as a Trajectory and its seconds."""
     ts = np.linspace(0.0, t_final, 101)
     positions, seconds, stats = pipeline.solve(np.asarray(r0), ts, rtol, rtol * 1e-2)
     traj = jaxfil.Trajectory(t=ts, positions=jnp.asarray(positions), stats=stats, result=None)
@@ -232,13 +238,14 @@ def main():
             flush=True,
         )
         scale = float(jnp.max(jnp.abs(ref.positions[-1] - ref.positions[-1, 0])))
+        pipeline = pystokes_pipeline(fil, r0) if "pystokes" in labels else None
         for rtol in (float(r) for r in args.rtols.split(",")):
             results = {}
             for label in labels:
                 if label == "pystokes":
                     best = np.inf
                     for _ in range(max(1, args.pystokes_repeats)):
-                        out, seconds = run_pystokes(fil, r0, t_final, rtol)
+                        out, seconds = run_pystokes(pipeline, r0, t_final, rtol)
                         best = min(best, seconds)
                     st = out.stats
                     steps, rejected = None, None  # BDF's counts are in its stats below

@@ -42,7 +42,14 @@ import diffrax
 import equinox as eqx
 import jax
 import numpy as np
-from _pystokes_pipeline import PyStokesFilament, from_flat, load_pystokes as _load_pystokes, to_flat
+from _pystokes_pipeline import (
+    PyStokesFilament,
+    check_rhs,
+    from_flat,
+    load_pystokes as _load_pystokes,
+    to_flat,
+)
+from _timing import host_per_call as per_call, timings
 from scipy.integrate import solve_ivp
 
 import jaxfil
@@ -96,26 +103,6 @@ def make_pystokes_rhs(n, s0=S0):
 
 # ----------------------------------------------------------------------------------------------
 # Timing helpers.
-
-
-def timings(fn, repeats):
-    """Wall times (s) of `repeats` calls of `fn()`."""
-    out = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return np.array(out)
-
-
-def per_call(fn, repeats, inner):
-    """Seconds per call, for `repeats` batches of `inner` calls each."""
-
-    def batch():
-        for _ in range(inner):
-            fn()
-
-    return timings(batch, repeats) / inner
 
 
 def spread(t):
@@ -186,18 +173,9 @@ def main():
     else:
         rhs, calls = make_pystokes_rhs(n)
         configs = {"r0 (straight + 1e-2)": r0_np, **check_configurations(n)}
-        out["rhs_check_relerr"] = {}
-        for name, R in configs.items():
-            ours = from_flat(rhs(0.0, to_flat(R)), n)
-            ref = np.asarray(fil.velocity(jax.numpy.asarray(R)))
-            err = float(np.abs(ours - ref).max() / np.abs(ref).max())
-            out["rhs_check_relerr"][name] = err
+        out["rhs_check_relerr"] = check_rhs(rhs, fil, configs, CHECK_RTOL)
+        for name, err in out["rhs_check_relerr"].items():
             print(f"RHS check at {name:22s}: max |v_pystokes - v_jaxfil| / max |v| = {err:.2e}")
-            if not err < CHECK_RTOL:
-                raise AssertionError(
-                    f"PyStokes right-hand side differs from fil.velocity at {name}: "
-                    f"relative error {err:.3e} > {CHECK_RTOL:g}"
-                )
 
     # ---- one right-hand side and one Jacobian
     y0 = to_flat(r0_np)

@@ -34,6 +34,7 @@ import os
 import time
 
 import numpy as np
+from _pystokes_pipeline import check_rhs
 from bench_solve import (
     B0,
     CHECK_RTOL,
@@ -41,7 +42,6 @@ from bench_solve import (
     KBAR,
     A,
     check_configurations,
-    from_flat,
     load_pystokes,
     make_pystokes_rhs,
     to_flat,
@@ -134,21 +134,16 @@ def main():
 
     # ---- (a) the PyStokes user
     rhs, _ = make_pystokes_rhs(n, float(s0s[1]))
-    for name, R in check_configurations(n).items():
-        ref = np.asarray(
-            jaxfil.ActiveFilament(
-                n_beads=n,
-                bead_radius=A,
-                bond_length=B0,
-                bending_rigidity=KBAR,
-                viscosity=ETA,
-                stresslet=float(s0s[1]),
-            ).velocity(jax.numpy.asarray(R))
-        )
-        err = float(np.abs(from_flat(rhs(0.0, to_flat(R)), n) - ref).max() / np.abs(ref).max())
+    model = jaxfil.ActiveFilament(
+        n_beads=n,
+        bead_radius=A,
+        bond_length=B0,
+        bending_rigidity=KBAR,
+        viscosity=ETA,
+        stresslet=float(s0s[1]),
+    )
+    for name, err in check_rhs(rhs, model, check_configurations(n), CHECK_RTOL).items():
         print(f"RHS check at {name:18s}: relative difference {err:.1e}")
-        if not err < CHECK_RTOL:
-            raise AssertionError(f"PyStokes right-hand side differs from fil.velocity: {err:.2e}")
     k = args.baseline_points or args.points
     idx = np.unique(np.linspace(0, args.points - 1, k).round().astype(int))
     t_total, t_part, worst_rel, worst_lead, iters = 0.0, 0.0, 0.0, 0.0, []
