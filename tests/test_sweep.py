@@ -7,7 +7,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -141,60 +140,49 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
         assert (local / png).stat().st_size > 10_000
 
     # the cluster: the same members, one that fails (its initial file is missing: recorded,
-    # the others go on) and one long enough to lose its worker halfway (the scheduler starts it
+    # the others go on) and one whose worker dies after 20 of its 81 frames (the scheduler starts it
     # again on another worker, where it resumes from the chunks on disk)
     failing = {"activity.activity_number": 10.0, "initial.positions_file": str(tmp_path / "no.npy")}
-    # 200 chunks: seconds of work left after its 20th frame, whatever the machine's speed
-    slow = {"run.t_final": 30000.0, "run.n_saves": 401, "run.chunks": 200}
-    slow_file = tmp_path / "dask" / "t_final-30000_n_saves-401_chunks-200.h5"
+    slow = {"run.t_final": 6000.0, "run.n_saves": 81, "run.chunks": 40}
     base = {**BASE, "run": {"t_final": 300.0, "n_saves": 81, "chunks": 16}}
     source = {**base, "sweep": {"output": str(tmp_path / "dask"), "grid": GRID,
                                 "points": [failing, slow]}}  # fmt: skip
     lines = []
+    marker = tmp_path / "killed"
+
+    def kill_this_worker_after_20_frames_of_the_slow_member():
+        # run in each worker process: the chunk writer kills its own process once the slow
+        # member has more than 20 frames on disk, the first time only (`marker`); a worker lost
+        # at a known point of the member, not a race between a watcher and a fast solve
+        import jaxfil._run
+
+        write = jaxfil._run.append
+
+        def append(path, *args, **kwargs):
+            write(path, *args, **kwargs)
+            if "t_final-6000" in str(path) and not marker.exists():
+                if len(jaxfil.read_run(path).t) > 20:
+                    marker.write_text(str(os.getpid()))
+                    os.kill(os.getpid(), signal.SIGKILL)
+
+        jaxfil._run.append = append
+        return os.getpid()
+
     with distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     ) as cluster:
-        killed = []
-        finished = threading.Event()  # the sweep returned: stop watching
-        # connected, with the workers' process ids, before the sweep starts: connecting when
-        # the member had written 20 frames took longer than the rest of the member
-        client = distributed.Client(cluster.scheduler_address)
-        pids = client.run(os.getpid)
-
-        def kill_the_slow_members_worker():
-            # no fixed deadline: on a loaded machine the workers may start late
-            while not finished.is_set():
-                time.sleep(0.05)
-                try:
-                    run = jaxfil.read_run(slow_file)
-                except ValueError:  # not there yet, or being written
-                    continue
-                if run.attrs["status"] == "complete":
-                    return  # too late
-                if len(run.t) > 20:
-                    break
-            else:
-                return
-            for address, tasks in client.processing().items():
-                if any("t_final-30000" in str(t) for t in tasks):
-                    os.kill(pids[address], signal.SIGKILL)
-                    killed.append(address)
-
-        killer = threading.Thread(target=kill_the_slow_members_worker)
-        killer.start()
-        try:
+        with distributed.Client(cluster.scheduler_address) as client:
+            pids = set(client.run(kill_this_worker_after_20_frames_of_the_slow_member).values())
             remote = jaxfil.sweep(source, scheduler=cluster.scheduler_address, log=lines.append)
-        finally:
-            finished.set()
-            killer.join()
-            client.close()
+            assert marker.exists(), "the slow member's worker was not killed"
+            killed = int(marker.read_text())
+            assert killed in pids and killed not in set(client.run(os.getpid).values())
     assert len(lines) == 6
     by_name = {m["name"]: m for m in remote["members"]}
     bad = by_name.pop("activity_number-10_positions_file-no.npy")
     assert bad["status"] == "failed" and "no.npy" in bad["error"]
-    assert killed, "the slow member finished before its worker could be killed"
-    again = by_name.pop("t_final-30000_n_saves-401_chunks-200")
-    assert again["status"] == "complete" and again["t_final"] == 30000.0
+    again = by_name.pop("t_final-6000_n_saves-81_chunks-40")
+    assert again["status"] == "complete" and again["t_final"] == 6000.0
     assert again["resumed"] and again["resumed"][0]["frames_on_disk"] > 20
     assert jaxfil.read_sweep(tmp_path / "dask")["members"] == remote["members"]
     for m in after["members"]:
