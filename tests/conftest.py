@@ -159,36 +159,37 @@ def _compiler_optimisation(request):
 
 
 # The longest files first: pytest-xdist's `--dist loadfile` hands whole files to the workers in
-# collection order, so a long file collected last keeps one worker busy after the other has
-# finished (about 90 s of the suite's 808 s on 2026-12-23; 63 s of 763 s with only the six
-# longest sorted). Longest first (the LPT rule) leaves at most the last short file's time.
-# One-core seconds per file, from `pytest --durations=0` on 2026-12-23; files not listed (a
-# few seconds each) keep their order after these.
+# queue order, so a long file handed out last keeps one worker busy after the other has
+# finished. Longest first (the LPT rule) leaves at most the last short file's time. xdist
+# itself would sort the files by their number of tests (not their time): `--no-loadscope-reorder`
+# in pyproject.toml keeps this order. One-core seconds per file (tests/profile_summary.py on
+# 2026-12-24); files not listed (a few seconds each) keep their order after these.
 _FILE_SECONDS = {
-    "test_limit_cycle.py": 167,
-    "test_notebook_beating.py": 165,
-    "test_wall_model.py": 126,
-    "test_notebooks_and_cli.py": 120,
-    "test_simulate.py": 117,
-    "test_fitting.py": 60,
-    "test_sweep.py": 90,
-    "test_stage_tangents.py": 60,
-    "test_suspension.py": 59,
-    "test_brownian.py": 54,
-    "test_stability.py": 51,
-    "test_model.py": 48,
-    "test_active_axis.py": 70,
-    "test_fluctuations.py": 45,
-    "test_wall.py": 44,
-    "test_cache.py": 38,
-    "test_run_and_config.py": 28,
-    "test_cycle_adjoint.py": 17,
-    "test_hydrodynamics.py": 16,
-    "test_rosenbrock.py": 14,
-    "test_sharding.py": 12,
-    "test_observables.py": 11,
-    "test_power.py": 11,
-    "test_potentials_geometry.py": 10,
+    "test_notebook_beating.py": 217,
+    "test_limit_cycle.py": 195,
+    "test_wall_model.py": 157,
+    "test_notebooks_and_cli.py": 141,
+    "test_fitting.py": 121,
+    "test_active_axis.py": 97,
+    "test_stability.py": 81,
+    "test_wall.py": 77,
+    "test_model.py": 71,
+    "test_simulate.py": 69,
+    "test_suspension.py": 68,
+    "test_stage_tangents.py": 55,
+    "test_cache.py": 47,
+    "test_sweep.py": 45,
+    "test_run_and_config.py": 45,
+    "test_brownian.py": 31,
+    "test_cycle_adjoint.py": 24,
+    "test_hydrodynamics.py": 23,
+    "test_fluctuations.py": 21,
+    "test_rosenbrock.py": 17,
+    "test_power.py": 14,
+    "test_sharding.py": 13,
+    "test_observables.py": 13,
+    "test_ensemble.py": 12,
+    "test_potentials_geometry.py": 11,
 }
 
 
