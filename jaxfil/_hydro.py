@@ -251,7 +251,7 @@ def _isotropic_pair_jacobians(x, w, coefficients):
     return g, _lead(A, 2) * eye + _lead(B, 2) * xx
 
 
-def _stresslet_tangent_pair_jacobians(x, t, s0, a, faxen=True):
+def _stresslet_tangent_pair_jacobians(x, t, s0, a, faxen=True, q=None):
     r"""For the stresslet kernel $K$ of a source with $s = s_0(\mathbf{t}\mathbf{t} -
     \mathbf{I}/3)$: $\partial K/\partial x$ and $\partial K/\partial\mathbf{t}$, each
     `(3, 3, *B)`, in closed form (components leading; `t` `(3, *B)`, `s0` `(*B)`, broadcastable).
@@ -260,6 +260,10 @@ def _stresslet_tangent_pair_jacobians(x, t, s0, a, faxen=True):
     \hat{x}_a + \tau c\,\delta_{ia} + \tau t_i\hat{x}_a]$ (the isotropic part of $s$ adds
     nothing: $\rho\,\hat{x}\cdot\mathbf{I}\cdot\hat{x}\,\hat{x} + \tau\hat{x}$ does not depend
     on $\mathbf{t}$).
+
+    With `q` `(3_a, 3_j, *B)` (broadcastable), the second result is instead the product
+    $\sum_a \partial K_i/\partial t_a\,q_{aj} = s_0[(2\rho c\,\hat{x}_i + \tau t_i)
+    (\hat{x}\cdot q)_j + \tau c\,q_{ij}]$, in closed form: no `(3, 3, 3, *B)` product.
     """
     r, xh, nonzero = _split(x)
     (rho, tau), (drho, dtau) = _radial(lambda rr: _stresslet_coefficients(rr, a, faxen), r)
@@ -279,6 +283,10 @@ def _stresslet_tangent_pair_jacobians(x, t, s0, a, faxen=True):
         + _lead(dtau, 2) * ux
         + _lead(tau / r_safe, 2) * (s - ux)
     )
+    if q is not None:
+        xq = jnp.sum(xh[:, None] * q, axis=0)  # (x . q)_j
+        lhs = _lead(2.0 * rho * c, 1) * xh + _lead(tau, 1) * t
+        return g, _lead(s0, 2) * (lhs[:, None] * xq[None, :] + _lead(tau * c, 2) * q)
     k_t = _lead(s0, 2) * (
         _lead(2.0 * rho * c, 2) * xx
         + _lead(tau * c, 2) * eye
@@ -345,9 +353,11 @@ DEFAULT_BLOCK_SIZE = 256
 AUTO_BLOCK_THRESHOLD = 256
 #: With `block_size=None`, the two hot sums (`velocity_from_forces`, `velocity_from_stresslets`)
 #: with more targets than this, and at most `AUTO_BLOCK_THRESHOLD`, are evaluated as one block in
-#: the moment form: measured faster than the direct form from about 100 beads (2x at N = 128 in
-#: a filament's velocity, `experiments/bench_kernels.py`), slower below.
-MOMENT_FORM_THRESHOLD = 96
+#: the moment form. Measured in one compiled loop on one core (2026-12-24, `jax` 0.10): the
+#: moment form is as fast as the direct form at 8-12 beads, 1.5x faster at 16, 4x at 48-64
+#: (forces 27 against 118 us, stresslets 27 against 182 us at N = 64: the direct form's pair
+#: tables outgrow the cache) and 4-7x at 96-128; slower only below 8 beads.
+MOMENT_FORM_THRESHOLD = 12
 
 
 def _direct_pair_sum(kernel, target_index, targets, sources, values, exclude_self):
@@ -602,7 +612,7 @@ def velocity_from_forces(
     - `faxen`: keep the Faxen corrections. `False` gives the Oseen tensor for $m\ne n$ (the
       model of Jayaraman et al. 2012; not positive definite for close beads).
     - `block_size`: `None` (default) evaluates all pairs at once, in the direct form up to
-      `MOMENT_FORM_THRESHOLD` (96) beads and as one block up to `AUTO_BLOCK_THRESHOLD` (256),
+      `MOMENT_FORM_THRESHOLD` (12) beads and as one block up to `AUTO_BLOCK_THRESHOLD` (256),
       and in blocks of `DEFAULT_BLOCK_SIZE` rows above; a positive int forces blocks of that
       many rows; `0` forces the direct form. Blocks use a faster "moment" formulation (every
       reduction over sources is a matrix product) with memory $O(\text{block}\times N)$, also

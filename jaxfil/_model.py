@@ -283,20 +283,27 @@ def pair_jacobian_full(
     g_f, mu = hydro._force_pair_jacobians(x, forces.T[:, None, :], a, eta, faxen=model.faxen)
     t, q, e = tangent_jacobian
     axis = t if axis_jacobian is None else axis_jacobian[0]
-    g_s, k_t = hydro._stresslet_tangent_pair_jacobians(
-        x, axis.T[:, None, :], s0[None, :], a, faxen=model.faxen
+    # the tangents' case: with q, the stresslet sources' sum_a k_t[i, a, n, m] q[a, j, m] in
+    # closed form, (3_i, 3_j, P_n, P_m); off the tangents the kernel's derivative
+    # k_t[i, a, n, m] in the axis (both `d_t`)
+    g_s, d_t = hydro._stresslet_tangent_pair_jacobians(
+        x,
+        axis.T[:, None, :],
+        s0[None, :],
+        a,
+        faxen=model.faxen,
+        q=q[:, :, None, :] if axis_jacobian is None else None,
     )
     g = jnp.where(off, g_f + g_s, 0.0)  # (3_i, 3_j, P_n, P_m)
     mu = jnp.where(off, mu, 0.0)
-    k_t = jnp.where(off, k_t, 0.0)
+    d_t = jnp.where(off, d_t, 0.0)
     geo = jnp.eye(p, dtype=dtype)[None, None] * jnp.sum(g, axis=-1, keepdims=True) - g
     if axis_jacobian is None:
-        # stresslet sources: sum_m k_t[i, a, n, m] q[a, j, m] e[m, p]
-        w = jnp.sum(k_t[:, :, None] * q[None, :, :, None, :], axis=1)  # (3_i, 3_j, P_n, P_m)
-        src_s = _times_tridiagonal(w, e)
+        # stresslet sources: sum_m d_t[i, j, n, m] e[m, p]
+        src_s = _times_tridiagonal(d_t, e)
     else:
         # sum_{m, a} k_t[i, a, n, m] dp[m, a, p, j]: one (3P x 3P) product
-        k2 = jnp.transpose(k_t, (0, 2, 3, 1)).reshape(3 * p, 3 * p)
+        k2 = jnp.transpose(d_t, (0, 2, 3, 1)).reshape(3 * p, 3 * p)
         src_s = (k2 @ axis_jacobian[1].reshape(3 * p, 3 * p)).reshape(3, p, p, 3)
         src_s = jnp.transpose(src_s, (0, 3, 1, 2))
     # force sources: (mobility matrix) @ (force Jacobian)

@@ -89,8 +89,8 @@ def test_blocked_flows_equal_direct(rng):
 def test_default_is_direct_at_small_n_and_blocked_above_threshold(rng):
     assert _hydro.resolve_block_size(None, _hydro.AUTO_BLOCK_THRESHOLD) is None
     assert _hydro.resolve_block_size(None, 4 * _hydro.AUTO_BLOCK_THRESHOLD) > 0
-    # the default path at filament sizes is bit-for-bit the direct form
-    r, F, s = _inputs(rng, 33)
+    # the default path for small filaments is bit-for-bit the direct form
+    r, F, s = _inputs(rng, _hydro.MOMENT_FORM_THRESHOLD)
     np.testing.assert_array_equal(
         jaxfil.velocity_from_forces(r, F, A, ETA),
         jaxfil.velocity_from_forces(r, F, A, ETA, block_size=0),
