@@ -7,7 +7,7 @@ model) at several N, float64 on the CPU, all in one process on the same cores:
   importable (otherwise that column is skipped with a message); timed with all OpenMP threads
   and with one, and the faster of the two is the baseline (see `_time_pystokes`);
 - `einsum`: the obvious dense formulation with `(N, N, 3, 3)` mobility blocks;
-- `default`: jaxfil with its default `block_size=None` (direct all-pairs form up to 96 beads,
+- `default`: jaxfil with its default `block_size=None` (direct all-pairs form up to 12 beads,
   the moment form as one block up to 256, blocked moment form above);
 - `blocked`: jaxfil with `block_size=--block` (the blocked moment form at every N).
 
