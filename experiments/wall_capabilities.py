@@ -86,6 +86,7 @@ def main():
     if a_c is None:
         raise SystemExit(f"no instability in A_s {args.activity_range}")
     kind = cli["unstable_mode"]["kind"]
+    hopf = kind == "hopf"
     omega = abs(cli["eigenvalue"]["imag"])
     report["threshold"] = dict(cli=cli, seconds=t_cli)
     # the library's route, `jaxfil.stability_threshold`, as run by experiments/cilium_threshold.py
@@ -100,8 +101,7 @@ def main():
         ok = rel < 1e-5
     else:
         ok = True
-    check("threshold at the wall, `jaxfil stability --fluid wall`", ok and kind == "hopf", detail)
-    hopf = kind == "hopf"
+    check("threshold at the wall, `jaxfil stability --fluid wall`", ok and hopf, detail)
 
     # 2. the beat above threshold
     a_s = args.factor * a_c

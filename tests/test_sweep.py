@@ -140,8 +140,8 @@ def test_a_sweep_killed_and_resumed_locally_gives_what_a_dask_cluster_gives(tmp_
         assert (local / png).stat().st_size > 10_000
 
     # the cluster: the same members, one that fails (its initial file is missing: recorded,
-    # the others go on) and one whose worker dies after 20 of its 81 frames (the scheduler starts it
-    # again on another worker, where it resumes from the chunks on disk)
+    # the others go on) and one whose worker dies after 20 of its 81 frames (the scheduler
+    # starts it again on another worker, where it resumes from the chunks on disk)
     failing = {"activity.activity_number": 10.0, "initial.positions_file": str(tmp_path / "no.npy")}
     slow = {"run.t_final": 6000.0, "run.n_saves": 81, "run.chunks": 40}
     base = {**BASE, "run": {"t_final": 300.0, "n_saves": 81, "chunks": 16}}
