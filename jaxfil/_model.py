@@ -34,10 +34,11 @@ from ._geometry import (
 )
 from ._jacobian import pair_potential_force_jacobian, pair_sum_jacobian
 from ._potentials import (
+    _bands_to_dense,
     bending_energy,
     bond_energy,
     clamp_energy,
-    local_energy_hessian,
+    local_energy_hessian_bands,
     self_avoidance_energy,
     self_avoidance_forces,
     wca_pair_energy,
@@ -242,6 +243,93 @@ def _times_banded(mobility, k, width):
     )
 
 
+# Beads up to which the force sources' product with the mobility is one dense matrix product
+# (which XLA:CPU runs near the core's peak) rather than `_times_banded` (O(P^2), but its
+# gathers run at a few percent of it): the dense product is faster at P = 64 and slower from
+# about 128 (`experiments/bench_kernels.py --jacobian`).
+DENSE_SOURCE_PRODUCT_MAX_BEADS = 96
+
+# Row blocks of the per-pair scalar tables (`_pair_scalars`): a loop over them is the only
+# boundary XLA:CPU keeps between the tables and the component tables built from them (it
+# drops `optimization_barrier`s, and would otherwise evaluate the square roots, divisions and
+# radial functions again for each of the nine components, in loops that transpose).
+_SCALAR_ROW_BLOCKS = 4
+
+
+def _pair_scalars(positions, rows, a, eta, faxen, sources):
+    r"""The per-pair scalars of the force and stresslet kernels for the target beads `rows`
+    `(B,)` against all `P` beads: `(12, B, P)`, zero on the self pairs, namely
+    $\hat{x}_{1,2,3}$, the mobility's $A, B$ and their $r$-derivatives, the stresslet
+    coupling's $\rho, \tau$ and theirs, and $1/r$ (`x = R_row - R_m`); and `sources`
+    `(K, P)`, the per-bead values the tables are built from, passed through unchanged, so
+    that they too are materialised before the component tables use them."""
+    p = positions.shape[0]
+    x = positions[rows].T[:, :, None] - positions.T[:, None, :]  # (3, B, P)
+    r, xh, nonzero = hydro._split(x)
+    (a_, b_), (da, db) = hydro._radial(lambda q: hydro._tt_coefficients(q, a, eta, faxen), r)
+    (rho, tau), (drho, dtau) = hydro._radial(
+        lambda q: hydro._stresslet_coefficients(q, a, faxen), r
+    )
+    inv_r = 1.0 / jnp.where(nonzero, r, 1.0)
+    table = jnp.stack([xh[0], xh[1], xh[2], a_, b_, da, db, rho, tau, drho, dtau, inv_r])
+    off = rows[:, None] != jnp.arange(p)[None, :]
+    return jnp.where(off[None], table, 0.0), sources
+
+
+def _tangent_pair_tables(positions, forces, t, q, s0, a, eta, faxen):
+    r"""The closed-form pair tables of `pair_jacobian_full` for stresslets along the tangents,
+    components leading, zero on the self pairs: `(g, k, mu)`, each `(3_i, 3_j, P_n, P_m)`:
+    $\partial_{\mathbf{x}}$ of the force and stresslet kernels of source $m$ at target $n$
+    ($g$), the stresslet sources' $\sum_a \partial K_i/\partial t_a\,q_{aj}$ ($k$; see
+    `jaxfil._hydro._stresslet_tangent_pair_jacobians`, the same expressions regrouped), and
+    the mobility's pair blocks ($\mu$).
+
+    The scalars come from `_pair_scalars` in a loop over row blocks, so that they are
+    materialised once; the component tables are products of them."""
+    p = positions.shape[0]
+    nb = _SCALAR_ROW_BLOCKS if p >= 2 * _SCALAR_ROW_BLOCKS else 2
+    size = -(-p // nb)
+    rows = jnp.minimum(jnp.arange(nb * size), p - 1).reshape(nb, size)
+    # the per-bead values (forces, tangents, the tangents' q, s0), (16, P)
+    sources = jnp.concatenate([forces.T, t.T, q.reshape(9, p), s0[None, :]])
+    sc, sources = jax.lax.map(lambda rw: _pair_scalars(positions, rw, a, eta, faxen, sources), rows)
+    sc = jnp.moveaxis(sc, 1, 0).reshape(12, nb * size, p)[:, :p]
+    xh = sc[0:3]
+    a_, b_, da, db, rho, tau, drho, dtau, inv_r = sc[3:]
+    sources = sources[0]
+    f, tm = sources[0:3, None, :], sources[3:6, None, :]
+    q, sm = sources[6:15].reshape(3, 3, p), sources[15:16]
+    xw = xh[0] * f[0] + xh[1] * f[1] + xh[2] * f[2]  # xh . f_m
+    c = xh[0] * tm[0] + xh[1] * tm[1] + xh[2] * tm[2]  # xh . t_m
+    sigma = sm * (c * c - 1.0 / 3.0)
+    # forces: d/dx [A f + B xh (xh . f)]
+    b_r = b_ * inv_r
+    # stresslets s0 (t t - I/3): d/dx [rho (xh.s.xh) xh + tau s.xh], with u = s.xh
+    # = s0 (c t - xh/3), regrouped as xx, x t, t x, t t and identity parts
+    s_b, s_c = 2.0 * rho * inv_r, dtau - tau * inv_r
+    coef_xx = (db - 2.0 * b_r) * xw + sigma * (drho - 3.0 * rho * inv_r) - sm * (s_b + s_c) / 3.0
+    coef_eye = b_r * xw + rho * sigma * inv_r - sm * tau * inv_r / 3.0
+    xx = xh[:, None] * xh[None, :]
+    eye = jnp.eye(3, dtype=positions.dtype)[:, :, None, None]
+    lead = functools.partial(hydro._lead, k=2)  # (P, P) scalars against (3, 3, P, P)
+    g = (
+        lead(coef_xx) * xx
+        + lead(da) * (f[:, None] * xh[None, :])
+        + lead(b_r) * (xh[:, None] * f[None, :])
+        + lead(s_b * sm * c) * (xh[:, None] * tm[None, :])
+        + lead(s_c * sm * c) * (tm[:, None] * xh[None, :])
+        + lead(sm * tau * inv_r) * (tm[:, None] * tm[None, :])
+        + lead(coef_eye) * eye
+    )
+    # s0 [(2 rho c xh_i + tau t_i)(xh . q)_j + tau c q_ij]
+    qm = q[:, :, None, :]
+    lhs = sm[None] * ((2.0 * rho * c)[None] * xh + tau[None] * tm)
+    xq = xh[0][None] * qm[0] + xh[1][None] * qm[1] + xh[2][None] * qm[2]
+    k = lhs[:, None] * xq[None, :] + lead(sm * tau * c) * qm
+    mu = lead(a_) * eye + lead(b_) * xx
+    return g, k, mu
+
+
 def pair_jacobian_full(
     model, positions, forces, force_jacobian, tangent_jacobian, s0, axis_jacobian=None
 ):
@@ -278,10 +366,30 @@ def pair_jacobian_full(
     a, eta = model.bead_radius, model.viscosity
     drag = 6.0 * jnp.pi * eta * a
     dtype = positions.dtype
+    t, q, e = tangent_jacobian
+    if axis_jacobian is None:
+        g, d_t, mu = _tangent_pair_tables(positions, forces, t, q, s0, a, eta, model.faxen)
+        # geometric part: the row sums as a matrix product (XLA:CPU's reductions over the
+        # last axis of these tables run several times slower)
+        rowsum = (g.reshape(9 * p, p) @ jnp.ones((p, 1), dtype)).reshape(3, 3, p, 1)
+        geo = jnp.eye(p, dtype=dtype)[None, None] * rowsum - g
+        # stresslet sources, sum_m d_t[i, j, n, m] e[m, p]: a matrix product here, so that
+        # d_t is evaluated once (fused into the shifted products it is evaluated thrice)
+        geo_src = geo + (d_t.reshape(9 * p, p) @ e).reshape(3, 3, p, p)
+        mobility = (
+            jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * p, 3 * p)
+            + jnp.eye(3 * p, dtype=dtype) / drag
+        )
+        if p <= DENSE_SOURCE_PRODUCT_MAX_BEADS:
+            k_dense = force_jacobian.reshape(3 * p, 3 * p)
+            src_f = (mobility @ k_dense).reshape(p, 3, p, 3)
+        else:
+            src_f = _times_banded(mobility, force_jacobian, _FORCE_JACOBIAN_BAND)
+        jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f
+        return _add_swimming(model, jac, positions, t, q, e, None), mobility
     x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, P_n, P_m)
     off = ~jnp.eye(p, dtype=bool)[None, None]
     g_f, mu = hydro._force_pair_jacobians(x, forces.T[:, None, :], a, eta, faxen=model.faxen)
-    t, q, e = tangent_jacobian
     axis = t if axis_jacobian is None else axis_jacobian[0]
     # the tangents' case: with q, the stresslet sources' sum_a k_t[i, a, n, m] q[a, j, m] in
     # closed form, (3_i, 3_j, P_n, P_m); off the tangents the kernel's derivative
@@ -315,22 +423,23 @@ def pair_jacobian_full(
     )
     src_f = _times_banded(mobility, force_jacobian, _FORCE_JACOBIAN_BAND)
     jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f
-    if model.motile:
-        q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
-        q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
-        if axis_jacobian is None:
-            d_swim = model._swimming_jacobian(q, e)
-        else:
-            d_swim = model.self_propulsion * axis_jacobian[1]
-        jac = jac + pair_sum_jacobian(
-            q_kernel,
-            positions,
-            model.self_propulsion * axis,
-            d_swim,
-            lambda w: w,
-            q_jac,
-        )
-    return jac, mobility
+    return _add_swimming(model, jac, positions, t, q, e, axis_jacobian), mobility
+
+
+def _add_swimming(model, jac, positions, t, q, e, axis_jacobian):
+    """`jac` plus the Jacobian of the motile beads' quadrupole flows (when `model.motile`)."""
+    if not model.motile:
+        return jac
+    a = model.bead_radius
+    q_kernel = functools.partial(hydro._pair_velocity_from_quadrupole, a=a)
+    q_jac = functools.partial(hydro._quadrupole_pair_jacobians, a=a)
+    if axis_jacobian is None:
+        axis, d_swim = t, model._swimming_jacobian(q, e)
+    else:
+        axis, d_swim = axis_jacobian[0], model.self_propulsion * axis_jacobian[1]
+    return jac + pair_sum_jacobian(
+        q_kernel, positions, model.self_propulsion * axis, d_swim, lambda w: w, q_jac
+    )
 
 
 def wall_image_jacobian(model, positions, forces, force_jacobian, stresslets_fn, swimming_fn):
@@ -697,34 +806,71 @@ class ActiveFilament(eqx.Module):
         )
         return self._local_forces(positions) + wca
 
-    def _force_jacobian_soa(self, positions):
-        """Exact Jacobian of `forces` in closed form, components leading: `(3, 3, N, N)` with
-        `[i, j, m, p]` = dF_{m,i}/dR_{p,j} (bonds, bending, clamp, alpha t, WCA pairs)."""
+    def _force_jacobian_parts(self, positions):
+        """The parts of the force Jacobian: the bands of the chain energy's Hessian
+        (`local_energy_hessian_bands`), the WCA pairs' `(3, 3, N, N)` (zero, and not
+        evaluated, while no pair is inside the cut-off), and the tangents' `(q, e)`."""
         clamp = self.clamp_direction if self.boundary == "clamped" else None
-        hessian = local_energy_hessian(
+        bands = local_energy_hessian_bands(
             positions, self.spring_constant, self.bond_length, self.bending_rigidity, clamp
         )
         _, q, e = _tangent_jacobian(positions)
         n = self.n_beads
         i = jnp.arange(n)
         pairs = jnp.abs(i[:, None] - i[None, :]) >= 2
-        wca = pair_potential_force_jacobian(
-            lambda x: wca_pair_hessian(x, self.self_avoidance_strength, self.self_avoidance_range),
-            positions,
-            pairs,
+        sigma = self.self_avoidance_range
+        x = positions.T[:, :, None] - positions.T[:, None, :]
+        r2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2]
+        touching = jnp.any(pairs & (r2 < 2.0 ** (1.0 / 3.0) * sigma**2))  # inside the cut-off
+        # the pair part only when some pair is inside the cut-off (under `vmap` both run)
+        wca = jax.lax.cond(
+            touching,
+            lambda: pair_potential_force_jacobian(
+                lambda x: wca_pair_hessian(x, self.self_avoidance_strength, sigma),
+                positions,
+                pairs,
+            ),
+            lambda: jnp.zeros((3, 3, n, n), positions.dtype),
         )
+        return bands, wca, q, e
+
+    def _wall_curvature(self, positions):
+        return _wall_energy_curvature(
+            positions, self.wall_strength, self.wall_range, self.bead_radius
+        )
+
+    def _force_jacobian_soa(self, positions):
+        """Exact Jacobian of `forces` in closed form, components leading: `(3, 3, N, N)` with
+        `[i, j, m, p]` = dF_{m,i}/dR_{p,j} (bonds, bending, clamp, alpha t, WCA pairs)."""
+        bands, wca, q, e = self._force_jacobian_parts(positions)
+        hessian = _bands_to_dense(bands, bead_major=False)
         jac = wca - hessian + self.tangential_force * (q[..., None] * e[None, None])
         if self.fluid == "wall":
-            c = _wall_energy_curvature(
-                positions, self.wall_strength, self.wall_range, self.bead_radius
-            )
-            jac = jac.at[2, 2].add(-jnp.diag(c))
+            jac = jac.at[2, 2].add(-jnp.diag(self._wall_curvature(positions)))
         return jac
 
     def _force_jacobian(self, positions):
-        """Exact `(N, 3, N, 3)` Jacobian of `forces`."""
-        soa = jax.lax.optimization_barrier(self._force_jacobian_soa(positions))
-        return jnp.transpose(soa, (2, 0, 3, 1))
+        """Exact `(N, 3, N, 3)` Jacobian of `forces`: the bonded band's blocks scattered into
+        the WCA pairs' part. (Built by broadcasting in this layout, XLA:CPU would evaluate the
+        bands' expressions again for each element of the output.)"""
+        bands, wca, q, e = self._force_jacobian_parts(positions)
+        n = self.n_beads
+        jac = jnp.transpose(wca, (2, 0, 3, 1))  # the cond's result is materialised: a copy
+        qb = self.tangential_force * jnp.transpose(q, (2, 0, 1))  # (N, 3, 3): alpha q_n
+        rows = np.arange(n)
+        for k in range(-2, 3):
+            m = rows[: n - abs(k)]
+            a, b = (m, m + k) if k >= 0 else (m - k, m)  # the blocks (a, b) = (n, n + k)
+            band = bands[abs(k)][..., : n - abs(k)]
+            hess = jnp.transpose(band, (2, 0, 1) if k >= 0 else (2, 1, 0))  # H_(a, b)
+            block = -hess
+            if abs(k) <= 1:  # alpha dt_a/dR_b = alpha q_a e_(a, b): e is tridiagonal
+                block = block + qb[a] * e[a, b][:, None, None]
+            jac = jac.at[a, :, b, :].add(block)
+        if self.fluid == "wall":
+            c = self._wall_curvature(positions)
+            jac = jac.at[rows, 2, rows, 2].add(-c)
+        return jac
 
     def active_axes(self, positions: Positions) -> Vectors:
         r"""The unit active axes $\mathbf{p}_n$, shape `(N, 3)`: the tangents, or for an

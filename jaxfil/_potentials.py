@@ -102,31 +102,23 @@ def _unit_pair_hessians(u, v, lu, lv):
     return huu, hvv, huv
 
 
-def _bond_difference_transpose(x, axis):
-    """`D^T x` along `axis` for the bond map `b_n = R_{n+1} - R_n`: `(D^T x)_p = x_{p-1} - x_p`."""
-    pad = [(0, 0)] * x.ndim
-    pad[axis] = (1, 1)
-    xp = jnp.pad(x, pad)
-    m = xp.shape[axis]
-    return jax.lax.slice_in_dim(xp, 0, m - 1, axis=axis) - jax.lax.slice_in_dim(xp, 1, m, axis=axis)
-
-
-def local_energy_hessian(
+def local_energy_hessian_bands(
     positions: Positions,
     spring_constant: Scalar,
     bond_length: Scalar,
     bending_rigidity: ScalarOrProfile,
     clamp_direction: jax.Array | None = None,
-) -> jax.Array:
-    r"""Exact Hessian of `bond_energy + bending_energy` (+ `clamp_energy` when
-    `clamp_direction` is given) in closed form, components leading: `(3, 3, N, N)` with
-    `[i, j, n, p]` $= \partial^2 U/\partial R_{n,i}\partial R_{p,j}$.
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    r"""The Hessian of `local_energy_hessian` by its bead-block bands, components leading:
+    `(h0, h1, h2)`, each `(3, 3, N)`, with `h_d[i, j, n]` $= \partial^2 U/\partial R_{n,i}
+    \partial R_{n+d,j}$ (zero where $n + d \ge N$); the blocks below the diagonal are their
+    transposes.
 
-    The energy depends on the bonds only; its bond Hessian is block tridiagonal (stretch on the
-    diagonal, each bending angle coupling two neighbouring bonds) and maps to the beads as
-    $D^T H_b D$.
+    The energy depends on the bonds only; its bond Hessian $H_b$ is block tridiagonal
+    (stretch on the diagonal, each bending angle coupling two neighbouring bonds) and maps to
+    the beads as $D^T H_b D$ (bead $n$ is the head of bond $n - 1$ and the tail of bond $n$).
 
-    **Arguments:** as `bond_energy`, `bending_energy` and `clamp_energy`.
+    **Arguments:** as `local_energy_hessian`.
     """
     b = bonds(positions)
     length = safe_norm(b)  # (M,)
@@ -146,13 +138,61 @@ def local_energy_hessian(
             d, bt[:, :1], jnp.ones((1,), positions.dtype), length[:1]
         )
         diag = diag.at[:, :, 0].add(-_clamp_rigidity(bending_rigidity) * h_clamp[:, :, 0])
-    off = -jnp.pad(huv, ((0, 0), (0, 0), (0, 1)))  # block (j, j + 1), zero for the last
-    m = b.shape[0]
-    eye_m = jnp.eye(m, dtype=positions.dtype)
-    sup = jnp.eye(m, k=1, dtype=positions.dtype)
-    upper = off[..., :, None] * sup[None, None]
-    h_b = diag[..., :, None] * eye_m[None, None] + upper + jnp.transpose(upper, (1, 0, 3, 2))
-    return _bond_difference_transpose(_bond_difference_transpose(h_b, 2), 3)
+    off = -huv  # the bond blocks H_b[j, j + 1], (3, 3, M - 1)
+    zero = jnp.zeros((3, 3, 1), positions.dtype)
+    o_mid = jnp.concatenate([zero, off, zero], -1)  # H_b[n - 1, n], (3, 3, N)
+    h0 = (
+        jnp.concatenate([zero, diag], -1)  # H_b[n - 1, n - 1]
+        + jnp.concatenate([diag, zero], -1)  # H_b[n, n]
+        - o_mid
+        - jnp.transpose(o_mid, (1, 0, 2))
+    )
+    h1 = jnp.concatenate([o_mid[..., :-1] - diag + o_mid[..., 1:], zero], -1)
+    h2 = jnp.concatenate([-off, zero, zero], -1)
+    return h0, h1, h2
+
+
+def _bands_to_dense(bands, bead_major):
+    r"""The dense symmetric-block matrix of `local_energy_hessian_bands`' bands: components
+    leading `(3, 3, N, N)`, or bead-major `(N, 3, N, 3)` with `bead_major`. Built by
+    broadcasting from the bands in the output's own layout, so that XLA:CPU writes it in one
+    loop (a transposed copy of the other layout would evaluate the bands again per element)."""
+    n = bands[0].shape[-1]
+    dtype = bands[0].dtype
+    out = 0.0
+    for k, band in enumerate(bands):
+        shift = jnp.eye(n, k=k, dtype=dtype)  # [n, n + k]
+        if bead_major:
+            upper = jnp.transpose(band, (2, 0, 1))[:, :, None, :]  # [n, i, ., j]
+            lower = jnp.transpose(band, (1, 2, 0))[None, :, :, :]  # [., i, p, j] = band[j, i, p]
+            out = out + upper * shift[:, None, :, None]
+            if k:
+                out = out + lower * shift.T[:, None, :, None]
+        else:
+            out = out + band[..., :, None] * shift[None, None]
+            if k:
+                out = out + jnp.transpose(band, (1, 0, 2))[..., None, :] * shift.T[None, None]
+    return out
+
+
+def local_energy_hessian(
+    positions: Positions,
+    spring_constant: Scalar,
+    bond_length: Scalar,
+    bending_rigidity: ScalarOrProfile,
+    clamp_direction: jax.Array | None = None,
+) -> jax.Array:
+    r"""Exact Hessian of `bond_energy + bending_energy` (+ `clamp_energy` when
+    `clamp_direction` is given) in closed form, components leading: `(3, 3, N, N)` with
+    `[i, j, n, p]` $= \partial^2 U/\partial R_{n,i}\partial R_{p,j}$ (from its bands,
+    `local_energy_hessian_bands`).
+
+    **Arguments:** as `bond_energy`, `bending_energy` and `clamp_energy`.
+    """
+    bands = local_energy_hessian_bands(
+        positions, spring_constant, bond_length, bending_rigidity, clamp_direction
+    )
+    return _bands_to_dense(bands, bead_major=False)
 
 
 def _interacting(index, n_beads, chain_length):
