@@ -244,10 +244,11 @@ def _times_banded(mobility, k, width):
 
 
 # Beads up to which the force sources' product with the mobility is one dense matrix product
-# (which XLA:CPU runs near the core's peak) rather than `_times_banded` (O(P^2), but its
-# gathers run at a few percent of it): the dense product is faster at P = 64 and slower from
-# about 128 (`experiments/bench_kernels.py --jacobian`).
-DENSE_SOURCE_PRODUCT_MAX_BEADS = 96
+# (which XLA:CPU runs near the core's peak) rather than `_times_banded` (O(P^2), its gathers
+# far slower per operation). Whole `velocity_jacobian`, free filament, one core (2026-12-24),
+# dense against banded: N = 16 53 / 62 us, 32 193 / 212, 48 480 / 452, 64 1013 / 1002,
+# 96 2644 / 2135, 128 6566 / 5485.
+DENSE_SOURCE_PRODUCT_MAX_BEADS = 40
 
 # Row blocks of the per-pair scalar tables (`_pair_scalars`): a loop over them is the only
 # boundary XLA:CPU keeps between the tables and the component tables built from them (it
