@@ -339,16 +339,23 @@ def pair_jacobian_full(
 
     With $\mathbf{x}_{nm} = \mathbf{R}_n - \mathbf{R}_m$ and the closed-form pair
     derivatives of `jaxfil._hydro` evaluated on the whole pair table at once (components
-    leading, so that XLA vectorises over pairs):
+    leading, so that XLA vectorises over pairs; for stresslets along the tangents from
+    per-pair scalars computed once, `_tangent_pair_tables`):
 
     - geometric part: each pair kernel moves with both of its beads,
       $\sum_{m\ne n} \partial_{\mathbf{x}}\mathbf{K}_{nm}(\delta_{np} - \delta_{mp})$;
-    - forces: the mobility matrix times the force Jacobian (`_times_banded`: the bonded
+    - forces: the mobility matrix times the force Jacobian (up to
+      `DENSE_SOURCE_PRODUCT_MAX_BEADS` one dense product; beyond, `_times_banded`: the bonded
       forces' band of five beads in $O(P^2)$, the pair forces beyond it by a dense product
       only while beads touch);
     - stresslets $s_0(\mathbf{t}\mathbf{t} - \mathbf{I}/3)$: through the tangents,
       $\sum_m \partial\mathbf{K}_{nm}/\partial\mathbf{t}_m\,Q_m E_{mp}$
-      (`_tangent_jacobian`), three shifted products with the constant tridiagonal $E$.
+      (`_tangent_jacobian`), a product with the constant tridiagonal $E$.
+
+    The layout of the work is set by XLA:CPU's fusion (profiled: `jax.profiler` with
+    `XLA_FLAGS=--xla_cpu_enable_xprof_traceme=true`): it drops `optimization_barrier`s and
+    fuses cheap-looking producers into each consumer, so tables are materialised by a loop
+    boundary or by feeding a matrix product, never by a barrier.
 
     **Arguments:** `model`, an `ActiveFilament` giving $a$, $\eta$, `faxen`, `motile` and
     $v_s$; `positions` `(P, 3)`; `forces` `(P, 3)`, the values in the geometric part (a
@@ -415,9 +422,9 @@ def pair_jacobian_full(
         k2 = jnp.transpose(d_t, (0, 2, 3, 1)).reshape(3 * p, 3 * p)
         src_s = (k2 @ axis_jacobian[1].reshape(3 * p, 3 * p)).reshape(3, p, p, 3)
         src_s = jnp.transpose(src_s, (0, 3, 1, 2))
-    # force sources: (mobility matrix) @ (force Jacobian)
-    # transposes act on materialised arrays: XLA:CPU fused into a transposing loop
-    # recomputes its producers element by element, several times slower
+    # force sources: (mobility matrix) @ (force Jacobian). The barrier asks for the tables
+    # materialised before the transposes (a transposing loop fused with its producers
+    # recomputes them element by element); XLA:CPU drops it (see the docstring)
     mu, geo_src = jax.lax.optimization_barrier((mu, geo + src_s))
     mobility = (
         jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * p, 3 * p) + jnp.eye(3 * p, dtype=dtype) / drag
