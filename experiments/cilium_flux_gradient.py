@@ -1,0 +1,214 @@
+"""The derivative of a beating cilium's mean pumped flux with respect to its activity profile,
+through its limit cycle: which beads' activity drives the pumping, once the beat's own
+response is counted.
+
+    python experiments/cilium_flux_gradient.py [--n-beads 16] [--activity 280] [--tilt 30]
+
+A clamped filament standing on the no-slip wall, its clamp tilted from the wall normal by
+`--tilt` degrees in the x-z plane (first bead at height 3a, paper parameters), beats above its
+threshold (A_c = 231.6 at N = 16 upright, `experiments/cilium_threshold.py`). A tilted beat is
+asymmetric and pumps a net flux along the wall (`experiments/cilium_beat.py`: +1.94 a^3 per
+unit time at N = 32, A_s = 100, 45 degrees). Steps, each a check:
+
+1. **The beat**: `jaxfil.simulate` from the tilted straight shape kicked in its plane,
+   classified by `classify_run` over the second half.
+2. **Its limit cycle**: `jaxfil.limit_cycle` from the run's last frame; an independent solve
+   over one period closes the orbit.
+3. **Mean flux, two routes**: the mean of `ActiveFilament.volume_flux` over the orbit's phase
+   grid (spectral), against the trapezoidal time average over the whole periods of the run.
+4. **Its gradient** with respect to the per-bead stresslet profile s0(n) (N entries), by
+   `jax.grad` through `limit_cycle` (the implicit function theorem, reverse mode: one adjoint
+   pass, whatever N). Checked along two directions (the uniform profile, and a random one)
+   against central differences of converged orbits.
+5. **Frozen shape against the whole response**: the orbit mean of the flux's direct
+   sensitivity at fixed shapes (`jax.jacfwd` at each phase, as in notebook 06), against the
+   whole derivative; their difference is the beat's own response to the profile.
+
+Writes `experiments/output/cilium_flux_gradient.json` and `cilium_flux_gradient.png`; exits
+with status 1 if a check fails.
+"""
+
+import argparse
+import json
+import math
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxfil
+
+OUT = pathlib.Path(__file__).resolve().parent / "output"
+HEIGHT = 3.0
+
+
+def start_shape(n, b0, tilt, kick, seed=0):
+    """Straight along the tilted clamp direction from (0, 0, HEIGHT), kicked in the x-z plane."""
+    d = np.array([math.sin(tilt), 0.0, math.cos(tilt)])
+    normal = np.array([math.cos(tilt), 0.0, -math.sin(tilt)])
+    rng = np.random.default_rng(seed)
+    r = np.array([0.0, 0.0, HEIGHT]) + b0 * np.arange(n)[:, None] * d
+    r[2:] += kick * rng.normal(size=(n - 2, 1)) * normal
+    return jnp.asarray(r), d
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--n-beads", type=int, default=16)
+    p.add_argument("--activity", type=float, default=280.0, help="activity number A_s")
+    p.add_argument("--tilt", type=float, default=30.0, help="clamp tilt from the normal (deg)")
+    p.add_argument("--t-settle", type=float, default=6e6)
+    p.add_argument("--step", type=float, default=1e-3, help="relative central-difference step")
+    args = p.parse_args()
+    n = args.n_beads
+    report, failed = {"args": vars(args)}, []
+
+    def check(name, ok, detail):
+        print(f"[{'ok' if ok else 'FAILED'}] {name}: {detail}", flush=True)
+        report.setdefault("checks", []).append(dict(name=name, ok=bool(ok), detail=detail))
+        if not ok:
+            failed.append(name)
+
+    r0, d = start_shape(n, 4.0, math.radians(args.tilt), kick=0.05)
+    fil = jaxfil.ActiveFilament.from_activity_number(
+        args.activity, n_beads=n, boundary="clamped", fluid="wall", clamp_direction=tuple(d)
+    )
+    s0 = float(fil.stresslet)
+    profile0 = jnp.full((n,), s0)
+    fil_p = jaxfil.with_parameters(fil, stresslet=profile0)
+
+    # 1. the beat
+    t0 = time.perf_counter()
+    run = jaxfil.simulate(
+        fil_p, r0, args.t_settle, n_saves=801, rtol=1e-7, atol=1e-9, max_steps=400_000
+    )
+    half = run.t.shape[0] // 2
+    state = jaxfil.classify_run(fil_p, run.t[half:], run.positions[half:])
+    report["beat"] = dict(summary=state.summary(), seconds=time.perf_counter() - t0)
+    check(
+        "a tilted beat at the wall",
+        state.state == "oscillating",
+        f"N = {n}, A_s = {args.activity:g}, tilt {args.tilt:g} deg: {state.summary()} "
+        f"({time.perf_counter() - t0:.0f} s)",
+    )
+    if state.state != "oscillating":
+        return finish(report, failed)
+
+    # 2. its limit cycle
+    kw = dict(rtol=1e-9, atol=1e-11, tol=1e-7)
+    t0 = time.perf_counter()
+    cyc = jaxfil.limit_cycle(fil_p, run.positions[-1], float(state.period), **kw)
+    period = float(cyc.period)
+    back = jaxfil.simulate(fil_p, cyc.positions, period, n_saves=2, rtol=1e-10, atol=1e-12)
+    closure = float(jnp.max(jnp.abs(back.positions[-1] - cyc.positions)))
+    mu = np.abs(np.asarray(cyc.multipliers))
+    report["limit_cycle"] = dict(
+        period=period, closure=closure, iterations=int(cyc.iterations),
+        multipliers=mu[:8].tolist(), seconds=time.perf_counter() - t0,
+    )  # fmt: skip
+    check(
+        "limit cycle of the tilted beat",
+        int(cyc.status) == 0 and closure < 1e-4,
+        f"T = {period:.8g} (classify_run {float(state.period):.6g}), closure {closure:.1e}, "
+        f"|multipliers| {np.round(mu[:5], 4)} ({time.perf_counter() - t0:.0f} s)",
+    )
+
+    # 3. the mean flux: orbit phases against the run's whole periods
+    flux = jax.jit(jax.vmap(fil_p.volume_flux))
+    q_orbit = float(jnp.mean(flux(cyc.orbit)))
+    t, qs = np.asarray(run.t), np.asarray(flux(run.positions))
+    n_per = int((t[-1] - t[half]) // period)
+    sel = t >= t[-1] - n_per * period
+    q_run = float(np.trapezoid(qs[sel], t[sel]) / (t[sel][-1] - t[sel][0]))
+    amp = 0.5 * float(qs[sel].max() - qs[sel].min())
+    report["mean_flux"] = dict(orbit=q_orbit, run=q_run, periods=n_per, swing=amp)
+    check(
+        "mean flux: orbit against the run",
+        q_orbit != 0.0 and abs(q_run - q_orbit) < 0.02 * abs(q_orbit) + 1e-3 * amp,
+        f"orbit mean {q_orbit:.6g}, run average over {n_per} periods {q_run:.6g} "
+        f"(instantaneous swing +-{amp:.3g})",
+    )
+
+    # 4. its gradient in the stresslet profile, through the limit cycle
+    def mean_flux(profile):
+        f = jaxfil.with_parameters(fil, stresslet=profile)
+        c = jaxfil.limit_cycle(f, cyc.positions, period, period_window=None, **kw)
+        return jnp.mean(jax.vmap(f.volume_flux)(c.orbit))
+
+    t0 = time.perf_counter()
+    grad = np.asarray(jax.grad(mean_flux)(profile0))
+    t_grad = time.perf_counter() - t0
+    rng = np.random.default_rng(3)
+    directions = {"uniform": np.ones(n), "random": rng.normal(size=n)}
+    report["gradient"] = dict(profile=grad.tolist(), seconds=t_grad, directions={})
+    for name, v in directions.items():
+        v = v / np.linalg.norm(v)
+        h = args.step * s0
+        t0 = time.perf_counter()
+        up = float(mean_flux(profile0 + h * jnp.asarray(v)))
+        down = float(mean_flux(profile0 - h * jnp.asarray(v)))
+        central = (up - down) / (2 * h)
+        ift = float(grad @ v)
+        rel = abs(ift / central - 1)
+        report["gradient"]["directions"][name] = dict(ift=ift, central=central, relative=rel)
+        check(
+            f"d(mean flux)/d(s0 profile) along the {name} direction",
+            rel < 1e-4,
+            f"IFT {ift:.8g}, central differences {central:.8g} (h = {h:.2g}), relative "
+            f"{rel:.1e} ({time.perf_counter() - t0:.0f} s; the gradient: {t_grad:.0f} s)",
+        )
+
+    # 5. the frozen-shape part: the direct sensitivity at fixed shapes, averaged over the orbit
+    def flux_at(profile, r):
+        return jaxfil.with_parameters(fil, stresslet=profile).volume_flux(r)
+
+    frozen = np.asarray(
+        jnp.mean(jax.jit(jax.vmap(jax.jacfwd(flux_at), in_axes=(None, 0)))(profile0, cyc.orbit), 0)
+    )
+    report["frozen_shape"] = frozen.tolist()
+    print(
+        "dQ/ds0_n through the beat:", np.round(grad, 3), "\n  at frozen shapes:",
+        np.round(frozen, 3),
+    )  # fmt: skip
+    figure(grad, frozen, q_orbit, s0, args)
+    return finish(report, failed)
+
+
+def figure(grad, frozen, q, s0, args):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(grad)
+    fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    beads = np.arange(1, n + 1)
+    ax.bar(beads - 0.2, grad * s0 / q, 0.4, label="through the beat (limit cycle, IFT)")
+    ax.bar(beads + 0.2, frozen * s0 / q, 0.4, label="at frozen shapes")
+    ax.axhline(0.0, color="k", lw=0.6)
+    ax.set_xlabel("bead n (1: clamped base)")
+    ax.set_ylabel(r"$(s_0/\bar Q)\,\partial \bar Q/\partial s_{0,n}$")
+    ax.set_title(
+        f"mean pumped flux, N = {n}, A_s = {args.activity:g}, tilt {args.tilt:g} deg",
+        fontsize=10,
+    )
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    OUT.mkdir(exist_ok=True)
+    fig.savefig(OUT / "cilium_flux_gradient.png", dpi=130)
+
+
+def finish(report, failed):
+    OUT.mkdir(exist_ok=True)
+    (OUT / "cilium_flux_gradient.json").write_text(json.dumps(report, indent=1))
+    print(f"wrote {OUT / 'cilium_flux_gradient.json'}")
+    if failed:
+        print("FAILED:", ", ".join(failed))
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    jax.config.update("jax_enable_x64", True)
+    main()
