@@ -17,6 +17,7 @@ import jax.scipy.linalg as jsl
 import numpy as np
 from diffrax._term import WrapTerm
 
+from jaxfil._rosenbrock import check_ode_state
 from jaxfil._stage_tangents import _field_jacobian
 
 # ROS34PW2 (Rang & Angermann 2005, "New Rosenbrock W-methods of order 3 for partial
@@ -121,13 +122,7 @@ class Ros34PW2(diffrax.AbstractAdaptiveSolver):
         return 3
 
     def init(self, terms, t0, t1, y0, args):
-        inner = terms.term if isinstance(terms, WrapTerm) else terms
-        if type(inner) is not diffrax.ODETerm:
-            raise ValueError(
-                f"Ros34PW2 solves ODEs given as one `diffrax.ODETerm`; got {type(inner).__name__}."
-            )
-        if not (isinstance(y0, jax.Array) and jnp.issubdtype(y0.dtype, jnp.floating)):
-            raise ValueError("Ros34PW2 needs the state `y0` as one floating-point array.")
+        check_ode_state("Ros34PW2", terms, y0)
         n = y0.size
         zeros = jnp.zeros((n, n), y0.dtype)
         # age = jacobian_age: the first step evaluates the Jacobian

@@ -148,6 +148,18 @@ _H = np.array(
 )
 
 
+def check_ode_state(name, terms, y0):
+    """A linearly implicit solver's `init` checks: one `diffrax.ODETerm` (possibly wrapped by
+    diffrax) and one floating-point array state, else a `ValueError` naming what it got."""
+    inner = terms.term if isinstance(terms, WrapTerm) else terms
+    if type(inner) is not diffrax.ODETerm:
+        raise ValueError(
+            f"{name} solves ODEs given as one `diffrax.ODETerm`; got {type(inner).__name__}."
+        )
+    if not (isinstance(y0, jax.Array) and jnp.issubdtype(y0.dtype, jnp.floating)):
+        raise ValueError(f"{name} needs the state `y0` as one floating-point array.")
+
+
 class _RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
     """The dense output of a Rodas step: a quartic in s = (t - t0) / (t1 - t0)."""
 
@@ -184,13 +196,7 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         return 5
 
     def init(self, terms, t0, t1, y0, args):
-        inner = terms.term if isinstance(terms, WrapTerm) else terms
-        if type(inner) is not diffrax.ODETerm:
-            raise ValueError(
-                f"Rodas5P solves ODEs given as one `diffrax.ODETerm`; got {type(inner).__name__}."
-            )
-        if not (isinstance(y0, jax.Array) and jnp.issubdtype(y0.dtype, jnp.floating)):
-            raise ValueError("Rodas5P needs the state `y0` as one floating-point array.")
+        check_ode_state("Rodas5P", terms, y0)
         return None
 
     def func(self, terms, t0, y0, args):
