@@ -35,6 +35,7 @@ from ._geometry import (
 from ._jacobian import pair_potential_force_jacobian, pair_sum_jacobian
 from ._potentials import (
     _bands_to_dense,
+    _wca_cutoff_squared,
     bending_energy,
     bond_energy,
     clamp_energy,
@@ -829,7 +830,7 @@ class ActiveFilament(eqx.Module):
         sigma = self.self_avoidance_range
         x = positions.T[:, :, None] - positions.T[:, None, :]
         r2 = x[0] * x[0] + x[1] * x[1] + x[2] * x[2]
-        touching = jnp.any(pairs & (r2 < 2.0 ** (1.0 / 3.0) * sigma**2))  # inside the cut-off
+        touching = jnp.any(pairs & (r2 < _wca_cutoff_squared(sigma)))
         # the pair part only when some pair is inside the cut-off (under `vmap` both run)
         wca = jax.lax.cond(
             touching,
@@ -851,7 +852,7 @@ class ActiveFilament(eqx.Module):
         """Exact Jacobian of `forces` in closed form, components leading: `(3, 3, N, N)` with
         `[i, j, m, p]` = dF_{m,i}/dR_{p,j} (bonds, bending, clamp, alpha t, WCA pairs)."""
         bands, wca, q, e = self._force_jacobian_parts(positions)
-        hessian = _bands_to_dense(bands, bead_major=False)
+        hessian = _bands_to_dense(bands)
         jac = wca - hessian + self.tangential_force * (q[..., None] * e[None, None])
         if self.fluid == "wall":
             jac = jac.at[2, 2].add(-jnp.diag(self._wall_curvature(positions)))

@@ -152,26 +152,16 @@ def local_energy_hessian_bands(
     return h0, h1, h2
 
 
-def _bands_to_dense(bands, bead_major):
-    r"""The dense symmetric-block matrix of `local_energy_hessian_bands`' bands: components
-    leading `(3, 3, N, N)`, or bead-major `(N, 3, N, 3)` with `bead_major`. Built by
-    broadcasting from the bands in the output's own layout, so that XLA:CPU writes it in one
-    loop (a transposed copy of the other layout would evaluate the bands again per element)."""
+def _bands_to_dense(bands):
+    r"""The dense `(3, 3, N, N)` matrix (components leading) of `local_energy_hessian_bands`'
+    bands, the blocks below the diagonal the transposes of those above."""
     n = bands[0].shape[-1]
-    dtype = bands[0].dtype
     out = 0.0
     for k, band in enumerate(bands):
-        shift = jnp.eye(n, k=k, dtype=dtype)  # [n, n + k]
-        if bead_major:
-            upper = jnp.transpose(band, (2, 0, 1))[:, :, None, :]  # [n, i, ., j]
-            lower = jnp.transpose(band, (1, 2, 0))[None, :, :, :]  # [., i, p, j] = band[j, i, p]
-            out = out + upper * shift[:, None, :, None]
-            if k:
-                out = out + lower * shift.T[:, None, :, None]
-        else:
-            out = out + band[..., :, None] * shift[None, None]
-            if k:
-                out = out + jnp.transpose(band, (1, 0, 2))[..., None, :] * shift.T[None, None]
+        shift = jnp.eye(n, k=k, dtype=band.dtype)[None, None]  # [n, n + k]
+        out = out + band[..., :, None] * shift
+        if k:
+            out = out + jnp.transpose(band, (1, 0, 2))[..., None, :] * jnp.swapaxes(shift, 2, 3)
     return out
 
 
@@ -192,7 +182,12 @@ def local_energy_hessian(
     bands = local_energy_hessian_bands(
         positions, spring_constant, bond_length, bending_rigidity, clamp_direction
     )
-    return _bands_to_dense(bands, bead_major=False)
+    return _bands_to_dense(bands)
+
+
+def _wca_cutoff_squared(sigma: Scalar) -> jax.Array:
+    r"""The square of the WCA cut-off $2^{1/6}\sigma$, beyond which a pair does not interact."""
+    return 2.0 ** (1.0 / 3.0) * sigma**2
 
 
 def _interacting(index, n_beads, chain_length):
@@ -228,7 +223,7 @@ def _wca_block(index, y, positions, strength, sigma, chain_length):
     dy = y[:, 1:2] - positions[None, :, 1]
     dz = y[:, 2:3] - positions[None, :, 2]
     r2 = dx * dx + dy * dy + dz * dz
-    cutoff2 = 2.0 ** (1.0 / 3.0) * sigma**2
+    cutoff2 = _wca_cutoff_squared(sigma)
     # double where: excluded and distant pairs never reach the singular formula
     active = _interacting(index, positions.shape[0], chain_length) & (r2 < cutoff2)
     r2s = jnp.where(active, r2, cutoff2)
@@ -326,7 +321,7 @@ def wca_pair_energy(x, strength: Scalar, sigma: Scalar) -> jax.Array:
     r"""WCA energy of one pair at separation `x` `(3,)`; zero (with zero derivatives) beyond the
     cut-off $2^{1/6}\sigma$ and at `x = 0` handled as infinitely repulsive only if reached."""
     r2 = jnp.sum(x * x)
-    cutoff2 = 2.0 ** (1.0 / 3.0) * sigma**2
+    cutoff2 = _wca_cutoff_squared(sigma)
     active = r2 < cutoff2
     r2_safe = jnp.where(active, r2, cutoff2)
     inv6 = (sigma**2 / r2_safe) ** 3
@@ -341,7 +336,7 @@ def wca_pair_hessian(x, strength: Scalar, sigma: Scalar) -> jax.Array:
     is `(3, 3, *B)`.
     """
     r2 = jnp.sum(x * x, axis=0)
-    cutoff2 = 2.0 ** (1.0 / 3.0) * sigma**2
+    cutoff2 = _wca_cutoff_squared(sigma)
     active = r2 < cutoff2
     r2_safe = jnp.where(active, r2, cutoff2)
     inv6 = (sigma**2 / r2_safe) ** 3
