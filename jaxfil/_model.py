@@ -345,7 +345,7 @@ def pair_jacobian_full(
 
     - geometric part: each pair kernel moves with both of its beads,
       $\sum_{m\ne n} \partial_{\mathbf{x}}\mathbf{K}_{nm}(\delta_{np} - \delta_{mp})$;
-    - forces: the mobility matrix times the force Jacobian (up to
+    - forces: the mobility matrix times the force Jacobian (`_force_sources`: up to
       `DENSE_SOURCE_PRODUCT_MAX_BEADS` one dense product; beyond, `_times_banded`: the bonded
       forces' band of five beads in $O(P^2)$, the pair forces beyond it by a dense product
       only while beads touch);
@@ -385,15 +385,7 @@ def pair_jacobian_full(
         # stresslet sources, sum_m d_t[i, j, n, m] e[m, p]: a matrix product here, so that
         # d_t is evaluated once (fused into the shifted products it is evaluated thrice)
         geo_src = geo + (d_t.reshape(9 * p, p) @ e).reshape(3, 3, p, p)
-        mobility = (
-            jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * p, 3 * p)
-            + jnp.eye(3 * p, dtype=dtype) / drag
-        )
-        if p <= DENSE_SOURCE_PRODUCT_MAX_BEADS:
-            k_dense = force_jacobian.reshape(3 * p, 3 * p)
-            src_f = (mobility @ k_dense).reshape(p, 3, p, 3)
-        else:
-            src_f = _times_banded(mobility, force_jacobian, _FORCE_JACOBIAN_BAND)
+        mobility, src_f = _force_sources(mu, force_jacobian, drag)
         jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f
         return _add_swimming(model, jac, positions, t, q, e, None), mobility
     x = positions.T[:, :, None] - positions.T[:, None, :]  # (3, P_n, P_m)
@@ -427,12 +419,23 @@ def pair_jacobian_full(
     # materialised before the transposes (a transposing loop fused with its producers
     # recomputes them element by element); XLA:CPU drops it (see the docstring)
     mu, geo_src = jax.lax.optimization_barrier((mu, geo + src_s))
-    mobility = (
-        jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * p, 3 * p) + jnp.eye(3 * p, dtype=dtype) / drag
-    )
-    src_f = _times_banded(mobility, force_jacobian, _FORCE_JACOBIAN_BAND)
+    mobility, src_f = _force_sources(mu, force_jacobian, drag)
     jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f
     return _add_swimming(model, jac, positions, t, q, e, axis_jacobian), mobility
+
+
+def _force_sources(mu, force_jacobian, drag):
+    """The mobility `(3P, 3P)` (bead-major, self terms `I / drag`) from its pair blocks `mu`
+    `(3, 3, P, P)`, and its product with the force Jacobian `(P, 3, P, 3)`: one dense product
+    up to `DENSE_SOURCE_PRODUCT_MAX_BEADS`, `_times_banded` beyond."""
+    p = mu.shape[-1]
+    mobility = jnp.transpose(mu, (2, 0, 3, 1)).reshape(3 * p, 3 * p)
+    mobility = mobility + jnp.eye(3 * p, dtype=mu.dtype) / drag
+    if p <= DENSE_SOURCE_PRODUCT_MAX_BEADS:
+        src_f = (mobility @ force_jacobian.reshape(3 * p, 3 * p)).reshape(p, 3, p, 3)
+    else:
+        src_f = _times_banded(mobility, force_jacobian, _FORCE_JACOBIAN_BAND)
+    return mobility, src_f
 
 
 def _add_swimming(model, jac, positions, t, q, e, axis_jacobian):
