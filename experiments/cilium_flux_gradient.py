@@ -29,7 +29,6 @@ with status 1 if a check fails.
 """
 
 import argparse
-import json
 import math
 import pathlib
 import time
@@ -37,6 +36,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _checks import CheckReport
 
 import jaxfil
 
@@ -63,13 +63,8 @@ def main():
     p.add_argument("--step", type=float, default=1e-3, help="relative central-difference step")
     args = p.parse_args()
     n = args.n_beads
-    report, failed = {"args": vars(args)}, []
-
-    def check(name, ok, detail):
-        print(f"[{'ok' if ok else 'FAILED'}] {name}: {detail}", flush=True)
-        report.setdefault("checks", []).append(dict(name=name, ok=bool(ok), detail=detail))
-        if not ok:
-            failed.append(name)
+    checks = CheckReport(OUT / "cilium_flux_gradient.json", args=vars(args))
+    report, check = checks.report, checks.check
 
     r0, d = start_shape(n, 4.0, math.radians(args.tilt), kick=0.05)
     fil = jaxfil.ActiveFilament.from_activity_number(
@@ -94,7 +89,7 @@ def main():
         f"({time.perf_counter() - t0:.0f} s)",
     )
     if state.state != "oscillating":
-        return finish(report, failed)
+        return checks.finish()
 
     # 2. its limit cycle
     kw = dict(rtol=1e-9, atol=1e-11, tol=1e-7)
@@ -173,7 +168,7 @@ def main():
         np.round(frozen, 3),
     )  # fmt: skip
     figure(grad, frozen, q_orbit, s0, args)
-    return finish(report, failed)
+    return checks.finish()
 
 
 def figure(grad, frozen, q, s0, args):
@@ -198,15 +193,6 @@ def figure(grad, frozen, q, s0, args):
     fig.tight_layout()
     OUT.mkdir(exist_ok=True)
     fig.savefig(OUT / "cilium_flux_gradient.png", dpi=130)
-
-
-def finish(report, failed):
-    OUT.mkdir(exist_ok=True)
-    (OUT / "cilium_flux_gradient.json").write_text(json.dumps(report, indent=1))
-    print(f"wrote {OUT / 'cilium_flux_gradient.json'}")
-    if failed:
-        print("FAILED:", ", ".join(failed))
-        raise SystemExit(1)
 
 
 if __name__ == "__main__":

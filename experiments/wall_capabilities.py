@@ -39,6 +39,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from _checks import CheckReport
 
 import jaxfil
 
@@ -61,13 +62,8 @@ def main():
     p.add_argument("--activity-range", type=float, nargs=2, default=[0.0, 2000.0])
     args = p.parse_args()
     n = args.n_beads
-    report, failed = {"args": vars(args)}, []
-
-    def check(name, ok, detail):
-        print(f"[{'ok' if ok else 'FAILED'}] {name}: {detail}", flush=True)
-        report.setdefault("checks", []).append(dict(name=name, ok=bool(ok), detail=detail))
-        if not ok:
-            failed.append(name)
+    checks = CheckReport(OUT / "wall_capabilities.json", args=vars(args))
+    report, check = checks.report, checks.check
 
     # 1. the threshold by the CLI and by the library
     t0 = time.perf_counter()
@@ -125,7 +121,7 @@ def main():
         f"A_s = {a_s:.4g}, t = {t_settle:.3g}: {state.summary()} ({t_run:.0f} s)",
     )
     if state.state != "oscillating":
-        return finish(report, failed)
+        return checks.finish()
 
     # 3. the limit cycle
     t0 = time.perf_counter()
@@ -225,16 +221,7 @@ def main():
         f"Laplace std of the logs {np.round(std, 6)}, inside the 95 % intervals {inside} "
         f"({res.n_steps} steps, {time.perf_counter() - t0:.0f} s)",
     )
-    return finish(report, failed)
-
-
-def finish(report, failed):
-    OUT.mkdir(exist_ok=True)
-    (OUT / "wall_capabilities.json").write_text(json.dumps(report, indent=1))
-    print(f"wrote {OUT / 'wall_capabilities.json'}")
-    if failed:
-        print("FAILED:", ", ".join(failed))
-        raise SystemExit(1)
+    return checks.finish()
 
 
 if __name__ == "__main__":
