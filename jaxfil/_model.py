@@ -218,24 +218,58 @@ def _times_tridiagonal(w, e):
     return out + jnp.pad(lower, pad + [(0, 1)]) + jnp.pad(upper, pad + [(1, 0)])
 
 
+# Column chunk of `_times_banded`, in beads: each chunk's product is one dense
+# `(3P, 3(C + 2w)) @ (3(C + 2w), 3C)` matrix product. Measured (one core, 2026-12-24,
+# N = 64): C = 4, 8, 12, 16 took 146, 142, 180, 181 us; gathering the band's mobility
+# windows instead, 344 us; the dense product, 348 us.
+_BAND_CHUNK_BEADS = 8
+
+
+def _times_banded_columns(w, e, width):
+    """`w @ e` for `w` `(R, P)` and `e` `(P, P)` zero beyond `width` of its diagonal, by
+    column chunks of `_BAND_CHUNK_BEADS`: each one dense product over the rows of `e` it
+    needs (static slices of the zero-padded matrices)."""
+    p = e.shape[0]
+    c = _BAND_CHUNK_BEADS
+    n_chunks = -(-p // c)
+    extra = n_chunks * c - p
+    e_pad = jnp.pad(e, ((width, width + extra), (0, extra)))
+    w_pad = jnp.pad(w, ((0, 0), (width, width + extra)))
+    window = c + 2 * width
+    chunks = [
+        w_pad[:, j * c : j * c + window] @ e_pad[j * c : j * c + window, j * c : (j + 1) * c]
+        for j in range(n_chunks)
+    ]
+    return jnp.concatenate(chunks, axis=1)[:, :p]
+
+
 def _times_banded(mobility, k, width):
     r"""`mobility @ k` as `(P, 3, P, 3)`, for `mobility` `(3P, 3P)` and a force Jacobian
     `k` `(P, 3, P, 3)` whose bead blocks within `width` beads of the diagonal are the bonded
     forces' and the rest the pair forces' (WCA, zero unless beads touch).
 
-    The band as gathered `(3P, P, 2w + 1, 3)` products, `O(P^2 w)`; the blocks beyond it by
-    one dense `O(P^3)` product only when one of them is nonzero (a `lax.cond`: under `vmap` both
-    branches run). Exact either way."""
+    The band by column chunks of `_BAND_CHUNK_BEADS` beads: the columns of chunk $J$ take
+    the rows of its beads and `width` on either side only, so each chunk is one dense matrix
+    product over those rows (static slices of the zero-padded matrices), $O(P^2 (C + 2w))$
+    in all rather than $O(P^3)$. The blocks beyond the band by one dense product only when
+    one of them is nonzero (a `lax.cond`: under `vmap` both branches run). Exact either way."""
     p = k.shape[0]
-    offsets = jnp.arange(-width, width + 1)
+    c = _BAND_CHUNK_BEADS
     cols = jnp.arange(p)
-    rows = cols[:, None] + offsets[None, :]  # (P, 2w + 1): the bead m of block K[m, :, p, :]
-    inside = (rows >= 0) & (rows < p)
-    rows = jnp.clip(rows, 0, p - 1)
-    blocks = jnp.where(inside[..., None, None], k[rows, :, cols[:, None], :], 0.0)
-    mu = mobility.reshape(3 * p, p, 3)[:, rows, :]  # (3P, P, 2w + 1, 3)
-    band = jnp.einsum("rpdi,pdij->rpj", mu, blocks).reshape(p, 3, p, 3)
     far = (jnp.abs(cols[:, None] - cols[None, :]) > width)[:, None, :, None]
+    k_near = jnp.where(far, 0.0, k).reshape(3 * p, 3 * p)
+    n_chunks = -(-p // c)
+    extra = n_chunks * c - p  # the last chunk's padding, in beads
+    # bead m of row block (chunk J, window w) is padded row index 3 (m + width)
+    k_pad = jnp.pad(k_near, ((3 * width, 3 * (width + extra)), (0, 3 * extra)))
+    m_pad = jnp.pad(mobility, ((0, 0), (3 * width, 3 * (width + extra))))
+    window = 3 * (c + 2 * width)
+    chunks = [
+        m_pad[:, 3 * j * c : 3 * j * c + window]
+        @ k_pad[3 * j * c : 3 * j * c + window, 3 * j * c : 3 * (j + 1) * c]
+        for j in range(n_chunks)
+    ]
+    band = jnp.concatenate(chunks, axis=1)[:, : 3 * p].reshape(p, 3, p, 3)
     k_far = jnp.where(far, k, 0.0)
     return band + jax.lax.cond(
         jnp.any(k_far != 0.0),
@@ -245,10 +279,10 @@ def _times_banded(mobility, k, width):
 
 
 # Beads up to which the force sources' product with the mobility is one dense matrix product
-# (which XLA:CPU runs near the core's peak) rather than `_times_banded` (O(P^2), its gathers
-# far slower per operation). Whole `velocity_jacobian`, free filament, one core (2026-12-24),
-# dense against banded: N = 16 53 / 62 us, 32 193 / 212, 48 480 / 452, 64 1013 / 1002,
-# 96 2644 / 2135, 128 6566 / 5485.
+# (which XLA:CPU runs near the core's peak) rather than `_times_banded` (its chunks' products
+# smaller, so slower per operation). Whole `velocity_jacobian`, free filament, one core
+# (2026-12-24), dense against banded: N = 16 45 / 49 us, 24 91 / 117, 32 163 / 176,
+# 48 419 / 392, 64 927 / 744, 96 2658 / 1747, 128 6316 / 3273.
 DENSE_SOURCE_PRODUCT_MAX_BEADS = 40
 
 # Row blocks of the per-pair scalar tables (`_pair_scalars`): a loop over them is the only
@@ -384,7 +418,9 @@ def pair_jacobian_full(
         geo = jnp.eye(p, dtype=dtype)[None, None] * rowsum - g
         # stresslet sources, sum_m d_t[i, j, n, m] e[m, p]: a matrix product here, so that
         # d_t is evaluated once (fused into the shifted products it is evaluated thrice)
-        geo_src = geo + (d_t.reshape(9 * p, p) @ e).reshape(3, 3, p, p)
+        d_e = d_t.reshape(9 * p, p)
+        d_e = d_e @ e if p <= DENSE_SOURCE_PRODUCT_MAX_BEADS else _times_banded_columns(d_e, e, 1)
+        geo_src = geo + d_e.reshape(3, 3, p, p)
         mobility, src_f = _force_sources(mu, force_jacobian, drag)
         jac = jnp.transpose(geo_src, (2, 0, 3, 1)) + src_f
         return _add_swimming(model, jac, positions, t, q, e, None), mobility

@@ -399,23 +399,24 @@ def test_overlapping_beads_are_regularised_not_nan():
 
 
 def test_banded_and_tridiagonal_products_equal_the_dense_products():
-    """The Jacobian's two structured products: mobility @ force Jacobian (the bonded band as
-    gathered products, the pair forces beyond it by a dense product only when they are nonzero:
-    both branches) and w @ E for the tangents' tridiagonal E, against the dense products."""
-    from jaxfil._model import _times_banded, _times_tridiagonal
+    """The Jacobian's two structured products: mobility @ force Jacobian (the bonded band by
+    column chunks, one chunk, and two with a part-filled third; the pair forces beyond the
+    band by a dense product only when they are nonzero: both branches) and w @ E for the
+    tangents' tridiagonal E, against the dense products."""
+    from jaxfil._model import _BAND_CHUNK_BEADS, _times_banded, _times_tridiagonal
 
     rng = np.random.default_rng(5)
-    p = 7
-    mobility = jnp.asarray(rng.standard_normal((3 * p, 3 * p)))
-    bead = np.arange(p)
-    band = (np.abs(bead[:, None] - bead[None, :]) <= 2)[:, None, :, None]
-    k = rng.standard_normal((p, 3, p, 3)) * band
-    k_contact = k.copy()
-    k_contact[1, :, 5, :] = rng.standard_normal((3, 3))  # beads 2 and 6 touch
     product = jax.jit(_times_banded, static_argnums=2)
-    for kk in (k, k_contact):
-        dense = (mobility @ kk.reshape(3 * p, 3 * p)).reshape(p, 3, p, 3)
-        np.testing.assert_allclose(product(mobility, jnp.asarray(kk), 2), dense, atol=1e-13)
+    for p in (7, 2 * _BAND_CHUNK_BEADS + 3):
+        mobility = jnp.asarray(rng.standard_normal((3 * p, 3 * p)))
+        bead = np.arange(p)
+        band = (np.abs(bead[:, None] - bead[None, :]) <= 2)[:, None, :, None]
+        k = rng.standard_normal((p, 3, p, 3)) * band
+        k_contact = k.copy()
+        k_contact[1, :, 5, :] = rng.standard_normal((3, 3))  # beads 2 and 6 touch
+        for kk in (k, k_contact):
+            dense = (mobility @ kk.reshape(3 * p, 3 * p)).reshape(p, 3, p, 3)
+            np.testing.assert_allclose(product(mobility, jnp.asarray(kk), 2), dense, atol=1e-13)
     e = np.asarray(jaxfil._geometry._tangent_jacobian(jaxfil.straight(p))[2])
     assert np.all(np.triu(e, 2) == 0) and np.all(np.tril(e, -2) == 0)
     w = rng.standard_normal((3, 3, p, p))
