@@ -32,6 +32,7 @@ import argparse
 import math
 import pathlib
 import time
+import types
 
 import jax
 import jax.numpy as jnp
@@ -76,9 +77,16 @@ def main():
 
     # 1. the beat
     t0 = time.perf_counter()
-    run = jaxfil.simulate(
-        fil_p, r0, args.t_settle, n_saves=801, rtol=1e-7, atol=1e-9, max_steps=400_000
-    )
+    cache = OUT / f"cilium_flux_settle_N{n}_A{args.activity:g}_tilt{args.tilt:g}.npz"
+    if cache.exists() and float(np.load(cache)["t"][-1]) == args.t_settle:
+        saved = np.load(cache)
+        run = types.SimpleNamespace(t=jnp.asarray(saved["t"]), positions=jnp.asarray(saved["r"]))
+    else:
+        run = jaxfil.simulate(
+            fil_p, r0, args.t_settle, n_saves=801, rtol=1e-7, atol=1e-9, max_steps=400_000
+        )
+        OUT.mkdir(exist_ok=True)
+        np.savez(cache, t=np.asarray(run.t), r=np.asarray(run.positions))
     half = run.t.shape[0] // 2
     state = jaxfil.classify_run(fil_p, run.t[half:], run.positions[half:])
     report["beat"] = dict(summary=state.summary(), seconds=time.perf_counter() - t0)
@@ -94,7 +102,17 @@ def main():
     # 2. its limit cycle
     kw = dict(rtol=1e-9, atol=1e-11, tol=1e-7)
     t0 = time.perf_counter()
-    cyc = jaxfil.limit_cycle(fil_p, run.positions[-1], float(state.period), **kw)
+    cyc = jaxfil.limit_cycle(
+        fil_p, run.positions[-1], float(state.period), verbose=True, throw=False, **kw
+    )
+    if int(cyc.status) != 0:  # e.g. a quasi-periodic state: Newton stops early and says so
+        check(
+            "limit cycle of the tilted beat",
+            False,
+            f"status {int(cyc.status)} after {int(cyc.iterations)} Newton passes, residual "
+            f"{float(cyc.residual):.2e} ({time.perf_counter() - t0:.0f} s)",
+        )
+        return checks.finish()
     period = float(cyc.period)
     back = jaxfil.simulate(fil_p, cyc.positions, period, n_saves=2, rtol=1e-10, atol=1e-12)
     closure = float(jnp.max(jnp.abs(back.positions[-1] - cyc.positions)))

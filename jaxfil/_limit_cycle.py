@@ -112,6 +112,11 @@ CONVERGED, NOT_CONVERGED, STATIONARY, MULTIPLE = 0, 1, 2, 3
 _FRACTIONS = (1.0 / 3.0, 0.5, 1.0)
 # the grid of the first-return scan over `period_window`
 _SCAN_POINTS = 401
+# Newton stops early, not converged, after this many passes in a row whose residual is not
+# below `_STALL_RATIO` times the one before (a step that cannot reduce it: no periodic orbit
+# near the guess, e.g. a quasi-periodic state, whose torus directions the least-squares step
+# leaves alone)
+_STALL_PASSES, _STALL_RATIO = 3, 0.9
 
 
 def _save_fractions(n_phases):
@@ -163,7 +168,9 @@ class LimitCycle(eqx.Module):
       returned point).
     - `monodromy_evaluations`: solves that carried tangents: each Newton iteration for
       `"dense"`; each Krylov block for `"krylov"`.
-    - `status`: 0 converged; 1 not converged within `max_iterations`; 2 the point is
+    - `status`: 0 converged; 1 not converged: within `max_iterations`, or stopped early
+      (`iterations` below `max_iterations`) when the residual did not fall below 0.9 of the
+      one before over three passes in a row (no orbit near the guess); 2 the point is
       stationary (no motion over the period: not an orbit); 3 the state returns to itself at
       a half or a third of the period found (the period is a multiple of the orbit's).
     - `method`: the route taken, `"dense"` or `"krylov"`.
@@ -402,7 +409,7 @@ def _replay_tangents(system_of, values, d_values, record, solver, rtol, atol):
 
 
 def _generators(system, x, center=None):
-    """`(m, *x.shape)`: the infinitesimal symmetries at `x` (orbits through `x + eps g` are the
+    r"""`(m, *x.shape)`: the infinitesimal symmetries at `x` (orbits through `x + eps g` are the
     orbit moved rigidly): the translations of the whole chain, and the rotations about a
     tethered bead 1, the rotation about a clamp's axis, or the rotations of a free filament
     (about `center`, `(3,)`, default the centroid of `x`); none for a general system.
@@ -412,7 +419,13 @@ def _generators(system, x, center=None):
     bead sits behind bead 1), so a translated state is a state of the same model, and the
     monodromy matrix has three more multipliers 1 (measured on the tethered N = 32 beat: seven
     within 5e-8 of 1). They are not motions the filament makes (its pivot never moves: see
-    `_rigid_basis`)."""
+    `_rigid_basis`).
+
+    At a wall (`fluid="wall"`) only the motions that keep it in place are symmetries: the
+    translations along it and the rotations about its normal $\hat{z}$ (free), that rotation
+    about the pivot (tethered), and the turn about the clamp's axis only when the clamp stands
+    along the normal. The others are returned as zero rows (the shapes do not depend on the
+    fluid), which the least-squares solves pass over."""
     if not isinstance(system, ActiveFilament):
         return jnp.zeros((0,) + x.shape, x.dtype)
     eye = jnp.eye(3, dtype=x.dtype)
@@ -424,7 +437,20 @@ def _generators(system, x, center=None):
         turns = jnp.cross(eye[:, None, :], (x - x[:1])[None])
     else:
         turns = jnp.cross(system.clamp_direction[None, :], x - x[:1])[None]
+    if system.fluid == "wall":
+        along = jnp.asarray([1.0, 1.0, 0.0], x.dtype)
+        shifts = shifts * along[:, None, None]
+        if system.boundary == "clamped":
+            turns = turns * _clamp_normal(system).astype(x.dtype)
+        else:
+            turns = turns * (1.0 - along)[:, None, None]
     return jnp.concatenate([shifts, turns])
+
+
+def _clamp_normal(system):
+    """Whether a clamped filament's clamp stands along the wall's normal (a traced bool)."""
+    d = system.clamp_direction
+    return jnp.abs(d[0]) + jnp.abs(d[1]) <= 1e-12 * jnp.abs(d[2])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -485,14 +511,17 @@ def _log_rigid(rotation, shift):
 
 
 def _rigid_basis(system):
-    """`(6, m)`: the rigid motions that the model allows, as `xi = basis @ eta`: all six for a
-    free filament, the rotations about the pivot when tethered, the turn about the clamp axis
-    when clamped."""
+    """`(6, m)`: the rigid motions that the model allows, as `xi = basis @ eta` (rotation
+    first, then translation): all six for a free filament, the rotations about the pivot when
+    tethered, the turn about the clamp axis when clamped; at a wall, the rotation about its
+    normal and the translations along it (free), that rotation (tethered), the turn about a
+    clamp axis along the normal (clamped; `limit_cycle` refuses a tilted clamp)."""
     eye = jnp.eye(6)
+    wall = system.fluid == "wall"
     if system.boundary == "free":
-        return eye
+        return eye[:, 2:5] if wall else eye
     if system.boundary == "tethered":
-        return eye[:, :3]
+        return eye[:, 2:3] if wall else eye[:, :3]
     return jnp.concatenate([system.clamp_direction, jnp.zeros(3)])[:, None]
 
 
@@ -511,11 +540,11 @@ def _fit_rigid(system, x, end, center):
         cx, ce = jnp.mean(x, axis=0), jnp.mean(end, axis=0)
         rotation = _kabsch_rotation(end - ce[None, :], x - cx[None, :])
         shift = ce - center - rotation @ (cx - center)
-        return _log_rigid(rotation, shift)
+        return basis.T @ _log_rigid(rotation, shift)  # (at a wall, its allowed part)
     rel_x, rel_e = x - center[None, :], end - center[None, :]
     if system.boundary == "tethered":
         rotation = _kabsch_rotation(rel_e, rel_x)
-        return _log_rigid(rotation, jnp.zeros(3))[:3]
+        return basis.T @ _log_rigid(rotation, jnp.zeros(3))
     d = system.clamp_direction
     u = rel_x - (rel_x @ d)[:, None] * d[None, :]
     w = rel_e - (rel_e @ d)[:, None] * d[None, :]
@@ -687,7 +716,7 @@ def _newton_dense(system, x0, period0, opts):
         return _relative_system(system, x, eta, center, end, m)
 
     def body(carry):
-        x, t, eta, *_, it = carry
+        x, t, eta, *_, err_prev, it, stalls = carry
         saves, sens = linearise(x, t)
         end, m = saves[-1], sens[-1]
         if relative:
@@ -700,11 +729,12 @@ def _newton_dense(system, x0, period0, opts):
         x_next = x + alpha * step[:n3].reshape(shape)
         eta_next = eta + alpha * step[n3 + 1 :]
         _report(opts, it, err, t, it + 1)
-        return (x_next, t + alpha * step[n3], eta_next, x, t, eta, saves, sens, err, it + 1)
+        stalls = jnp.where(err >= _STALL_RATIO * err_prev, stalls + 1, 0)
+        return (x_next, t + alpha * step[n3], eta_next, x, t, eta, saves, sens, err, it + 1, stalls)
 
     def cond(carry):
-        *_, err, it = carry
-        return (err > tol) & (it < max_iterations)
+        *_, err, it, stalls = carry
+        return (err > tol) & (it < max_iterations) & (stalls < _STALL_PASSES)
 
     saves0 = jnp.zeros((n_saves,) + shape, x0.dtype)
     eta0 = jnp.zeros(n_rigid, x0.dtype)
@@ -719,8 +749,9 @@ def _newton_dense(system, x0, period0, opts):
         jnp.zeros((n_saves, n3, n3)),
         jnp.asarray(jnp.inf),
         0,
+        0,
     )
-    *_, x, t, eta, saves, sens, err, it = jax.lax.while_loop(cond, body, init)
+    *_, x, t, eta, saves, sens, err, it, _ = jax.lax.while_loop(cond, body, init)
     sens = jax.lax.stop_gradient(sens)
     m = sens[-1]
     if relative:
@@ -867,7 +898,7 @@ def _newton_krylov(system, x0, period0, opts):
     want_multipliers = opts.n_multipliers > 0
 
     def body(carry):
-        x, t, _, _, model, err_prev, _, it, evals, _ = carry
+        x, t, _, _, model, err_prev, _, it, evals, _, stalls = carry
         saves = _flow(system, x, t, rtol, atol, max_steps, solver, opts.fractions)
         end = saves[-1]
         r = end - x
@@ -882,11 +913,14 @@ def _newton_krylov(system, x0, period0, opts):
         dx, d_t = _picard_step(model, _rate(system, end), r, rcond)
         alpha = jnp.where(done, 0.0, _damped(t, d_t))
         _report(opts, it, err, t, evals)
-        return (x + alpha * dx, t + alpha * d_t, x, t, model, err, saves, it + 1, evals, done)
+        stalls = jnp.where(err >= _STALL_RATIO * err_prev, stalls + 1, 0)
+        return (
+            x + alpha * dx, t + alpha * d_t, x, t, model, err, saves, it + 1, evals, done, stalls
+        )  # fmt: skip
 
     def cond(carry):
-        *_, it, _, done = carry
-        return ~done & (it < max_iterations)
+        *_, it, _, done, stalls = carry
+        return ~done & (it < max_iterations) & (stalls < _STALL_PASSES)
 
     n = x0.size
     m = _generators(system, x0).shape[0] + 1
@@ -910,8 +944,9 @@ def _newton_krylov(system, x0, period0, opts):
         0,
         jnp.asarray(0),
         jnp.asarray(False),
+        0,
     )
-    _, _, x, t, model, err, saves, it, evals, done = jax.lax.while_loop(cond, body, init)
+    _, _, x, t, model, err, saves, it, evals, done, _ = jax.lax.while_loop(cond, body, init)
     if not want_multipliers:
         empty = jnp.zeros((0,), jnp.complex128)
         vectors = jnp.zeros((0,) + shape, jnp.complex128)
@@ -1099,6 +1134,19 @@ def limit_cycle(
             '`relative=True` is solved by `method="dense"` only (the Newton-Picard route '
             "takes no rigid-motion unknowns)."
         )
+    if (
+        relative
+        and filament.boundary == "clamped"
+        and filament.fluid == "wall"
+        and is_concrete(filament.clamp_direction)
+        and not bool(_clamp_normal(filament))
+    ):
+        raise ValueError(
+            "`relative=True`: a clamped filament at the wall has a rigid motion (the turn "
+            "about its clamp axis) only when `clamp_direction` is the wall's normal (0, 0, 1); "
+            f"got {tuple(np.asarray(filament.clamp_direction).tolist())}: look for a periodic "
+            "orbit (`relative=False`)."
+        )
     # the space never outgrows the state: blocks of at most `x.size` vectors, at most `x.size`
     block = min(int(krylov_block), x_guess.size)
     n_blocks = max(1, min(-(-int(krylov_dim) // block), x_guess.size // block))
@@ -1127,6 +1175,16 @@ def limit_cycle(
     if throw and is_concrete((cycle.status, cycle.positions)):
         status = int(cycle.status)
         period = float(cycle.period)
+        if status == NOT_CONVERGED and int(cycle.iterations) < max_iterations:
+            raise RuntimeError(
+                f"limit_cycle stopped: the residual ({float(cycle.residual):.3g} > tol = "
+                f"{tol:g}) did not fall below {_STALL_RATIO:g} of the one before over "
+                f"{_STALL_PASSES} Newton passes in a row ({int(cycle.iterations)} passes, "
+                f"period estimate {period:.6g}). There is probably no periodic orbit near the "
+                "guess: check that the run returns to itself after a period (a quasi-periodic "
+                "or chaotic state comes back only approximately, at long lags), or start from a "
+                "state closer to the orbit with a better period guess."
+            )
         if status == NOT_CONVERGED:
             raise RuntimeError(
                 f"limit_cycle did not converge: residual {float(cycle.residual):.3g} > tol = "

@@ -111,6 +111,40 @@ def test_limit_cycle_reports_a_failed_newton_solve_and_bad_arguments():
         jaxfil.limit_cycle(fil, jnp.zeros((4, 3)), 1.0)
 
 
+class TwoOscillators(eqx.Module):
+    r"""Two uncoupled Stuart-Landau oscillators of unit radius, frequencies 1 and `ratio`: for an
+    irrational `ratio` every state on the torus is quasi-periodic, and no orbit is periodic."""
+
+    ratio: jax.Array
+
+    def __call__(self, y):
+        out = []
+        for (x, v), w in ((y[:2], 1.0), (y[2:], self.ratio)):
+            r2 = x * x + v * v
+            out += [(1 - r2) * x - w * v, (1 - r2) * v + w * x]
+        return jnp.stack(out)
+
+
+@pytest.mark.parametrize("method", ["dense", "krylov"])
+def test_newton_stops_early_and_says_so_on_a_quasi_periodic_state(method):
+    """On a torus with incommensurate frequencies there is no periodic orbit: Newton's residual
+    cannot fall (the least-squares step leaves the torus directions alone), and the solve stops
+    after three passes without progress, naming the likely cause, rather than running its
+    `max_iterations` solves."""
+    sys = TwoOscillators(jnp.asarray(np.sqrt(2.0)))
+    y0 = jnp.array([1.0, 0.0, 1.0, 0.0])
+    kw = dict(method=method, max_iterations=30, period_window=None, throw=False)
+    cycle = jaxfil.limit_cycle(sys, y0, 2 * np.pi, krylov_block=2, **kw)
+    assert int(cycle.status) == 1 and 3 <= int(cycle.iterations) < 30
+    assert float(cycle.residual) > 0.1
+    with pytest.raises(RuntimeError, match="no periodic orbit near the guess"):
+        jaxfil.limit_cycle(sys, y0, 2 * np.pi, krylov_block=2, **{**kw, "throw": True})
+    # commensurate (ratio 2): the same start is on a periodic orbit of period 2 pi, found
+    cycle = jaxfil.limit_cycle(TwoOscillators(jnp.asarray(2.0)), y0, 2 * np.pi * 1.01, **kw)
+    assert int(cycle.status) == 0
+    np.testing.assert_allclose(cycle.period, 2 * np.pi, rtol=1e-6)
+
+
 class StuartLandauWithTail(eqx.Module):
     """The Stuart-Landau cycle (mu = 1/2, omega = 2, gamma = 0.8) driving a chain of decaying
     coordinates `w` (rates `lam`, coupled to their neighbours through the oscillator): a

@@ -324,3 +324,57 @@ def test_a_carpet_runs_with_fixed_bases_above_the_wall():
         jaxfil.simulate_suspension(sus, r0, 1.0, temperature=1.0, key=0)
     with pytest.raises(ValueError, match="`lattice` must be"):
         jaxfil.lattice_carpet((2, 2), 5, 9.0, lattice="kagome")
+
+
+@pytest.mark.parametrize(
+    "boundary, clamp",
+    [("free", None), ("tethered", None), ("clamped", (0.0, 0.0, 1.0)), ("clamped", (0.5, 0, 1))],
+)
+def test_limit_cycle_symmetries_at_the_wall_are_the_wall_symmetries(boundary, clamp):
+    """The shooting's symmetry rows at the wall (`_generators`) are exactly the rigid motions
+    that commute with the flow there: each nonzero one, applied as a finite motion, carries
+    velocities with it; each dropped one (translation off the wall, turns about axes in its
+    plane, the turn about a tilted clamp's axis) does not, and the rigid motions a relative
+    orbit may make (`_rigid_basis`) span the kept turns and shifts."""
+    from jaxfil._limit_cycle import _act, _generators, _rigid_basis, _rigid_center
+
+    kw = {} if clamp is None else {"clamp_direction": clamp}
+    fil = jaxfil.ActiveFilament(n_beads=6, boundary=boundary, fluid="wall", stresslet=0.2, **kw)
+    r = _shape(6, lean=0.8) + jnp.asarray([[0.0, 0.0, 1.0]])
+    if boundary == "clamped":
+        d = np.asarray(fil.clamp_direction)
+        r = r.at[1].set(r[0] + 4.0 * jnp.asarray(d))
+    center = _rigid_center(fil, r)
+    v = fil.velocity(r)
+
+    def commutes(xi):
+        """Whether the finite rigid motion exp(xi) (rotation, then translation) about the
+        pivot or centroid carries the velocity field with it."""
+        moved = _act(jnp.asarray(xi), r, center)
+        rot = _act(jnp.concatenate([jnp.asarray(xi[:3]), jnp.zeros(3)]), v, jnp.zeros(3))
+        return float(jnp.max(jnp.abs(fil.velocity(moved) - rot))) < 1e-12 * float(
+            jnp.max(jnp.abs(v))
+        )
+
+    gens = np.asarray(_generators(fil, r, center))
+    kept = np.abs(gens).reshape(len(gens), -1).max(axis=1) > 0
+    basis = np.asarray(_rigid_basis(fil))
+    candidates = [np.eye(6)[k] * 0.4 for k in range(6)]
+    if boundary == "clamped":
+        candidates = [0.4 * np.r_[d, 0, 0, 0]]
+    allowed = [commutes(xi) for xi in candidates]
+    if boundary == "free":
+        # generators: shifts x, y, z, then turns about x, y, z; candidates: turns, then shifts
+        assert kept.tolist() == [True, True, False, False, False, True]
+        assert allowed == [False, False, True, True, True, False]
+        np.testing.assert_array_equal(basis, np.eye(6)[:, 2:5])
+    elif boundary == "tethered":
+        assert kept.tolist()[3:] == [False, False, True]
+        assert allowed[:3] == [False, False, True]
+        np.testing.assert_array_equal(basis, np.eye(6)[:, 2:3])
+    else:
+        upright = clamp == (0.0, 0.0, 1.0)
+        assert kept.tolist()[3:] == [upright] and allowed == [upright]
+    if boundary == "clamped" and not upright:
+        with pytest.raises(ValueError, match="clamp_direction"):
+            jaxfil.limit_cycle(fil, r, 1e3, relative=True)
