@@ -1,28 +1,41 @@
-"""The derivative of a beating cilium's mean pumped flux with respect to its activity profile,
-through its limit cycle: which beads' activity drives the pumping, once the beat's own
-response is counted.
+"""The derivative of a tilted cilium's pumped flux with respect to its activity profile,
+through the state it settles into: which beads' activity drives the pumping, once the shape's
+own response is counted.
 
-    python experiments/cilium_flux_gradient.py [--n-beads 16] [--activity 280] [--tilt 30]
+    python experiments/cilium_flux_gradient.py [--n-beads 16] [--activity 250] [--tilt 20]
 
 A clamped filament standing on the no-slip wall, its clamp tilted from the wall normal by
-`--tilt` degrees in the x-z plane (first bead at height 3a, paper parameters), beats above its
-threshold (A_c = 231.6 at N = 16 upright, `experiments/cilium_threshold.py`). A tilted beat is
-asymmetric and pumps a net flux along the wall (`experiments/cilium_beat.py`: +1.94 a^3 per
-unit time at N = 32, A_s = 100, 45 degrees). Steps, each a check:
+`--tilt` degrees in the x-z plane (first bead at height 3a, paper parameters), above the
+upright cilium's threshold (A_c = 231.6 at N = 16, `experiments/cilium_threshold.py`). A
+tilted cilium is asymmetric and pumps a net flux along the wall (an upright one's beat pumps
+none on average, by its mirror symmetry). First `jaxfil.simulate` from the tilted straight
+shape kicked in its plane (kept under `experiments/output/`, so a rerun skips it), classified
+by `classify_run` over the second half; then one of two routes, each step a check:
 
-1. **The beat**: `jaxfil.simulate` from the tilted straight shape kicked in its plane,
-   classified by `classify_run` over the second half.
-2. **Its limit cycle**: `jaxfil.limit_cycle` from the run's last frame; an independent solve
-   over one period closes the orbit.
-3. **Mean flux, two routes**: the mean of `ActiveFilament.volume_flux` over the orbit's phase
-   grid (spectral), against the trapezoidal time average over the whole periods of the run.
-4. **Its gradient** with respect to the per-bead stresslet profile s0(n) (N entries), by
-   `jax.grad` through `limit_cycle` (the implicit function theorem, reverse mode: one adjoint
-   pass, whatever N). Checked along two directions (the uniform profile, and a random one)
-   against central differences of converged orbits.
-5. **Frozen shape against the whole response**: the orbit mean of the flux's direct
-   sensitivity at fixed shapes (`jax.jacfwd` at each phase, as in notebook 06), against the
-   whole derivative; their difference is the beat's own response to the profile.
+**A stationary cilium** (what N = 16 does at tilts 10-20 degrees and A_s = 250-350: it bends
+over towards the wall, its lowest beads at z = 2.3-2.4a, and stays there, pumping steadily):
+
+1. the state refined by `jaxfil.stationary_state` (Newton), close to the run's last frame,
+   stable (the spectrum of the unpinned beads' block of the exact Jacobian);
+2. its flux `ActiveFilament.volume_flux`, against the run's last frame;
+3. its gradient with respect to the per-bead stresslet profile s0(n) (N entries), by
+   `jax.grad` through `stationary_state` (the implicit function theorem of optimistix's root
+   find: one adjoint linear solve), checked along two directions (uniform, random) against
+   central differences of converged states;
+4. the direct part at the frozen shape (`jax.jacfwd` of the flux in s0 at fixed positions),
+   against the whole derivative: their difference is the shape's own response.
+
+**A beat** (`--tilt 30 --activity 280`, say: there N = 16 oscillates with its tip on the
+wall; that state is quasi-periodic, and `limit_cycle` stops early, saying that no periodic
+orbit lies near the guess):
+
+1. its limit cycle by `jaxfil.limit_cycle` from the run's last frame; an independent solve
+   over one period closes the orbit;
+2. the mean flux over the orbit's phase grid (spectral) against the trapezoidal time average
+   over the whole periods of the run;
+3. its gradient in s0(n) by `jax.grad` through `limit_cycle` (reverse mode: one adjoint pass),
+   checked against central differences of converged orbits;
+4. the orbit mean of the direct sensitivity at frozen shapes, against the whole derivative.
 
 Writes `experiments/output/cilium_flux_gradient.json` and `cilium_flux_gradient.png`; exits
 with status 1 if a check fails.
@@ -58,9 +71,9 @@ def start_shape(n, b0, tilt, kick, seed=0):
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n-beads", type=int, default=16)
-    p.add_argument("--activity", type=float, default=280.0, help="activity number A_s")
-    p.add_argument("--tilt", type=float, default=30.0, help="clamp tilt from the normal (deg)")
-    p.add_argument("--t-settle", type=float, default=6e6)
+    p.add_argument("--activity", type=float, default=250.0, help="activity number A_s")
+    p.add_argument("--tilt", type=float, default=20.0, help="clamp tilt from the normal (deg)")
+    p.add_argument("--t-settle", type=float, default=3e6)
     p.add_argument("--step", type=float, default=1e-3, help="relative central-difference step")
     args = p.parse_args()
     n = args.n_beads
@@ -90,6 +103,13 @@ def main():
     half = run.t.shape[0] // 2
     state = jaxfil.classify_run(fil_p, run.t[half:], run.positions[half:])
     report["beat"] = dict(summary=state.summary(), seconds=time.perf_counter() - t0)
+    if state.state == "stationary":
+        print(
+            f"N = {n}, A_s = {args.activity:g}, tilt {args.tilt:g} deg: {state.summary()}: "
+            "the steady route",
+            flush=True,
+        )
+        return steady(fil, fil_p, profile0, s0, run, checks, args)
     check(
         "a tilted beat at the wall",
         state.state == "oscillating",
@@ -189,7 +209,80 @@ def main():
     return checks.finish()
 
 
-def figure(grad, frozen, q, s0, args):
+def steady(fil, fil_p, profile0, s0, run, checks, args):
+    """The steady route: the run settled into a stationary bent cilium, which pumps a steady
+    flux. Its derivative in the activity profile through `jaxfil.stationary_state` (Newton;
+    the implicit function theorem through optimistix's root find, one adjoint linear solve
+    whatever the profile's length), checked against central differences of converged states,
+    and against the direct part at the frozen shape."""
+    report, check = checks.report, checks.check
+    t0 = time.perf_counter()
+    st = jaxfil.stationary_state(fil_p, run.positions[-1])
+    x_s = st.positions
+    drift = float(jnp.max(jnp.abs(x_s - run.positions[-1])))
+    # the pinned bead's rows vanish: the spectrum of the other beads' block
+    growth = float(np.max(np.linalg.eigvals(np.asarray(jaxfil.jacobian(fil_p, x_s))[3:, 3:]).real))
+    report["stationary"] = dict(
+        residual=float(st.residual), newton_steps=int(st.num_steps), drift_from_run=drift,
+        growth_rate=growth, min_height=float(jnp.min(x_s[:, 2])),
+        seconds=time.perf_counter() - t0,
+    )  # fmt: skip
+    check(
+        "the stationary cilium, refined",
+        float(st.residual) < 1e-10 and drift < 1e-4 and growth < 0,
+        f"max |velocity| {float(st.residual):.1e} after {int(st.num_steps)} Newton steps, "
+        f"{drift:.1e} from the run's last frame, leading growth rate {growth:.3e} (stable), "
+        f"lowest bead at z = {float(jnp.min(x_s[:, 2])):.3f} ({time.perf_counter() - t0:.0f} s)",
+    )
+    q_run = float(fil_p.volume_flux(run.positions[-1]))
+
+    def steady_flux(profile):
+        f = jaxfil.with_parameters(fil, stresslet=profile)
+        return f.volume_flux(jaxfil.stationary_state(f, x_s).positions)
+
+    q0 = float(steady_flux(profile0))
+    report["mean_flux"] = dict(steady=q0, run_last_frame=q_run)
+    check(
+        "steady flux: refined state against the run's last frame",
+        q0 != 0.0 and abs(q0 - q_run) < 1e-4 * abs(q0),
+        f"Q = {q0:.8g} a^3 per unit time (the run's last frame: {q_run:.8g})",
+    )
+    t0 = time.perf_counter()
+    grad = np.asarray(jax.jit(jax.grad(steady_flux))(profile0))
+    t_grad = time.perf_counter() - t0
+    rng = np.random.default_rng(3)
+    report["gradient"] = dict(profile=grad.tolist(), seconds=t_grad, directions={})
+    flux_jit = jax.jit(steady_flux)
+    for name, v in {"uniform": np.ones(len(grad)), "random": rng.normal(size=len(grad))}.items():
+        v = v / np.linalg.norm(v)
+        h = args.step * s0
+        up = float(flux_jit(profile0 + h * jnp.asarray(v)))
+        down = float(flux_jit(profile0 - h * jnp.asarray(v)))
+        central = (up - down) / (2 * h)
+        ift = float(grad @ v)
+        rel = abs(ift / central - 1)
+        report["gradient"]["directions"][name] = dict(ift=ift, central=central, relative=rel)
+        check(
+            f"d(steady flux)/d(s0 profile) along the {name} direction",
+            rel < 1e-5,
+            f"IFT {ift:.8g}, central differences {central:.8g} (h = {h:.2g}), relative "
+            f"{rel:.1e} (the gradient: {t_grad:.0f} s with compiling)",
+        )
+
+    def flux_at(profile, r):
+        return jaxfil.with_parameters(fil, stresslet=profile).volume_flux(r)
+
+    frozen = np.asarray(jax.jit(jax.jacfwd(flux_at))(profile0, x_s))
+    report["frozen_shape"] = frozen.tolist()
+    print(
+        "dQ/ds0_n through the steady shape:", np.round(grad, 3), "\n  at the frozen shape:",
+        np.round(frozen, 3),
+    )  # fmt: skip
+    figure(grad, frozen, q0, s0, args, "the steady shape (stationary state, IFT)")
+    return checks.finish()
+
+
+def figure(grad, frozen, q, s0, args, through="the beat (limit cycle, IFT)"):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -198,13 +291,13 @@ def figure(grad, frozen, q, s0, args):
     n = len(grad)
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     beads = np.arange(1, n + 1)
-    ax.bar(beads - 0.2, grad * s0 / q, 0.4, label="through the beat (limit cycle, IFT)")
+    ax.bar(beads - 0.2, grad * s0 / q, 0.4, label=f"through {through}")
     ax.bar(beads + 0.2, frozen * s0 / q, 0.4, label="at frozen shapes")
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_xlabel("bead n (1: clamped base)")
     ax.set_ylabel(r"$(s_0/\bar Q)\,\partial \bar Q/\partial s_{0,n}$")
     ax.set_title(
-        f"mean pumped flux, N = {n}, A_s = {args.activity:g}, tilt {args.tilt:g} deg",
+        f"pumped flux, N = {n}, A_s = {args.activity:g}, tilt {args.tilt:g} deg",
         fontsize=10,
     )
     ax.legend(fontsize=8)
