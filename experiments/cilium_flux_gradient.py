@@ -178,34 +178,11 @@ def main():
 
     t0 = time.perf_counter()
     grad = np.asarray(jax.grad(mean_flux)(profile0))
-    t_grad = time.perf_counter() - t0
-    rng = np.random.default_rng(3)
-    directions = {"uniform": np.ones(n), "random": rng.normal(size=n)}
-    report["gradient"] = dict(profile=grad.tolist(), seconds=t_grad, directions={})
-    for name, v in directions.items():
-        v = v / np.linalg.norm(v)
-        h = args.step * s0
-        t0 = time.perf_counter()
-        up = float(mean_flux(profile0 + h * jnp.asarray(v)))
-        down = float(mean_flux(profile0 - h * jnp.asarray(v)))
-        central = (up - down) / (2 * h)
-        ift = float(grad @ v)
-        rel = abs(ift / central - 1)
-        report["gradient"]["directions"][name] = dict(ift=ift, central=central, relative=rel)
-        check(
-            f"d(mean flux)/d(s0 profile) along the {name} direction",
-            rel < 1e-4,
-            f"IFT {ift:.8g}, central differences {central:.8g} (h = {h:.2g}), relative "
-            f"{rel:.1e} ({time.perf_counter() - t0:.0f} s; the gradient: {t_grad:.0f} s)",
-        )
+    check_gradient(checks, "mean flux", mean_flux, grad, profile0, args.step * s0, 1e-4, t0)
 
     # 5. the frozen-shape part: the direct sensitivity at fixed shapes, averaged over the orbit
-    def flux_at(profile, r):
-        return jaxfil.with_parameters(fil, stresslet=profile).volume_flux(r)
-
-    frozen = np.asarray(
-        jnp.mean(jax.jit(jax.vmap(jax.jacfwd(flux_at), in_axes=(None, 0)))(profile0, cyc.orbit), 0)
-    )
+    sensitivity = jax.jit(jax.vmap(jax.jacfwd(lambda p, r: flux_at(fil, p, r)), in_axes=(None, 0)))
+    frozen = np.asarray(jnp.mean(sensitivity(profile0, cyc.orbit), 0))
     report["frozen_shape"] = frozen.tolist()
     print(
         "dQ/ds0_n through the beat:", np.round(grad, 3), "\n  at frozen shapes:",
@@ -274,30 +251,10 @@ def steady(fil, fil_p, profile0, s0, run, checks, args):
     )
     t0 = time.perf_counter()
     grad = np.asarray(jax.jit(jax.grad(steady_flux))(profile0))
-    t_grad = time.perf_counter() - t0
-    rng = np.random.default_rng(3)
-    report["gradient"] = dict(profile=grad.tolist(), seconds=t_grad, directions={})
-    flux_jit = jax.jit(steady_flux)
-    for name, v in {"uniform": np.ones(len(grad)), "random": rng.normal(size=len(grad))}.items():
-        v = v / np.linalg.norm(v)
-        h = args.step * s0
-        up = float(flux_jit(profile0 + h * jnp.asarray(v)))
-        down = float(flux_jit(profile0 - h * jnp.asarray(v)))
-        central = (up - down) / (2 * h)
-        ift = float(grad @ v)
-        rel = abs(ift / central - 1)
-        report["gradient"]["directions"][name] = dict(ift=ift, central=central, relative=rel)
-        check(
-            f"d(steady flux)/d(s0 profile) along the {name} direction",
-            rel < 1e-5,
-            f"IFT {ift:.8g}, central differences {central:.8g} (h = {h:.2g}), relative "
-            f"{rel:.1e} (the gradient: {t_grad:.0f} s with compiling)",
-        )
-
-    def flux_at(profile, r):
-        return jaxfil.with_parameters(fil, stresslet=profile).volume_flux(r)
-
-    frozen = np.asarray(jax.jit(jax.jacfwd(flux_at))(profile0, x_s))
+    check_gradient(
+        checks, "steady flux", jax.jit(steady_flux), grad, profile0, args.step * s0, 1e-5, t0
+    )
+    frozen = np.asarray(jax.jit(jax.jacfwd(lambda p, r: flux_at(fil, p, r)))(profile0, x_s))
     report["frozen_shape"] = frozen.tolist()
     print(
         "dQ/ds0_n through the steady shape:", np.round(grad, 3), "\n  at the frozen shape:",
@@ -305,6 +262,33 @@ def steady(fil, fil_p, profile0, s0, run, checks, args):
     )  # fmt: skip
     figure(grad, frozen, q0, s0, args, "the steady shape (stationary state, IFT)")
     return checks.finish()
+
+
+def flux_at(fil, profile, r):
+    """The flux at fixed positions `r` with the stresslet profile `profile`."""
+    return jaxfil.with_parameters(fil, stresslet=profile).volume_flux(r)
+
+
+def check_gradient(checks, label, fn, grad, profile0, h, tol, t0):
+    """`grad` (computed since `t0`) of `fn` at `profile0` against central differences with
+    step `h` along the uniform direction and a random one, each a check at relative `tol`."""
+    t_grad = time.perf_counter() - t0
+    rng = np.random.default_rng(3)
+    checks.report["gradient"] = dict(profile=grad.tolist(), seconds=t_grad, directions={})
+    for name, v in {"uniform": np.ones(len(grad)), "random": rng.normal(size=len(grad))}.items():
+        v = v / np.linalg.norm(v)
+        t1 = time.perf_counter()
+        central = (float(fn(profile0 + h * jnp.asarray(v))) - float(fn(profile0 - h * v))) / (2 * h)
+        ift = float(grad @ v)
+        rel = abs(ift / central - 1)
+        checks.report["gradient"]["directions"][name] = dict(ift=ift, central=central, relative=rel)
+        checks.check(
+            f"d({label})/d(s0 profile) along the {name} direction",
+            rel < tol,
+            f"IFT {ift:.8g}, central differences {central:.8g} (h = {h:.2g}), relative "
+            f"{rel:.1e} ({time.perf_counter() - t1:.0f} s; the gradient: {t_grad:.0f} s with "
+            "compiling)",
+        )
 
 
 def figure(grad, frozen, q, s0, args, through="the beat (limit cycle, IFT)"):
