@@ -1084,7 +1084,9 @@ def limit_cycle(
     **Returns:** a `LimitCycle`.
 
     **Raises:** `RuntimeError` (outside `jit`, with `throw=True`) when Newton does not reach
-    `tol` within `max_iterations` (naming the residual reached), when the point found is
+    `tol` within `max_iterations` (naming the residual reached) or stops early because the
+    residual stopped falling (three passes in a row above 0.9 of the one before: no periodic
+    orbit near the guess, e.g. a quasi-periodic state), when the point found is
     stationary (with `relative`: a relative equilibrium, a shape that only moves rigidly), or
     when the period found is a multiple of the orbit's; a failed solve raises from diffrax.
     """
