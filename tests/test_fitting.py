@@ -145,6 +145,7 @@ def test_shape_losses_ignore_rigid_motions_and_see_deformations():
     np.testing.assert_allclose(
         jaxfil.aligned_distance(stack, r),
         [jaxfil.aligned_distance(moved, r), jaxfil.aligned_distance(bent, r)],
+        atol=1e-20,  # the rigid motion's distance is round-off (~1e-29), as asserted above
     )
 
 
