@@ -225,12 +225,11 @@ def _times_tridiagonal(w, e):
 _BAND_CHUNK_BEADS = 8
 
 
-def _times_banded_columns(w, e, width):
+def _times_banded_columns(w, e, width, c=_BAND_CHUNK_BEADS):
     """`w @ e` for `w` `(R, P)` and `e` `(P, P)` zero beyond `width` of its diagonal, by
-    column chunks of `_BAND_CHUNK_BEADS`: each one dense product over the rows of `e` it
-    needs (static slices of the zero-padded matrices)."""
+    column chunks of `c`: each one dense product over the rows of `e` it needs (static slices
+    of the zero-padded matrices)."""
     p = e.shape[0]
-    c = _BAND_CHUNK_BEADS
     n_chunks = -(-p // c)
     extra = n_chunks * c - p
     e_pad = jnp.pad(e, ((width, width + extra), (0, extra)))
@@ -254,22 +253,12 @@ def _times_banded(mobility, k, width):
     in all rather than $O(P^3)$. The blocks beyond the band by one dense product only when
     one of them is nonzero (a `lax.cond`: under `vmap` both branches run). Exact either way."""
     p = k.shape[0]
-    c = _BAND_CHUNK_BEADS
     cols = jnp.arange(p)
     far = (jnp.abs(cols[:, None] - cols[None, :]) > width)[:, None, :, None]
     k_near = jnp.where(far, 0.0, k).reshape(3 * p, 3 * p)
-    n_chunks = -(-p // c)
-    extra = n_chunks * c - p  # the last chunk's padding, in beads
-    # bead m of row block (chunk J, window w) is padded row index 3 (m + width)
-    k_pad = jnp.pad(k_near, ((3 * width, 3 * (width + extra)), (0, 3 * extra)))
-    m_pad = jnp.pad(mobility, ((0, 0), (3 * width, 3 * (width + extra))))
-    window = 3 * (c + 2 * width)
-    chunks = [
-        m_pad[:, 3 * j * c : 3 * j * c + window]
-        @ k_pad[3 * j * c : 3 * j * c + window, 3 * j * c : 3 * (j + 1) * c]
-        for j in range(n_chunks)
-    ]
-    band = jnp.concatenate(chunks, axis=1)[:, : 3 * p].reshape(p, 3, p, 3)
+    # in components: a band of 3 width, chunks of 3 `_BAND_CHUNK_BEADS` columns
+    band = _times_banded_columns(mobility, k_near, 3 * width, 3 * _BAND_CHUNK_BEADS)
+    band = band.reshape(p, 3, p, 3)
     k_far = jnp.where(far, k, 0.0)
     return band + jax.lax.cond(
         jnp.any(k_far != 0.0),
