@@ -5,9 +5,13 @@ attractor with `jaxfil.simulate` and classified (`jaxfil.classify_run`); the las
 period estimate are cached in `experiments/output/limit_cycle_seeds/` (`--resettle` redoes
 them). From that frame, with the period guess off by `--period-error` (3 % by default, as a
 user's estimate from a short window would be), `jaxfil.limit_cycle` finds the orbit by each
-route (`--methods`). The baseline, run in the same process and compiled beforehand, is one
-forward solve over one period from the same frame at the same tolerances; every time is given
-as a ratio to it. `limit_cycle` is called once per route; its compile time (measured by
+route (`--methods`: `dense`, the default route, whose Newton passes carry the monodromy
+matrix by the variational equation through `jaxfil._rosenbrock.VariationalRodas5P`;
+`dense-kvaerno5`, the same by forward mode through the differentiable `Kvaerno5` solve, what
+`solver=jaxfil.default_solver()` gives; `krylov`). The baselines, run in the same process and
+compiled beforehand, are one forward solve over one period from the same frame at the same
+tolerances, with `Rodas5P` (the default forward solver) and with `Kvaerno5`; every time is
+given as a ratio to each. `limit_cycle` is called once per route; its compile time (measured by
 `jaxfil._cache.CompileTime`) is taken off and given separately.
 
 Problems (`--problems`):
@@ -106,7 +110,12 @@ def tangent_costs(fil, x0, t, rtol, atol, solver, rows, name):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problems", nargs="+", default=["tethered32"], choices=list(PROBLEMS))
-    parser.add_argument("--methods", nargs="+", default=["dense", "krylov"])
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=["dense", "dense-kvaerno5", "krylov"],
+        choices=["dense", "dense-kvaerno5", "krylov"],
+    )
     parser.add_argument("--period-error", type=float, default=0.03)
     parser.add_argument("--rtol", type=float, default=1e-8)
     parser.add_argument("--tol", type=float, default=1e-5, help="Newton tolerance (bead radii)")
@@ -131,14 +140,24 @@ def main():
         print(f"{name}: seed from {source}; period estimate {period:.6g}, guess {guess:.6g}")
         solver = default_solver()
         forward = jax.jit(_flow, static_argnums=(3, 4, 5, 6))
-        flow_args = (fil, x0, period, rtol, atol, 1_000_000, solver)
-        _, t_first = timed(forward, *flow_args)
-        _, t_solve = timed(forward, *flow_args)
-        print(f"  forward solve over one period: {t_solve:.2f} s (first call {t_first:.2f} s)")
+        baselines = {}
+        for label, base in (("rodas5p", jaxfil.Rodas5P()), ("kvaerno5", solver)):
+            flow_args = (fil, x0, period, rtol, atol, 1_000_000, base)
+            _, t_first = timed(forward, *flow_args)
+            _, baselines[label] = timed(forward, *flow_args)
+            print(
+                f"  forward solve over one period, {label}: {baselines[label]:.2f} s (first "
+                f"call {t_first:.2f} s)"
+            )
+        t_solve = baselines["rodas5p"]
         if args.tangent_costs:
             tangent_costs(fil, x0, period / 4, rtol, atol, solver, rows, name)
         for method in args.methods:
-            kw = dict(method=method, tol=args.tol, rtol=rtol, atol=atol, verbose=True)
+            kw = dict(tol=args.tol, rtol=rtol, atol=atol, verbose=True)
+            if method == "dense-kvaerno5":  # the dense route by forward mode through Kvaerno5
+                kw.update(method="dense", solver=solver)
+            else:
+                kw.update(method=method)
             # one call (a period solve is long): its compile time, measured, is taken off
             with CompileTime() as compile_time:
                 cycle, t_lc_first = timed(jaxfil.limit_cycle, fil, x0, guess, **kw)
@@ -159,16 +178,19 @@ def main():
                 leading_multipliers=[[float(m.real), float(m.imag)] for m in mult[:8]],
                 multiplier_errors=[float(e) for e in np.asarray(cycle.multiplier_errors)[:8]],
                 forward_solve_s=t_solve,
+                forward_solve_kvaerno5_s=baselines["kvaerno5"],
                 limit_cycle_s=t_lc,
                 limit_cycle_first_call_s=t_lc_first,
                 ratio=t_lc / t_solve,
+                ratio_kvaerno5=t_lc / baselines["kvaerno5"],
             )
             rows.append(row)
             print(
                 f"  {method:7s} T = {row['period']:.8g}, residual {row['residual']:.1e}, "
                 f"{row['iterations']} Newton iterations, {row['monodromy_evaluations']} tangent "
-                f"solves: {t_lc:.1f} s = {row['ratio']:.1f} forward solves "
-                f"(with compiling {t_lc_first:.1f} s); |mu| {np.round(np.abs(mult[:6]), 4)}",
+                f"solves: {t_lc:.1f} s = {row['ratio']:.1f} Rodas5P forward solves, "
+                f"{row['ratio_kvaerno5']:.1f} Kvaerno5 ones (with compiling {t_lc_first:.1f} s); "
+                f"|mu| {np.round(np.abs(mult[:6]), 4)}",
                 flush=True,
             )
     OUT.mkdir(exist_ok=True)

@@ -17,15 +17,21 @@ $$(\mathbf{M} - \mathbf{I})\,\delta\mathbf{x} + \mathbf{V}(\varphi_T(\mathbf{x})
   -\mathbf{G},\qquad \mathbf{M} = \partial\varphi_T/\partial\mathbf{x}
   \ \text{(the monodromy matrix)},$$
 
-comes exactly from forward-mode derivatives through the stiff solve (`diffrax.ForwardMode`,
-with the batched stage-tangent rule of `jaxfil._stage_tangents`). Two routes:
+comes from the variational equation or from forward-mode derivatives through the stiff solve
+(`diffrax.ForwardMode`, with the batched stage-tangent rule of `jaxfil._stage_tangents`). Two
+routes:
 
-- `method="dense"`: $\mathbf{M}$ in full, $3N$ tangents carried by one solve. The tangents
-  share the solve's stage Jacobians and factorisations, so for the filament they are cheap:
-  measured on the tethered $N = 32$ beat over a quarter period, one tangent cost 2.8 plain
-  solves, 12 tangents 2.8 and all 96 3.2 (`experiments/bench_limit_cycle.py
-  --tangent-costs`). The bordered system is solved in the
-  least-squares sense, minimum norm along the symmetry directions.
+- `method="dense"`: $\mathbf{M}$ in full, $3N$ tangents carried by one solve. By default
+  the solve is `jaxfil._rosenbrock.VariationalRodas5P`: the state on Rodas5P's steps and
+  $\dot{\mathbf{Y}} = \mathbf{J}(\mathbf{x}(t))\mathbf{Y}$ advanced by the same stages and
+  LU factors, the Jacobian a cubic in time over each step (three Jacobians a step, and
+  matrix products and triangular solves with $3N$ columns). On the tethered $N = 32$ beat
+  a pass costs about 3.8 forward Rodas5P solves, and the limit cycle from a run's last frame
+  8.8 (`experiments/bench_limit_cycle.py`). With another `solver`, forward mode through it:
+  the tangents share the solve's stage Jacobians and factorisations, and over a quarter of
+  that beat's period one tangent cost 2.8 plain Kvaerno5 solves, 12 tangents 2.8 and all 96
+  3.2 (`--tangent-costs`), a Kvaerno5 solve being 3.9 Rodas5P ones. The bordered system is
+  solved in the least-squares sense, minimum norm along the symmetry directions.
 - `method="krylov"`: Newton-Picard (Lust, Roose, Spence & Champneys 1998). Most Floquet
   multipliers of a filament's beat are ~0, so $\mathbf{M}$ acts on few directions: a block
   Krylov space $\mathbf{Q}$ of $\mathbf{M}$, started from the residual and grown by blocks of
@@ -92,6 +98,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 from diffrax._root_finder import use_stepsize_tol
 from diffrax._term import WrapTerm
 from jax.custom_derivatives import SymbolicZero
@@ -100,7 +107,7 @@ from ._custom_types import Positions
 from ._hydro import _cross_matrix
 from ._integrate import _without_placeholder_jacobian, default_solver
 from ._model import ActiveFilament
-from ._rosenbrock import Rodas5P
+from ._rosenbrock import Rodas5P, VariationalRodas5P, variational_term
 from ._validation import check_positive, is_concrete
 
 __all__ = ["LimitCycle", "limit_cycle"]
@@ -331,6 +338,35 @@ def _flow(system, x0, period, rtol, atol, max_steps, solver, fractions=_FRACTION
     controller = _controller(rtol, atol)
     sol = _solve_period(
         system, x0, period, solver, controller, saveat, max_steps, adjoint=diffrax.ForwardMode()
+    )
+    return sol.ys
+
+
+def _state_norm(error):
+    """The step-size controller's norm of a `(state, tangents)` error: the state's alone."""
+    return optx.rms_norm(error[0])
+
+
+def _flow_tangents(system, x0, period, rtol, atol, max_steps, fractions):
+    """phi_t(x0) and its derivative in x0 at t = f T for the (sorted, static) `fractions` f:
+    `(len(fractions), *x0.shape)` and `(len(fractions), n, n)` (`n = x0.size`), by one
+    `VariationalRodas5P` solve of the flow with its variational equation (the tangents of
+    all n directions), its steps those of a `Rodas5P` solve of the state alone."""
+    n = x0.size
+    term = diffrax.ODETerm(_vector_field(system))
+    controller = diffrax.PIDController(
+        rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4, norm=_state_norm
+    )
+    sol = diffrax.diffeqsolve(
+        variational_term(term),
+        VariationalRodas5P(term),
+        t0=0.0,
+        t1=period,
+        dt0=None,
+        y0=(x0, jnp.eye(n, dtype=x0.dtype)),
+        saveat=diffrax.SaveAt(ts=period * jnp.asarray(fractions)),
+        stepsize_controller=controller,
+        max_steps=max_steps,
     )
     return sol.ys
 
@@ -701,6 +737,9 @@ def _newton_dense(system, x0, period0, opts):
     n_rigid = _rigid_basis(system).shape[1] if relative else 0
 
     def linearise(x, t):
+        if opts.variational:
+            return _flow_tangents(system, x, t, rtol, atol, max_steps, opts.fractions)
+
         def all_saves(v):
             y = v.reshape(shape)
             saves = _flow(system, y, t, rtol, atol, max_steps, solver, opts.fractions)
@@ -978,6 +1017,9 @@ class _Options(eqx.Module):
     check_index: tuple = eqx.field(static=True)
     recorded_steps: int = eqx.field(static=True)
     scan_solver: diffrax.AbstractSolver = eqx.field(static=True)
+    # the dense route's Newton passes: the flow with its variational equation by
+    # `VariationalRodas5P` (True), or forward mode through `solver` (False)
+    variational: bool = eqx.field(static=True, default=False)
 
 
 def limit_cycle(
@@ -1039,9 +1081,16 @@ def limit_cycle(
     - `max_steps`: step limit of each solve.
     - `max_recorded_steps`: derivatives only: the step limit of the one solve over the period
       whose steps the derivative records and replays (memory `8 * 3N` bytes a step).
-    - `solver`: the solver of every solve; default `jaxfil.default_solver()` (diffrax's
-      `Kvaerno5` with an exact, batched tangent rule for its steps) for the solves that carry
-      tangents and Newton's, and `jaxfil.Rodas5P()` for the first-return scan.
+    - `solver`: by default (`None`, or a `jaxfil.Rodas5P()`), the dense route's Newton passes
+      solve the flow together with its variational equation by
+      `jaxfil._rosenbrock.VariationalRodas5P` (the state on Rodas5P's steps, the monodromy
+      matrix from the variational equation, accurate to the solve's tolerance), the
+      first-return scan is a `Rodas5P` solve, and the solves that carry tangents by forward
+      mode (the Krylov route's, and the one solve that the derivative records and replays)
+      use `jaxfil.default_solver()` (diffrax's `Kvaerno5` with an exact, batched tangent rule
+      for its steps; a given `Rodas5P` there). Any other solver is used for every solve, the
+      dense route's monodromy matrix then by forward mode through it (the exact derivative of
+      its discrete flow, at about four times the cost on the tethered N = 32 beat).
     - `rcond`: relative cut-off of the least-squares solves (singular values below
       `rcond` times the largest are the symmetry directions).
     - `krylov_dim`, `krylov_block`: `"krylov"` only: the largest Krylov space, grown by blocks
@@ -1155,6 +1204,7 @@ def limit_cycle(
     n_mult = min(int(n_multipliers), block * n_blocks)
     # the first-return scan carries no tangents: by default the linearly implicit solver
     scan_solver = Rodas5P() if solver is None else solver
+    variational = solver is None or isinstance(solver, Rodas5P)
     solver = default_solver() if solver is None else solver
     saved = _save_fractions(int(n_phases))
     opts = _Options(
@@ -1171,6 +1221,7 @@ def limit_cycle(
         **dict(zip(("fractions", "grid_index", "check_index"), saved, strict=True)),
         recorded_steps=int(max_recorded_steps),
         scan_solver=scan_solver,
+        variational=variational,
     )
     t_guess = jnp.asarray(period_guess, jnp.float64)
     cycle = _limit_cycle(filament, x_guess, t_guess, opts)

@@ -46,7 +46,7 @@ from diffrax._term import WrapTerm
 
 from ._stage_tangents import _field_jacobian
 
-__all__ = ["Rodas5P"]
+__all__ = ["Rodas5P", "VariationalRodas5P"]
 
 _GAMMA = 0.21193756319429014
 # a[i, j]: stage arguments y0 + sum_j a[i, j] u_j (stages 2-6; stages 7 and 8 add the previous
@@ -165,17 +165,21 @@ class _RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
 
     t0: jax.Array
     t1: jax.Array
-    y0: jax.Array
+    y0: jax.Array  # or a tuple of arrays (`VariationalRodas5P`'s state and tangents)
     y1: jax.Array
-    q: jax.Array  # (3, *y.shape)
+    q: jax.Array  # (3, *y.shape), or the tuple of each part's
 
     def evaluate(self, t0, t1=None, left=True):
         del left
         if t1 is not None:
-            return self.evaluate(t1) - self.evaluate(t0)
+            return jax.tree.map(lambda a, b: a - b, self.evaluate(t1), self.evaluate(t0))
         s = (t0 - self.t0) / (self.t1 - self.t0)
-        inner = self.q[0] + s * (self.q[1] + s * self.q[2])
-        return (1.0 - s) * self.y0 + s * (self.y1 + (1.0 - s) * inner)
+
+        def quartic(y0, y1, q):
+            inner = q[0] + s * (q[1] + s * q[2])
+            return (1.0 - s) * y0 + s * (y1 + (1.0 - s) * inner)
+
+        return jax.tree.map(quartic, self.y0, self.y1, self.q)
 
 
 class Rodas5P(diffrax.AbstractAdaptiveSolver):
@@ -245,3 +249,161 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         # a singular W or a blown-up stage gives a non-finite error estimate, which the
         # step-size controller rejects (a shorter step)
         return y1, y_error, dense_info, None, diffrax.RESULTS.successful
+
+
+def _lagrange(nodes, s):
+    """The Lagrange basis of `nodes` at `s`: `(len(nodes),)`."""
+    return np.array(
+        [np.prod([(s - m) / (k - m) for m in nodes if m != k]) for k in nodes], dtype=float
+    )
+
+
+_NODES = (0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
+# the cubic's weights at the stage times c_i, and its slope at s = 0
+_CUBIC = np.stack([_lagrange(_NODES, c) for c in _c])
+_CUBIC_SLOPE0 = np.array([-5.5, 9.0, -4.5, 1.0])  # d/ds of the basis at 0
+
+
+class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
+    r"""Rodas5P on an autonomous ODE $\dot{\mathbf{x}} = \mathbf{f}(\mathbf{x})$ together
+    with its variational equation $\dot{\mathbf{Y}} = \mathbf{J}(\mathbf{x}(t))\,\mathbf{Y}$,
+    for the sensitivities $\mathbf{Y}(t) = \partial\mathbf{x}(t)/\partial\mathbf{x}_0$
+    (the monodromy matrix of a periodic orbit) at little more than the cost of the state alone.
+
+    The state is the pair `(x, Y)`, `x` of any shape with `n = x.size` entries and `Y` of shape
+    `(n, m)` (`m` tangent columns, e.g. the identity for the whole matrix). The step of `x` is
+    exactly `Rodas5P`'s, and only `x` decides the step size (its error estimate; `Y`'s is zero,
+    so pass a step-size controller whose `norm` looks at `x` alone, e.g.
+    `norm=lambda e: optimistix.rms_norm(e[0])`). Over a step the Jacobian along the solution is
+    taken as the cubic in time through its values at the step's start and end and at a third
+    and two thirds of the step (at the states of the step's dense output), and the linear
+    non-autonomous equation $\dot{\mathbf{Y}} = \mathbf{J}(t)\mathbf{Y}$ is advanced by the
+    same Rodas5P stages, with the same matrix $\mathbf{I}/(h\gamma) - \mathbf{J}_0$ and its
+    LU factors ($\mathbf{J}_0$ is this linear equation's exact Jacobian, so the method keeps
+    its order on it) and the cubic's time derivative at the start. The only error beyond the
+    state's own is the cubic's, of fourth order in the step: against forward mode through
+    `Kvaerno5` at tight tolerances, the tangents agree to the solve's tolerance (measured on a
+    Stuart-Landau cycle, 2e-6 at rtol 1e-6 and 7e-9 at 1e-9; a straight-line Jacobian was
+    1e-3 off at 1e-9). The end Jacobian is the next step's start one, carried in the solver
+    state, so a step costs three Jacobians (`Rodas5P`: one), eight right-hand sides, and,
+    for the tangents, eight products and eight triangular solves with `m` columns.
+    (Differentiating a Rosenbrock step exactly would need the derivative of its Jacobian,
+    second derivatives of the field: `jax.jacfwd` through `Rodas5P`.)
+
+    **Arguments:**
+
+    - `term`: the `diffrax.ODETerm` of the autonomous field of `x` alone; its Jacobian is the
+      field's structured one where it has one (an `ActiveFilament`'s bound `vector_field`),
+      else `jax.jacfwd`. The term given to `diffrax.diffeqsolve` is only read for its
+      direction of time: pass `variational_term(term)`.
+    """
+
+    term: diffrax.ODETerm
+    term_structure: ClassVar = diffrax.AbstractTerm
+    interpolation_cls: ClassVar = _RosenbrockInterpolation
+
+    def order(self, terms):
+        return 5
+
+    def _jacobian(self, x):
+        return _field_jacobian(self.term, None)(jnp.zeros((), x.dtype), x)
+
+    def init(self, terms, t0, t1, y0, args):
+        x0, _ = _check_pair(y0)
+        return self._jacobian(x0)
+
+    def func(self, terms, t0, y0, args):
+        x0, tangents0 = y0
+        return (self.term.vf(t0, x0, args), jnp.zeros_like(tangents0))
+
+    def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
+        del made_jump
+        x0, tangents0 = y0
+        j0 = solver_state
+        h = terms.contr(t0, t1)
+        dtype = x0.dtype
+        n = x0.size
+        lu = jsl.lu_factor(jnp.eye(n, dtype=dtype) / (h * _GAMMA) - j0)
+
+        def field(y):
+            return self.term.vf(t0, y, args)
+
+        def solve(rhs):
+            return jsl.lu_solve(lu, rhs.reshape(n, -1)).reshape(rhs.shape)
+
+        a, cc = jnp.asarray(_A, dtype), jnp.asarray(_C, dtype) / h
+        us, point = [], x0
+        for i in range(8):
+            if i == 0:
+                rhs = field(x0)
+            else:
+                if i < 6:
+                    point = x0 + sum(a[i, j] * us[j] for j in range(i))
+                else:
+                    point = point + us[-1]
+                rhs = field(point) + sum(cc[i, j] * us[j] for j in range(i))
+            us.append(solve(rhs))
+        x1 = point + us[-1]
+        h_coef = jnp.asarray(_H, dtype)
+        q_x = jnp.tensordot(h_coef, jnp.stack(us), axes=1)
+        # the Jacobian along the step, a cubic in s = (t - t0) / h through its values at
+        # s = 0, 1/3, 2/3, 1 (the inner two at the dense output's states)
+        inner = [
+            self._jacobian(_RosenbrockInterpolation(t0, t1, x0, x1, q_x).evaluate(t0 + s * h))
+            for s in (1.0 / 3.0, 2.0 / 3.0)
+        ]
+        j1 = self._jacobian(x1)
+        nodes = (j0, *inner, j1)
+
+        def jacobian_at(weights):
+            return sum(float(w) * j for w, j in zip(weights, nodes, strict=True))
+
+        f_t = (jacobian_at(_CUBIC_SLOPE0) @ tangents0) / h
+        vs, t_point = [], tangents0
+        for i in range(8):
+            if i == 0:
+                rhs = j0 @ tangents0
+            else:
+                if i < 6:
+                    t_point = tangents0 + sum(a[i, j] * vs[j] for j in range(i))
+                else:
+                    t_point = t_point + vs[-1]
+                rhs = jacobian_at(_CUBIC[i]) @ t_point + sum(cc[i, j] * vs[j] for j in range(i))
+            if _d[i] != 0.0:
+                rhs = rhs + (h * _d[i]) * f_t
+            vs.append(solve(rhs))
+        tangents1 = t_point + vs[-1]
+        q = (q_x, jnp.tensordot(h_coef, jnp.stack(vs), axes=1))
+        y1 = (x1, tangents1)
+        y_error = (us[-1], jnp.zeros_like(tangents1))
+        dense_info = dict(y0=y0, y1=y1, q=q)
+        return y1, y_error, dense_info, j1, diffrax.RESULTS.successful
+
+
+def _check_pair(y):
+    """`(x, Y)` with `x` one floating-point array and `Y` of shape `(x.size, m)`, else a
+    `ValueError` naming what is wrong."""
+    if not (isinstance(y, tuple) and len(y) == 2):
+        raise ValueError("VariationalRodas5P's state is the pair `(x, Y)`.")
+    x, tangents = y
+    if not (isinstance(x, jax.Array) and jnp.issubdtype(x.dtype, jnp.floating)):
+        raise ValueError("VariationalRodas5P needs the state `x` as one floating-point array.")
+    if jnp.ndim(tangents) != 2 or jnp.shape(tangents)[0] != x.size:
+        raise ValueError(
+            f"VariationalRodas5P: the tangents `Y` must have shape (x.size, m) = ({x.size}, m); "
+            f"got {jnp.shape(tangents)}."
+        )
+    return x, tangents
+
+
+def variational_term(term):
+    """The `diffrax.ODETerm` of the pair `(x, Y)` for `VariationalRodas5P`: the field of `x`
+    and the variational field `J(x) Y` (the latter only evaluated where diffrax checks shapes;
+    `VariationalRodas5P` steps the pair itself)."""
+    jac = _field_jacobian(term, None)
+
+    def field(t, y, args):
+        x, tangents = _check_pair(y)
+        return (term.vf(t, x, args), jac(t, x) @ tangents)
+
+    return diffrax.ODETerm(field)

@@ -4,9 +4,11 @@ import diffrax
 import jax
 import jax.numpy as jnp
 import numpy as np
+import optimistix as optx
 import pytest
 
 import jaxfil
+from jaxfil._rosenbrock import VariationalRodas5P, variational_term
 from jaxfil._stage_tangents import StageTangentKvaerno5, _field_jacobian
 
 
@@ -99,4 +101,126 @@ def test_rodas5p_names_what_it_cannot_solve():
     with pytest.raises(ValueError, match="one floating-point array"):
         diffrax.diffeqsolve(
             diffrax.ODETerm(lambda t, y, a: y), jaxfil.Rodas5P(), 0.0, 1.0, 0.1, (jnp.ones(2),)
+        )
+
+
+def _stuart_landau(t, y, args):
+    # r' = r (mu - r^2), theta' = omega - gamma r^2 (mu = 1/2, omega = 2, gamma = 0.8), w' = -3 w
+    x, v, w = y
+    r2 = x * x + v * v
+    return jnp.stack(
+        [0.5 * x - 2.0 * v - r2 * (x - 0.8 * v), 2.0 * x + 0.5 * v - r2 * (v + 0.8 * x), -3.0 * w]
+    )
+
+
+def _stuart_landau_flow(y0, t):
+    """The closed-form flow of `_stuart_landau`: r^2 = mu r0^2 / (r0^2 + (mu - r0^2) e^{-2 mu t}),
+    theta = theta0 + omega t - (gamma / 2) log((r0^2 e^{2 mu t} + mu - r0^2) / mu)."""
+    mu, omega, gamma = 0.5, 2.0, 0.8
+    x, v, w = y0
+    r02 = x * x + v * v
+    r2 = mu * r02 / (r02 + (mu - r02) * jnp.exp(-2 * mu * t))
+    theta = (
+        jnp.arctan2(v, x)
+        + omega * t
+        - 0.5 * gamma * jnp.log((r02 * jnp.exp(2 * mu * t) + mu - r02) / mu)
+    )
+    r = jnp.sqrt(r2)
+    return jnp.stack([r * jnp.cos(theta), r * jnp.sin(theta), w * jnp.exp(-3.0 * t)])
+
+
+def _variational_solve(field, y0, t1, dt0=None, rtol=1e-8, saveat=None, max_steps=100_000):
+    term = diffrax.ODETerm(field)
+    controller = (
+        diffrax.ConstantStepSize()
+        if dt0 is not None
+        else diffrax.PIDController(rtol=rtol, atol=1e-2 * rtol, norm=lambda e: optx.rms_norm(e[0]))
+    )
+    return diffrax.diffeqsolve(
+        variational_term(term),
+        VariationalRodas5P(term),
+        0.0,
+        t1,
+        dt0,
+        (y0, jnp.eye(y0.size, dtype=y0.dtype)),
+        saveat=saveat or diffrax.SaveAt(t1=True),
+        stepsize_controller=controller,
+        max_steps=max_steps,
+    )
+
+
+def test_variational_rodas5p_carries_the_flow_derivative_at_fourth_order_in_the_step():
+    """The state and its sensitivities dx(t)/dx0 over fixed steps against the closed-form flow
+    of a Stuart-Landau oscillator and its `jax.jacfwd`: the state is Rodas5P's own (the same
+    steps, to round-off), and the sensitivities' error falls at fourth order in the step (the
+    cubic of the Jacobian in time); their dense output between steps is as accurate."""
+    y0 = jnp.array([0.2, -0.1, 0.7])  # far from the cycle: a strongly varying Jacobian
+    t1 = 3.0
+    exact = jax.jacfwd(_stuart_landau_flow)(y0, t1)
+    errors, dense_errors = [], []
+    ts = jnp.array([0.37, 1.41, 2.23])
+    exact_dense = jax.vmap(lambda t: jax.jacfwd(_stuart_landau_flow)(y0, t))(ts)
+    for n in (10, 20, 40, 80):
+        dt0 = jnp.asarray(t1 / n)
+        sol = _variational_solve(_stuart_landau, y0, t1, dt0=dt0)
+        plain = diffrax.diffeqsolve(
+            diffrax.ODETerm(_stuart_landau), jaxfil.Rodas5P(), 0.0, t1, dt0, y0
+        )
+        np.testing.assert_allclose(sol.ys[0][-1], plain.ys[-1], rtol=1e-13, atol=1e-15)
+        errors.append(float(jnp.max(jnp.abs(sol.ys[1][-1] - exact))))
+        dense = _variational_solve(_stuart_landau, y0, t1, dt0=dt0, saveat=diffrax.SaveAt(ts=ts))
+        dense_errors.append(float(jnp.max(jnp.abs(dense.ys[1] - exact_dense))))
+    order = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    dense_order = np.log2(np.array(dense_errors[:-1]) / np.array(dense_errors[1:]))
+    assert np.all(order > 3.6), (errors, order)
+    assert np.all(dense_order > 3.6), (dense_errors, dense_order)
+    assert errors[-1] < 1e-6, errors
+
+
+def test_variational_rodas5p_filament_tangents_equal_forward_mode_through_kvaerno5():
+    """Adaptive steps on a tethered filament (its structured Jacobian): the sensitivities
+    agree with `jax.jacfwd` through a tightly tolerated Kvaerno5 solve to the solve's tolerance,
+    and the state follows the steps of a plain Rodas5P solve."""
+    fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=6, boundary="tethered")
+    r0 = jaxfil.straight(6, float(fil.bond_length), perturbation=0.3, seed=2)
+    t1 = 3e3
+    sol = _variational_solve(fil.vector_field, r0, t1, rtol=1e-8)
+    reference = jax.jacfwd(
+        lambda y: jaxfil.simulate(
+            fil,
+            y,
+            t1,
+            n_saves=2,
+            rtol=1e-12,
+            atol=1e-14,
+            solver=StageTangentKvaerno5(),
+            adjoint=diffrax.ForwardMode(),
+        ).positions[-1]
+    )(r0).reshape(18, 18)
+    tangents = sol.ys[1][-1]
+    assert float(jnp.max(jnp.abs(reference - jnp.eye(18)))) > 0.1  # the flow is not trivial
+    np.testing.assert_allclose(tangents, reference, atol=2e-7 * float(jnp.max(jnp.abs(reference))))
+    plain = diffrax.diffeqsolve(
+        diffrax.ODETerm(fil.vector_field),
+        jaxfil.Rodas5P(),
+        0.0,
+        t1,
+        None,
+        r0,
+        stepsize_controller=diffrax.PIDController(rtol=1e-8, atol=1e-10),
+    )
+    np.testing.assert_allclose(sol.ys[0][-1], plain.ys[-1], rtol=1e-12, atol=1e-12)
+    assert int(sol.stats["num_steps"]) == int(plain.stats["num_steps"])
+
+
+def test_variational_rodas5p_names_a_wrong_tangent_shape():
+    term = diffrax.ODETerm(_stuart_landau)
+    with pytest.raises(ValueError, match=r"shape \(x.size, m\) = \(3, m\)"):
+        diffrax.diffeqsolve(
+            variational_term(term),
+            VariationalRodas5P(term),
+            0.0,
+            1.0,
+            0.1,
+            (jnp.ones(3), jnp.eye(2)),
         )
