@@ -4,7 +4,8 @@ On the tethered N = 32 beat at A_s = 200 (paper parameters), started from its co
 (`experiments/output/limit_cycle_seeds/tethered32_orbit.npz`, written by
 `experiments/cycle_gradients.py`), all in one process, each timed after compiling:
 
-1. one forward solve over the period (the unit);
+1. one forward solve over the period (the units: with Rodas5P, the default forward solver, and
+   with the differentiable Kvaerno5);
 2. `jaxfil.limit_cycle` alone (from the converged orbit: one Newton pass, which is the
    convergence check);
 3. the reverse-mode gradient of the mean dissipated power with respect to a per-bead profile
@@ -14,6 +15,7 @@ On the tethered N = 32 beat at A_s = 200 (paper parameters), started from its co
 Prints the times and the ratios to 1.; the extra cost of the gradient is 3. minus 2.
 
     python experiments/bench_cycle_gradient.py [--rtol 1e-8] [--tol 1e-4] [--profiles stresslet]
+        [--solver default|rodas5p]
 """
 
 import argparse
@@ -47,6 +49,14 @@ def main():
     parser.add_argument("--rtol", type=float, default=1e-8)
     parser.add_argument("--tol", type=float, default=1e-4, help="Newton tolerance (length)")
     parser.add_argument("--profiles", choices=("stresslet", "both"), default="stresslet")
+    parser.add_argument(
+        "--solver",
+        choices=("default", "rodas5p"),
+        default="default",
+        help="limit_cycle's `solver`: default (the derivative's recorded solve and its replay "
+        "by Kvaerno5) or jaxfil.Rodas5P() (recorded and replayed by Rodas5P's own step "
+        "derivative, second derivatives of the field included)",
+    )
     args = parser.parse_args()
     rtol, atol = args.rtol, args.rtol * 1e-2
     seed = np.load(ORBIT)
@@ -55,11 +65,18 @@ def main():
     n = base.n_beads
     kw = dict(tol=args.tol, rtol=rtol, atol=atol, method="dense", period_window=None)
 
-    solve = jax.jit(
-        lambda x: _flow(base, x, period, rtol, atol, 1_000_000, default_solver(), (1.0,))
-    )
-    t_solve = timed(solve, x0, repeats=2)
-    print(f"one period solve: {t_solve:.1f} s", flush=True)
+    if args.solver == "rodas5p":
+        kw["solver"] = jaxfil.Rodas5P()
+    units = {}
+    for label, forward in (("Rodas5P", jaxfil.Rodas5P()), ("Kvaerno5", default_solver())):
+        solve = jax.jit(
+            lambda x, s=forward: _flow(base, x, period, rtol, atol, 1_000_000, s, (1.0,))
+        )
+        units[label] = timed(solve, x0, repeats=2)
+        print(f"one period solve, {label}: {units[label]:.1f} s", flush=True)
+
+    def ratios(seconds):
+        return ", ".join(f"{seconds / t:.2f} {label} solves" for label, t in units.items())
 
     def model(s, k):
         return jaxfil.with_parameters(base, stresslet=s, bending_rigidity=k)
@@ -81,16 +98,16 @@ def main():
     argnums = (0, 1) if args.profiles == "both" else 0
     grad = jax.jit(jax.grad(power, argnums=argnums))
     t_cycle = timed(cycle_only, s_prof, k_prof)
-    ratio = t_cycle / t_solve
-    print(f"limit_cycle from the orbit: {t_cycle:.1f} s = {ratio:.2f} solves", flush=True)
+    print(f"limit_cycle from the orbit: {t_cycle:.1f} s = {ratios(t_cycle)}", flush=True)
+    g = grad(s_prof, k_prof)
     t_grad = timed(grad, s_prof, k_prof)
     extra = t_grad - t_cycle
     print(
         f"gradient of the mean power w.r.t. the {args.profiles} profile(s): {t_grad:.1f} s = "
-        f"{t_grad / t_solve:.2f} solves; beyond the limit cycle {extra:.1f} s = "
-        f"{extra / t_solve:.2f} solves",
+        f"{ratios(t_grad)}; beyond the limit cycle {extra:.1f} s = {ratios(extra)}",
         flush=True,
     )
+    print(f"gradient (first entries): {np.asarray(jax.tree.leaves(g)[0])[:4]}")
 
 
 if __name__ == "__main__":
