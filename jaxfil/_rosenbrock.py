@@ -251,17 +251,24 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         return y1, y_error, dense_info, None, diffrax.RESULTS.successful
 
 
-def _lagrange(nodes, s):
-    """The Lagrange basis of `nodes` at `s`: `(len(nodes),)`."""
-    return np.array(
-        [np.prod([(s - m) / (k - m) for m in nodes if m != k]) for k in nodes], dtype=float
-    )
+def _lagrange(nodes, s, derivative=False):
+    """The Lagrange basis of `nodes` at `s` (or its derivative in `s`): `(len(nodes),)`."""
+    basis = []
+    for k in nodes:
+        others = [m for m in nodes if m != k]
+        poly = np.polynomial.Polynomial.fromroots(others) / np.prod([k - m for m in others])
+        basis.append((poly.deriv() if derivative else poly)(s))
+    return np.array(basis, dtype=float)
 
 
-_NODES = (0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)
-# the cubic's weights at the stage times c_i, and its slope at s = 0
-_CUBIC = np.stack([_lagrange(_NODES, c) for c in _c])
-_CUBIC_SLOPE0 = np.array([-5.5, 9.0, -4.5, 1.0])  # d/ds of the basis at 0
+def _interpolation(nodes):
+    """The polynomial in s through the Jacobians at `nodes` (0 and 1 among them): its weights
+    at the stage times c_i `(8, len(nodes))` and of its slope at s = 0."""
+    return np.stack([_lagrange(nodes, c) for c in _c]), _lagrange(nodes, 0.0, derivative=True)
+
+
+_NODES = (0.0, 1.0 / 3.0, 2.0 / 3.0, 1.0)  # a cubic
+_CUBIC, _CUBIC_SLOPE0 = _interpolation(_NODES)
 
 
 class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
@@ -350,7 +357,7 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
         # s = 0, 1/3, 2/3, 1 (the inner two at the dense output's states)
         inner = [
             self._jacobian(_RosenbrockInterpolation(t0, t1, x0, x1, q_x).evaluate(t0 + s * h))
-            for s in (1.0 / 3.0, 2.0 / 3.0)
+            for s in _NODES[1:-1]
         ]
         j1 = self._jacobian(x1)
         nodes = (j0, *inner, j1)

@@ -156,20 +156,18 @@ def test_variational_rodas5p_carries_the_flow_derivative_at_fourth_order_in_the_
     cubic of the Jacobian in time); their dense output between steps is as accurate."""
     y0 = jnp.array([0.2, -0.1, 0.7])  # far from the cycle: a strongly varying Jacobian
     t1 = 3.0
-    exact = jax.jacfwd(_stuart_landau_flow)(y0, t1)
+    ts = jnp.array([0.37, 1.41, 2.23, t1])  # between steps, and the end
+    exact = jax.vmap(lambda t: jax.jacfwd(_stuart_landau_flow)(y0, t))(ts)
     errors, dense_errors = [], []
-    ts = jnp.array([0.37, 1.41, 2.23])
-    exact_dense = jax.vmap(lambda t: jax.jacfwd(_stuart_landau_flow)(y0, t))(ts)
     for n in (10, 20, 40, 80):
-        dt0 = jnp.asarray(t1 / n)
-        sol = _variational_solve(_stuart_landau, y0, t1, dt0=dt0)
+        dt0 = jnp.asarray(t1 / n)  # an array: one compiled solve for all four step sizes
+        sol = _variational_solve(_stuart_landau, y0, t1, dt0=dt0, saveat=diffrax.SaveAt(ts=ts))
         plain = diffrax.diffeqsolve(
             diffrax.ODETerm(_stuart_landau), jaxfil.Rodas5P(), 0.0, t1, dt0, y0
         )
         np.testing.assert_allclose(sol.ys[0][-1], plain.ys[-1], rtol=1e-13, atol=1e-15)
-        errors.append(float(jnp.max(jnp.abs(sol.ys[1][-1] - exact))))
-        dense = _variational_solve(_stuart_landau, y0, t1, dt0=dt0, saveat=diffrax.SaveAt(ts=ts))
-        dense_errors.append(float(jnp.max(jnp.abs(dense.ys[1] - exact_dense))))
+        errors.append(float(jnp.max(jnp.abs(sol.ys[1][-1] - exact[-1]))))
+        dense_errors.append(float(jnp.max(jnp.abs(sol.ys[1][:-1] - exact[:-1]))))
     order = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
     dense_order = np.log2(np.array(dense_errors[:-1]) / np.array(dense_errors[1:]))
     assert np.all(order > 3.6), (errors, order)
@@ -177,39 +175,41 @@ def test_variational_rodas5p_carries_the_flow_derivative_at_fourth_order_in_the_
     assert errors[-1] < 1e-6, errors
 
 
-def test_variational_rodas5p_filament_tangents_equal_forward_mode_through_kvaerno5():
-    """Adaptive steps on a tethered filament (its structured Jacobian): the sensitivities
-    agree with `jax.jacfwd` through a tightly tolerated Kvaerno5 solve to the solve's tolerance,
-    and the state follows the steps of a plain Rodas5P solve."""
-    fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=6, boundary="tethered")
-    r0 = jaxfil.straight(6, float(fil.bond_length), perturbation=0.3, seed=2)
+def test_variational_rodas5p_carries_a_filaments_symmetries_and_velocity_to_their_images():
+    """Adaptive steps on a free filament (its structured Jacobian): the sensitivities map every
+    generator of a rigid motion at the start to the same generator at the end, M g(x) =
+    g(phi_t(x)) (exact for the flow), and the velocity to the velocity, M V(x) = V(phi_t(x)),
+    to the solve's tolerance (rtol 1e-9; measured: 5e-10 of the generators, 6e-11 of the
+    velocity); the state follows the steps of a plain Rodas5P solve."""
+    from jaxfil._limit_cycle import _generators
+
+    fil = jaxfil.ActiveFilament.from_activity_number(400.0, n_beads=6, boundary="free")
+    x = jaxfil.straight(6, float(fil.bond_length), perturbation=0.3, seed=1)
     t1 = 3e3
-    sol = _variational_solve(fil.vector_field, r0, t1, rtol=1e-8)
-    reference = jax.jacfwd(
-        lambda y: jaxfil.simulate(
-            fil,
-            y,
-            t1,
-            n_saves=2,
-            rtol=1e-12,
-            atol=1e-14,
-            solver=StageTangentKvaerno5(),
-            adjoint=diffrax.ForwardMode(),
-        ).positions[-1]
-    )(r0).reshape(18, 18)
-    tangents = sol.ys[1][-1]
-    assert float(jnp.max(jnp.abs(reference - jnp.eye(18)))) > 0.1  # the flow is not trivial
-    np.testing.assert_allclose(tangents, reference, atol=2e-7 * float(jnp.max(jnp.abs(reference))))
+    sol = _variational_solve(fil.vector_field, x, t1, rtol=1e-9)
+    end, tangents = sol.ys[0][-1], sol.ys[1][-1]
+    assert float(jnp.max(jnp.abs(end - x))) > 1e-2  # the state moves
+    assert float(jnp.max(jnp.abs(tangents - jnp.eye(18)))) > 0.1  # and the flow is not trivial
+    gens = _generators(fil, x)
+    for g, g_end in zip(gens, _generators(fil, end, jnp.mean(x, axis=0)), strict=True):
+        image = (tangents @ g.reshape(-1)).reshape(g.shape)
+        np.testing.assert_allclose(image, g_end, atol=1e-7 * float(jnp.max(jnp.abs(g))))
+    # the velocity contracts by seven orders of magnitude here (the shape relaxes): its image
+    # is measured against the vector mapped, |M v - w| <= rtol |v|
+    v0, v_end = fil.velocity(x), fil.velocity(end)
+    assert float(jnp.max(jnp.abs(v_end))) < 1e-5 * float(jnp.max(jnp.abs(v0)))
+    image = (tangents @ v0.reshape(-1)).reshape(x.shape)
+    np.testing.assert_allclose(image, v_end, rtol=0, atol=1e-9 * float(jnp.max(jnp.abs(v0))))
     plain = diffrax.diffeqsolve(
         diffrax.ODETerm(fil.vector_field),
         jaxfil.Rodas5P(),
         0.0,
         t1,
         None,
-        r0,
-        stepsize_controller=diffrax.PIDController(rtol=1e-8, atol=1e-10),
+        x,
+        stepsize_controller=diffrax.PIDController(rtol=1e-9, atol=1e-11),
     )
-    np.testing.assert_allclose(sol.ys[0][-1], plain.ys[-1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(end, plain.ys[-1], rtol=1e-12, atol=1e-12)
     assert int(sol.stats["num_steps"]) == int(plain.stats["num_steps"])
 
 
