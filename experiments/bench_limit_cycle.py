@@ -74,11 +74,20 @@ def seed(name, spec, resettle):
         positions, times = np.asarray(traj.positions), np.asarray(traj.t)
         source = f"simulate from a perturbed straight shape to t = {spec['t_settle']:g}"
     state = jaxfil.classify_run(fil, times, positions)
-    if state.state != "oscillating":
+    period = state.period
+    if state.state != "oscillating" and run is not None and run.exists():
+        # the Fig. 3 sweep classified the run's segments together (more periods than this
+        # continuation segment alone holds): its period
+        sweep = jaxfil.read_sweep(run.parent)
+        (record,) = [m for m in sweep["members"] if m["name"] == run.name.split(".")[0]]
+        if record["state"] == "oscillating":
+            period = record["period"]
+            source += " (period from the sweep's classification of all its segments)"
+    if period is None:
         raise RuntimeError(f"{name}: the settled state is {state.summary()}, not a beat")
     SEEDS.mkdir(parents=True, exist_ok=True)
-    np.savez(path, positions=positions[-1], period=state.period, source=source)
-    return positions[-1], float(state.period), source
+    np.savez(path, positions=positions[-1], period=period, source=source)
+    return positions[-1], float(period), source
 
 
 def timed(fn, *args, **kwargs):
