@@ -27,7 +27,7 @@ routes:
   LU factors, the Jacobian a cubic in time over each step (three Jacobians a step, and
   matrix products and triangular solves with $3N$ columns). On the tethered $N = 32$ beat
   a pass costs about 3.8 forward Rodas5P solves, and the limit cycle from a run's last frame
-  8.8 (`experiments/bench_limit_cycle.py`). With another `solver`, forward mode through it:
+  8.8-9.3 (`experiments/bench_limit_cycle.py`). With another `solver`, forward mode through it:
   the tangents share the solve's stage Jacobians and factorisations, and over a quarter of
   that beat's period one tangent cost 2.8 plain Kvaerno5 solves, 12 tangents 2.8 and all 96
   3.2 (`--tangent-costs`), a Kvaerno5 solve being 3.9 Rodas5P ones. The bordered system is
@@ -1090,7 +1090,8 @@ def limit_cycle(
       use `jaxfil.default_solver()` (diffrax's `Kvaerno5` with an exact, batched tangent rule
       for its steps; a given `Rodas5P` there). Any other solver is used for every solve, the
       dense route's monodromy matrix then by forward mode through it (the exact derivative of
-      its discrete flow, at about four times the cost on the tethered N = 32 beat).
+      its discrete flow, at about five times the cost on the tethered N = 32 beat: 130 s
+      against 26 s).
     - `rcond`: relative cut-off of the least-squares solves (singular values below
       `rcond` times the largest are the symmetry directions).
     - `krylov_dim`, `krylov_block`: `"krylov"` only: the largest Krylov space, grown by blocks
