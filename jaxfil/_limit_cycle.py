@@ -310,9 +310,9 @@ def _vector_field(system):
     return _Field(system).vector_field
 
 
-def _controller(rtol, atol):
-    """The step-size controller of every solve over a period."""
-    return diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4)
+def _controller(rtol, atol, norm=optx.rms_norm):
+    """The step-size controller of every solve over a period (`norm`: of the scaled error)."""
+    return diffrax.PIDController(rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4, norm=norm)
 
 
 def _solve_period(system, x0, period, solver, controller, saveat, max_steps, **kwargs):
@@ -354,9 +354,6 @@ def _flow_tangents(system, x0, period, rtol, atol, max_steps, fractions):
     all n directions), its steps those of a `Rodas5P` solve of the state alone."""
     n = x0.size
     term = diffrax.ODETerm(_vector_field(system))
-    controller = diffrax.PIDController(
-        rtol=rtol, atol=atol, pcoeff=0.3, icoeff=0.4, norm=_state_norm
-    )
     sol = diffrax.diffeqsolve(
         variational_term(term),
         VariationalRodas5P(term),
@@ -365,7 +362,7 @@ def _flow_tangents(system, x0, period, rtol, atol, max_steps, fractions):
         dt0=None,
         y0=(x0, jnp.eye(n, dtype=x0.dtype)),
         saveat=diffrax.SaveAt(ts=period * jnp.asarray(fractions)),
-        stepsize_controller=controller,
+        stepsize_controller=_controller(rtol, atol, norm=_state_norm),
         max_steps=max_steps,
     )
     return sol.ys

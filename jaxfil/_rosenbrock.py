@@ -182,6 +182,31 @@ class _RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
         return jax.tree.map(quartic, self.y0, self.y1, self.q)
 
 
+def _stages(y0, first, field, solve, h, f_t=None):
+    """The eight Rodas5P stages from `y0`: `(y1, increments u_1..u_8)`.
+
+    `first`: the first stage's right-hand side, f at `y0`; `field(i, point)`: stage i's
+    right-hand side at its argument `point` (i >= 1); `solve(rhs)`: the solve with
+    `I / (h gamma) - J`; `f_t`: df/dt at the start, or `None` for an autonomous field."""
+    dtype = y0.dtype
+    a, cc = jnp.asarray(_A, dtype), jnp.asarray(_C, dtype) / h
+    us = []
+    point = y0
+    for i in range(8):
+        if i == 0:
+            rhs = first
+        else:
+            if i < 6:
+                point = y0 + sum(a[i, j] * us[j] for j in range(i))
+            else:  # stages 7 and 8: the previous stage's point plus its increment
+                point = point + us[-1]
+            rhs = field(i, point) + sum(cc[i, j] * us[j] for j in range(i))
+        if f_t is not None and _d[i] != 0.0:
+            rhs = rhs + (h * _d[i]) * f_t
+        us.append(solve(rhs))
+    return point + us[-1], us
+
+
 class Rodas5P(diffrax.AbstractAdaptiveSolver):
     r"""Steinebach's Rodas5P: an L-stable, stiffly accurate Rosenbrock method of order 5(4)
     with a dense output of order 4 (see `jaxfil._rosenbrock`).
@@ -226,22 +251,7 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         def solve(rhs):
             return jsl.lu_solve(lu, rhs.reshape(-1)).reshape(y0.shape)
 
-        a, cc = jnp.asarray(_A, dtype), jnp.asarray(_C, dtype) / h
-        us = []
-        point = y0
-        for i in range(8):
-            if i == 0:
-                rhs = f0
-            else:
-                if i < 6:
-                    point = y0 + sum(a[i, j] * us[j] for j in range(i))
-                else:  # stages 7 and 8: the previous stage's point plus its increment
-                    point = point + us[-1]
-                rhs = field(t0 + _c[i] * h, point) + sum(cc[i, j] * us[j] for j in range(i))
-            if _d[i] != 0.0:
-                rhs = rhs + (h * _d[i]) * f_t
-            us.append(solve(rhs))
-        y1 = point + us[-1]
+        y1, us = _stages(y0, f0, lambda i, y: field(t0 + _c[i] * h, y), solve, h, f_t)
         y_error = us[-1]
         stacked = jnp.stack(us)
         q = jnp.tensordot(jnp.asarray(_H, dtype), stacked, axes=1)
@@ -338,19 +348,7 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
         def solve(rhs):
             return jsl.lu_solve(lu, rhs.reshape(n, -1)).reshape(rhs.shape)
 
-        a, cc = jnp.asarray(_A, dtype), jnp.asarray(_C, dtype) / h
-        us, point = [], x0
-        for i in range(8):
-            if i == 0:
-                rhs = field(x0)
-            else:
-                if i < 6:
-                    point = x0 + sum(a[i, j] * us[j] for j in range(i))
-                else:
-                    point = point + us[-1]
-                rhs = field(point) + sum(cc[i, j] * us[j] for j in range(i))
-            us.append(solve(rhs))
-        x1 = point + us[-1]
+        x1, us = _stages(x0, field(x0), lambda i, y: field(y), solve, h)
         h_coef = jnp.asarray(_H, dtype)
         q_x = jnp.tensordot(h_coef, jnp.stack(us), axes=1)
         # the Jacobian along the step, a cubic in s = (t - t0) / h through its values at
@@ -366,20 +364,9 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
             return sum(float(w) * j for w, j in zip(weights, nodes, strict=True))
 
         f_t = (jacobian_at(_CUBIC_SLOPE0) @ tangents0) / h
-        vs, t_point = [], tangents0
-        for i in range(8):
-            if i == 0:
-                rhs = j0 @ tangents0
-            else:
-                if i < 6:
-                    t_point = tangents0 + sum(a[i, j] * vs[j] for j in range(i))
-                else:
-                    t_point = t_point + vs[-1]
-                rhs = jacobian_at(_CUBIC[i]) @ t_point + sum(cc[i, j] * vs[j] for j in range(i))
-            if _d[i] != 0.0:
-                rhs = rhs + (h * _d[i]) * f_t
-            vs.append(solve(rhs))
-        tangents1 = t_point + vs[-1]
+        tangents1, vs = _stages(
+            tangents0, j0 @ tangents0, lambda i, y: jacobian_at(_CUBIC[i]) @ y, solve, h, f_t
+        )
         q = (q_x, jnp.tensordot(h_coef, jnp.stack(vs), axes=1))
         y1 = (x1, tangents1)
         y_error = (us[-1], jnp.zeros_like(tangents1))
