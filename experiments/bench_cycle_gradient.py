@@ -10,12 +10,16 @@ On the tethered N = 32 beat at A_s = 200 (paper parameters), started from its co
    convergence check);
 3. the reverse-mode gradient of the mean dissipated power with respect to a per-bead profile
    (`stresslet`, and `bending_rigidity` with `--profiles both`), which runs 2. and the
-   implicit-function rule: one solve recording its steps, and the discrete adjoint through them.
+   implicit-function rule, by `limit_cycle`'s `derivative` route: by default ("auto", here
+   "variational") one solve of the forced variational equation with a tangent per profile
+   entry; "replay": one solve recording its steps and the discrete adjoint through them;
+4. unless `--derivative replay` was asked for, the same gradient by the replay route, timed,
+   and the largest difference between the two, relative to the gradient's largest entry.
 
 Prints the times and the ratios to 1.; the extra cost of the gradient is 3. minus 2.
 
     python experiments/bench_cycle_gradient.py [--rtol 1e-8] [--tol 1e-4] [--profiles stresslet]
-        [--solver default|rodas5p]
+        [--solver default|rodas5p] [--derivative auto|variational|replay]
 """
 
 import argparse
@@ -57,6 +61,7 @@ def main():
         "by Kvaerno5) or jaxfil.Rodas5P() (recorded and replayed by Rodas5P's own step "
         "derivative, second derivatives of the field included)",
     )
+    parser.add_argument("--derivative", choices=("auto", "variational", "replay"), default="auto")
     args = parser.parse_args()
     rtol, atol = args.rtol, args.rtol * 1e-2
     seed = np.load(ORBIT)
@@ -90,24 +95,35 @@ def main():
     def cycle_only(s, k):
         return jaxfil.limit_cycle(model(s, k), x0, period, throw=False, **kw).period
 
-    def power(s, k):
+    def power(s, k, derivative):
         fil = model(s, k)
-        cycle = jaxfil.limit_cycle(fil, x0, period, throw=False, **kw)
+        cycle = jaxfil.limit_cycle(fil, x0, period, throw=False, derivative=derivative, **kw)
         return jaxfil.cycle_observables(fil, cycle).power
 
     argnums = (0, 1) if args.profiles == "both" else 0
-    grad = jax.jit(jax.grad(power, argnums=argnums))
     t_cycle = timed(cycle_only, s_prof, k_prof)
     print(f"limit_cycle from the orbit: {t_cycle:.1f} s = {ratios(t_cycle)}", flush=True)
-    g = grad(s_prof, k_prof)
-    t_grad = timed(grad, s_prof, k_prof)
-    extra = t_grad - t_cycle
-    print(
-        f"gradient of the mean power w.r.t. the {args.profiles} profile(s): {t_grad:.1f} s = "
-        f"{ratios(t_grad)}; beyond the limit cycle {extra:.1f} s = {ratios(extra)}",
-        flush=True,
-    )
-    print(f"gradient (first entries): {np.asarray(jax.tree.leaves(g)[0])[:4]}")
+    routes = [args.derivative] + ([] if args.derivative == "replay" else ["replay"])
+    grads = {}
+    for route in routes:
+        grad = jax.jit(jax.grad(lambda s, k, r=route: power(s, k, r), argnums=argnums))
+        grads[route] = np.concatenate([np.ravel(g) for g in jax.tree.leaves(grad(s_prof, k_prof))])
+        t_grad = timed(grad, s_prof, k_prof)
+        extra = t_grad - t_cycle
+        print(
+            f"gradient of the mean power w.r.t. the {args.profiles} profile(s), derivative="
+            f"{route!r}: {t_grad:.1f} s = {ratios(t_grad)}; beyond the limit cycle "
+            f"{extra:.1f} s = {ratios(extra)}",
+            flush=True,
+        )
+        print(f"  gradient (first entries): {grads[route][:4]}", flush=True)
+    if len(grads) == 2:
+        a, b = grads.values()
+        print(
+            f"the two routes' gradients differ by {np.max(np.abs(a - b)) / np.max(np.abs(b)):.1e} "
+            "of the largest entry",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

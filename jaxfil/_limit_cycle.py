@@ -70,19 +70,31 @@ $t_k = kT/K$ moves as $d\mathbf{x}_k = \mathbf{S}_k\,d\mathbf{x} + \mathbf{P}_k\
 \mathbf{x}$ and $\mathbf{P}_k = \partial\varphi_{t_k}/\partial\mathbf{p}$. The matrices
 $\mathbf{S}_k$ (and $\mathbf{M} = \mathbf{S}_K$) are those of the dense route's last Newton
 pass, made at the returned point (the Krylov route evaluates them in one more solve with $3N$
-tangents). The parameter part $\mathbf{P}_k\,d\mathbf{p}$ is never formed as a matrix: one
-more solve over the period, whose steps land on the phase grid, is recorded (every accepted
-step's start; `max_recorded_steps`), and the tangent is carried along it by replaying each
-step with the solver's exact step derivative, a `lax.scan` over the record whose steps are
-rematerialised (`jax.checkpoint`). The rule is linear in $d\mathbf{p}$, so JAX transposes it:
-in reverse mode the scan runs backwards (the discrete adjoint of the recorded solve), each step
-recomputed once from its start, and a gradient costs the same whatever the number of
-parameters (a 32-entry profile or one scalar). Measured on the tethered $N = 32$ beat: the
-gradient of the mean power with respect to the 32-entry stresslet profile took 4.4 period
-solves beyond the limit cycle's own convergence pass (`experiments/bench_cycle_gradient.py`),
-where carrying $3N + 32$ forward tangents through one solve took about 20. The replay keeps
-the recorded steps fixed, so the derivative is that of the discretised flow with frozen steps,
-which differs from differentiating the adaptive solve by the solve's tolerance.
+tangents). The parameter part $\mathbf{P}_k\,d\mathbf{p}$ comes by one of two routes
+(`limit_cycle`'s `derivative`):
+
+- `"variational"` (the default with the default solver when the differentiated parameters
+  have at most $3N$ entries): the matrices $\mathbf{P}_k$ themselves, from one more
+  `VariationalRodas5P` solve over the period of the forced variational equation
+  $\dot{\mathbf{P}} = \mathbf{J}\mathbf{P} + \partial\mathbf{V}/\partial\mathbf{p}$,
+  $\mathbf{P}(0) = 0$, with one tangent per parameter entry (the forcing by forward mode at
+  the nodes of each step). The rule is then a matrix product, which JAX transposes for reverse
+  mode. Its error is the solve's tolerance, like the monodromy matrix's.
+- `"replay"`: $\mathbf{P}_k\,d\mathbf{p}$ is never formed as a matrix. One more solve over the
+  period, whose steps land on the phase grid, is recorded (every accepted step's start;
+  `max_recorded_steps`), and the tangent is carried along it by replaying each step with the
+  solver's exact step derivative, a `lax.scan` over the record whose steps are rematerialised
+  (`jax.checkpoint`). The rule is linear in $d\mathbf{p}$, so JAX transposes it: in reverse
+  mode the scan runs backwards (the discrete adjoint of the recorded solve), each step
+  recomputed once from its start, and a gradient costs the same whatever the number of
+  parameters. The replay keeps the recorded steps fixed, so the derivative is that of the
+  discretised flow with frozen steps, which differs from differentiating the adaptive solve by
+  the solve's tolerance.
+
+Measured on the tethered $N = 32$ beat (`experiments/bench_cycle_gradient.py`): the gradient of
+the mean power with respect to the 32-entry stresslet profile costs 3.5 Rodas5P period solves
+beyond the limit cycle's own convergence pass (one Newton pass from the converged orbit, 4.1)
+by the variational route, and 17.6 by the replay route (through `Kvaerno5`).
 
 The flow is integrated in the model's own time, $t \in [0, T]$ with $T$ the end time. (Scaling
 time to $s = t/T \in [0, 1]$ multiplies the stage derivatives by $T$; diffrax's chord-Newton
@@ -96,6 +108,7 @@ import functools
 import diffrax
 import equinox as eqx
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
@@ -113,6 +126,7 @@ from ._validation import check_positive, is_concrete
 __all__ = ["LimitCycle", "limit_cycle"]
 
 METHODS = ("auto", "dense", "krylov")
+DERIVATIVES = ("auto", "variational", "replay")
 # status codes of `LimitCycle.status`
 CONVERGED, NOT_CONVERGED, STATIONARY, MULTIPLE = 0, 1, 2, 3
 # phases (fractions of the period) that the subharmonic test looks at: 1/3, 1/2 and 1
@@ -366,6 +380,37 @@ def _flow_tangents(system, x0, period, rtol, atol, max_steps, fractions):
         max_steps=max_steps,
     )
     return sol.ys
+
+
+def _flow_parameter_tangents(system_of, values, x0, period, rtol, atol, max_steps, fractions):
+    """The flow's derivative in the parameters `values` (a list of arrays; the system is
+    `system_of(values)`), the start point `x0` held fixed, at t = f T for the (sorted, static)
+    `fractions` f: `(len(fractions), n, P)`, `n = x0.size`, `P` the parameters' total size (in
+    the order of `jax.flatten_util.ravel_pytree(values)`). One `VariationalRodas5P` solve of
+    the flow with the forced variational equation `Y' = J Y + df/dp` from `Y(0) = 0`, on the
+    steps of a plain Rodas5P solve of the state."""
+    flat, unravel = jax.flatten_util.ravel_pytree(values)
+    n = x0.size
+
+    def forcing(z):
+        def rate(f):
+            return _vector_field(system_of(unravel(f)))(0.0, z, None).reshape(-1)
+
+        return jax.jacfwd(rate)(flat)
+
+    term = diffrax.ODETerm(_vector_field(system_of(values)))
+    sol = diffrax.diffeqsolve(
+        variational_term(term, forcing),
+        VariationalRodas5P(term, forcing),
+        t0=0.0,
+        t1=period,
+        dt0=None,
+        y0=(x0, jnp.zeros((n, flat.size), x0.dtype)),
+        saveat=diffrax.SaveAt(ts=period * jnp.asarray(fractions)),
+        stepsize_controller=_controller(rtol, atol, norm=_state_norm),
+        max_steps=max_steps,
+    )
+    return sol.ys[1]
 
 
 def _record(system, x0, period, rtol, atol, n_record, solver, grid):
@@ -1017,6 +1062,10 @@ class _Options(eqx.Module):
     # the dense route's Newton passes: the flow with its variational equation by
     # `VariationalRodas5P` (True), or forward mode through `solver` (False)
     variational: bool = eqx.field(static=True, default=False)
+    # the parameter derivative: "variational" (the forced variational equation), "replay"
+    # (the recorded solve), or "auto" (variational when `variational` and the differentiated
+    # parameters have at most 3N entries)
+    derivative: str = eqx.field(static=True, default="auto")
 
 
 def limit_cycle(
@@ -1032,6 +1081,7 @@ def limit_cycle(
     max_steps: int = 1_000_000,
     max_recorded_steps: int = 65_536,
     solver: diffrax.AbstractSolver | None = None,
+    derivative: str = "auto",
     rcond: float = 1e-9,
     krylov_dim: int = 48,
     krylov_block: int = 8,
@@ -1056,9 +1106,8 @@ def limit_cycle(
     filament's parameters (scalar or profile `stresslet`, rigidities, ...) use the implicit
     function theorem at the orbit (see the module docstring), e.g. the derivative of the beat
     period or of the mean thrust with respect to an activity profile. The derivative costs one
-    recorded solve over the period and one pass along it (backwards in reverse mode, whatever
-    the number of parameters; forward in forward mode, one tangent per parameter direction),
-    plus, for `"krylov"`, one solve with $3N$ tangents; the guess carries no derivative.
+    more solve over the period (`derivative`), plus, for `"krylov"`, one solve with $3N$
+    tangents; the guess carries no derivative.
 
     **Arguments:**
 
@@ -1089,6 +1138,12 @@ def limit_cycle(
       dense route's monodromy matrix then by forward mode through it (the exact derivative of
       its discrete flow, at about five times the cost on the tethered N = 32 beat: 130 s
       against 26 s).
+    - `derivative`: how the parameter derivatives carry the flow's response to the parameters
+      (see the module docstring): `"variational"` (one `VariationalRodas5P` solve with a
+      tangent per differentiated parameter entry; `solver` None or a `Rodas5P`), `"replay"`
+      (one recorded solve and one pass along it, backwards in reverse mode, whatever the
+      number of parameters), or `"auto"`: `"variational"` where the solver allows it and the
+      differentiated parameters have at most $3N$ entries, else `"replay"`.
     - `rcond`: relative cut-off of the least-squares solves (singular values below
       `rcond` times the largest are the symmetry directions).
     - `krylov_dim`, `krylov_block`: `"krylov"` only: the largest Krylov space, grown by blocks
@@ -1145,6 +1200,14 @@ def limit_cycle(
         )
     if method not in METHODS:
         raise ValueError(f"`method` must be one of {METHODS}; got {method!r}.")
+    if derivative not in DERIVATIVES:
+        raise ValueError(f"`derivative` must be one of {DERIVATIVES}; got {derivative!r}.")
+    if derivative == "variational" and not (solver is None or isinstance(solver, Rodas5P)):
+        raise ValueError(
+            '`derivative="variational"` solves the variational equation by Rosenbrock steps: '
+            f"it needs `solver` None or a jaxfil.Rodas5P(); got {type(solver).__name__}. Use "
+            '`derivative="replay"` (or "auto") with this solver.'
+        )
     check_positive("period_guess", period_guess)
     check_positive("tol", tol)
     check_positive("rtol", rtol)
@@ -1220,6 +1283,7 @@ def limit_cycle(
         recorded_steps=int(max_recorded_steps),
         scan_solver=scan_solver,
         variational=variational,
+        derivative=derivative,
     )
     t_guess = jnp.asarray(period_guess, jnp.float64)
     cycle = _limit_cycle(filament, x_guess, t_guess, opts)
@@ -1385,14 +1449,25 @@ def _limit_cycle(filament, x_guess, t_guess, opts):
         # -J^+ restricted to the rows of the flow residual, where the parameters enter
         unit = jnp.eye(jac.shape[0], n3, dtype=x.dtype)
         inverse = jax.lax.stop_gradient(-_lstsq(jac, unit, rcond))
-        # the flow's derivative along the parameter tangent at every grid phase, by replaying
-        # the recorded steps of one more solve: linear in the tangent, and transposed by JAX
-        # into one backward pass for reverse mode
-        record = jax.lax.stop_gradient(
-            _record(system, x, t, rtol, atol, opts.recorded_steps, solver, grid)
-        )
-        d_flow = _replay_tangents(system_of, values, d_values, record, solver, rtol, atol)
-        d_flow = d_flow.reshape(n_phases, n3)
+        # the flow's derivative along the parameter tangent at every grid phase: linear in
+        # the tangent, and transposed by JAX for reverse mode
+        n_params = sum(np.size(v) for v in values)
+        if opts.derivative == "variational" or (
+            opts.derivative == "auto" and opts.variational and n_params <= n3
+        ):
+            # as a matrix, by the forced variational equation (one solve, P tangents)
+            sens_p = jax.lax.stop_gradient(
+                _flow_parameter_tangents(system_of, values, x, t, rtol, atol, max_steps, grid)
+            )
+            d_flow = sens_p @ jax.flatten_util.ravel_pytree(d_values)[0]
+        else:
+            # by replaying the recorded steps of one more solve (one backward pass through
+            # them in reverse mode, whatever the number of parameters)
+            record = jax.lax.stop_gradient(
+                _record(system, x, t, rtol, atol, opts.recorded_steps, solver, grid)
+            )
+            d_flow = _replay_tangents(system_of, values, d_values, record, solver, rtol, atol)
+            d_flow = d_flow.reshape(n_phases, n3)
         # d(x, T, eta) = -J^+ (d phi_T / dp dp; 0)
         d = inverse @ d_flow[-1]
         d_x, d_t = d[:n3], d[n3]

@@ -35,6 +35,7 @@ of the Jacobian (second derivatives of the velocity); derivatives through solves
 `jaxfil._stage_tangents.StageTangentKvaerno5` instead (see `jaxfil.simulate`).
 """
 
+from collections.abc import Callable
 from typing import ClassVar
 
 import diffrax
@@ -307,15 +308,25 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
     (Differentiating a Rosenbrock step exactly would need the derivative of its Jacobian,
     second derivatives of the field: `jax.jacfwd` through `Rodas5P`.)
 
+    With a `forcing` $\mathbf{B}(\mathbf{x}) = \partial\mathbf{f}/\partial\mathbf{p}$, the
+    derivative of the field in `m` parameters, the tangents obey the inhomogeneous equation
+    $\dot{\mathbf{Y}} = \mathbf{J}\mathbf{Y} + \mathbf{B}$ instead, whose solution from
+    $\mathbf{Y}(0) = 0$ is the sensitivity $\partial\mathbf{x}(t)/\partial\mathbf{p}$ (the
+    start point held fixed). `B` is interpolated in time by the same cubic through the same
+    four nodes (two more evaluations a step, the end one carried), with the same order.
+
     **Arguments:**
 
     - `term`: the `diffrax.ODETerm` of the autonomous field of `x` alone; its Jacobian is the
       field's structured one where it has one (an `ActiveFilament`'s bound `vector_field`),
       else `jax.jacfwd`. The term given to `diffrax.diffeqsolve` is only read for its
-      direction of time: pass `variational_term(term)`.
+      direction of time: pass `variational_term(term)` (or `variational_term(term, forcing)`).
+    - `forcing`: `None` (the homogeneous equation), or a function of `x` returning the
+      `(x.size, m)` matrix `B(x)`, with `m` the number of tangent columns.
     """
 
     term: diffrax.ODETerm
+    forcing: Callable | None = None
     term_structure: ClassVar = diffrax.AbstractTerm
     interpolation_cls: ClassVar = _RosenbrockInterpolation
 
@@ -325,9 +336,21 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
     def _jacobian(self, x):
         return _field_jacobian(self.term, None)(jnp.zeros((), x.dtype), x)
 
+    def _nodes(self, x):
+        """The carried values at a node: the Jacobian, and the forcing if there is one."""
+        j = self._jacobian(x)
+        return j if self.forcing is None else (j, self.forcing(x))
+
     def init(self, terms, t0, t1, y0, args):
-        x0, _ = _check_pair(y0)
-        return self._jacobian(x0)
+        x0, tangents0 = _check_pair(y0)
+        if self.forcing is not None:
+            shape = jax.eval_shape(self.forcing, x0).shape
+            if shape != tangents0.shape:
+                raise ValueError(
+                    f"VariationalRodas5P: the `forcing` B(x) has shape {shape}, and it must have "
+                    f"the tangents' shape (x.size, m) = {tangents0.shape}."
+                )
+        return self._nodes(x0)
 
     def func(self, terms, t0, y0, args):
         x0, tangents0 = y0
@@ -336,7 +359,7 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
     def step(self, terms, t0, t1, y0, args, solver_state, made_jump):
         del made_jump
         x0, tangents0 = y0
-        j0 = solver_state
+        j0 = solver_state if self.forcing is None else solver_state[0]
         h = terms.contr(t0, t1)
         dtype = x0.dtype
         n = x0.size
@@ -354,24 +377,37 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
         # the Jacobian along the step, a cubic in s = (t - t0) / h through its values at
         # s = 0, 1/3, 2/3, 1 (the inner two at the dense output's states)
         inner = [
-            self._jacobian(_RosenbrockInterpolation(t0, t1, x0, x1, q_x).evaluate(t0 + s * h))
+            self._nodes(_RosenbrockInterpolation(t0, t1, x0, x1, q_x).evaluate(t0 + s * h))
             for s in _NODES[1:-1]
         ]
-        j1 = self._jacobian(x1)
-        nodes = (j0, *inner, j1)
+        end = self._nodes(x1)
+        nodes = (solver_state, *inner, end)
+        if self.forcing is None:
+            jacobians, forcings = nodes, None
+        else:
+            jacobians, forcings = zip(*nodes, strict=True)
 
-        def jacobian_at(weights):
-            return sum(float(w) * j for w, j in zip(weights, nodes, strict=True))
+        def at(weights, values):
+            return sum(float(w) * v for w, v in zip(weights, values, strict=True))
 
-        f_t = (jacobian_at(_CUBIC_SLOPE0) @ tangents0) / h
+        def tangent_field(weights, y):  # J(s) Y (+ B(s)) with the cubics at weights
+            rate = at(weights, jacobians) @ y
+            return rate if forcings is None else rate + at(weights, forcings)
+
+        f_t = tangent_field(_CUBIC_SLOPE0, tangents0) / h
         tangents1, vs = _stages(
-            tangents0, j0 @ tangents0, lambda i, y: jacobian_at(_CUBIC[i]) @ y, solve, h, f_t
+            tangents0,
+            tangent_field(_CUBIC[0], tangents0),
+            lambda i, y: tangent_field(_CUBIC[i], y),
+            solve,
+            h,
+            f_t,
         )
         q = (q_x, jnp.tensordot(h_coef, jnp.stack(vs), axes=1))
         y1 = (x1, tangents1)
         y_error = (us[-1], jnp.zeros_like(tangents1))
         dense_info = dict(y0=y0, y1=y1, q=q)
-        return y1, y_error, dense_info, j1, diffrax.RESULTS.successful
+        return y1, y_error, dense_info, end, diffrax.RESULTS.successful
 
 
 def _check_pair(y):
@@ -390,14 +426,15 @@ def _check_pair(y):
     return x, tangents
 
 
-def variational_term(term):
+def variational_term(term, forcing=None):
     """The `diffrax.ODETerm` of the pair `(x, Y)` for `VariationalRodas5P`: the field of `x`
-    and the variational field `J(x) Y` (the latter only evaluated where diffrax checks shapes;
-    `VariationalRodas5P` steps the pair itself)."""
+    and the variational field `J(x) Y` (`+ forcing(x)` with a forcing; only evaluated where
+    diffrax checks shapes: `VariationalRodas5P` steps the pair itself)."""
     jac = _field_jacobian(term, None)
 
     def field(t, y, args):
         x, tangents = _check_pair(y)
-        return (term.vf(t, x, args), jac(t, x) @ tangents)
+        rate = jac(t, x) @ tangents
+        return (term.vf(t, x, args), rate if forcing is None else rate + forcing(x))
 
     return diffrax.ODETerm(field)

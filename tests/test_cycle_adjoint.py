@@ -1,7 +1,8 @@
-"""The discrete adjoint behind `limit_cycle`'s parameter derivatives (`_record`,
-`_replay_tangents`): the flow's parameter tangents by replaying a recorded solve agree with
-forward-mode derivatives of the adaptive solve (their transpose, the reverse pass, is checked
-through `limit_cycle` on the Stuart-Landau orbit in `test_limit_cycle.py`)."""
+"""The two routes behind `limit_cycle`'s parameter derivatives: the flow's parameter tangents
+by replaying a recorded solve (`_record`, `_replay_tangents`) and by the forced variational
+equation (`_flow_parameter_tangents`) agree with forward-mode derivatives of the adaptive
+solve (their transposes, the reverse passes, are checked through `limit_cycle` on the
+Stuart-Landau orbit in `test_limit_cycle.py`)."""
 
 import jax
 import jax.numpy as jnp
@@ -9,7 +10,7 @@ import numpy as np
 
 import jaxfil
 from jaxfil._integrate import default_solver
-from jaxfil._limit_cycle import _flow, _record, _replay_tangents
+from jaxfil._limit_cycle import _flow, _flow_parameter_tangents, _record, _replay_tangents
 
 RTOL, ATOL = 1e-9, 1e-11
 
@@ -43,3 +44,8 @@ def test_replayed_parameter_tangents_match_forward_mode_through_the_adaptive_sol
     scale = float(jnp.max(jnp.abs(want)))
     assert scale > 1e-3
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-7 * scale)
+    # the forced variational equation: the matrix dphi/dp (2N columns) on Rodas5P's steps
+    sens = _flow_parameter_tangents(system_of, values, x0, horizon, RTOL, ATOL, 4096, grid)
+    assert sens.shape == (3, 3 * n, 2 * n)
+    flat = jnp.concatenate([d.ravel() for d in d_values])
+    np.testing.assert_allclose((sens @ flat).reshape(want.shape), want, rtol=0, atol=1e-7 * scale)

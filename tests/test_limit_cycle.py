@@ -1,5 +1,6 @@
 """Periodic orbits by Newton shooting; their parameter derivatives by implicit differentiation."""
 
+import diffrax
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -53,11 +54,15 @@ def test_limit_cycle_of_the_stuart_landau_oscillator_has_its_closed_form_period_
     assert not bool(saddle.stable)
 
 
-def test_period_and_orbit_derivatives_match_the_closed_form():
+@pytest.mark.parametrize("derivative", ["replay", "variational"])
+def test_period_and_orbit_derivatives_match_the_closed_form(derivative):
+    """Both routes to the parameter derivative: the recorded solve replayed (its transpose in
+    reverse mode), and the forced variational equation (one solve with a tangent per
+    parameter)."""
     guess = jnp.array([0.7, 0.0, 0.1])
 
     def observables(sys):
-        cycle = jaxfil.limit_cycle(sys, guess, 4.0, tol=1e-10, n_phases=8)
+        cycle = jaxfil.limit_cycle(sys, guess, 4.0, tol=1e-10, n_phases=8, derivative=derivative)
         return (cycle.period, jnp.sum(cycle.positions[:2] ** 2), cycle.orbit), cycle
 
     sys = _system()
@@ -98,12 +103,20 @@ def test_limit_cycle_reports_a_failed_newton_solve_and_bad_arguments():
         jaxfil.limit_cycle(sys, jnp.array([1.0, 0.0, 0.0]), 1.0, max_iterations=0)
     with pytest.raises(ValueError, match="`max_recorded_steps`"):
         jaxfil.limit_cycle(sys, jnp.array([1.0, 0.0, 0.0]), 1.0, max_recorded_steps=0)
+    with pytest.raises(ValueError, match="`derivative` must be one of"):
+        jaxfil.limit_cycle(sys, jnp.array([1.0, 0.0, 0.0]), 1.0, derivative="adjoint")
+    with pytest.raises(ValueError, match="needs `solver` None or a jaxfil.Rodas5P"):
+        jaxfil.limit_cycle(
+            sys, jnp.array([1.0, 0.0, 0.0]), 1.0, derivative="variational", solver=diffrax.Tsit5()
+        )
     # the derivative's recorded solve needs more steps than it may keep: an error naming the
     # argument, not a truncated derivative
     with pytest.raises(Exception, match="max_recorded_steps"):
         jax.grad(
             lambda s: (
-                jaxfil.limit_cycle(s, jnp.array([0.7, 0.0, 0.1]), 4.0, max_recorded_steps=3).period
+                jaxfil.limit_cycle(
+                    s, jnp.array([0.7, 0.0, 0.1]), 4.0, max_recorded_steps=3, derivative="replay"
+                ).period
             )
         )(sys)
     fil = jaxfil.ActiveFilament(n_beads=5, boundary="tethered")

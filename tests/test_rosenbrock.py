@@ -104,19 +104,27 @@ def test_rodas5p_names_what_it_cannot_solve():
         )
 
 
-def _stuart_landau(t, y, args):
+_SL = jnp.array([0.5, 2.0, 0.8])  # mu, omega, gamma
+
+
+def _stuart_landau(t, y, args, p=_SL):
     # r' = r (mu - r^2), theta' = omega - gamma r^2 (mu = 1/2, omega = 2, gamma = 0.8), w' = -3 w
+    mu, omega, gamma = p
     x, v, w = y
     r2 = x * x + v * v
     return jnp.stack(
-        [0.5 * x - 2.0 * v - r2 * (x - 0.8 * v), 2.0 * x + 0.5 * v - r2 * (v + 0.8 * x), -3.0 * w]
+        [
+            mu * x - omega * v - r2 * (x - gamma * v),
+            omega * x + mu * v - r2 * (v + gamma * x),
+            -3.0 * w,
+        ]
     )
 
 
-def _stuart_landau_flow(y0, t):
+def _stuart_landau_flow(y0, t, p=_SL):
     """The closed-form flow of `_stuart_landau`: r^2 = mu r0^2 / (r0^2 + (mu - r0^2) e^{-2 mu t}),
     theta = theta0 + omega t - (gamma / 2) log((r0^2 e^{2 mu t} + mu - r0^2) / mu)."""
-    mu, omega, gamma = 0.5, 2.0, 0.8
+    mu, omega, gamma = p
     x, v, w = y0
     r02 = x * x + v * v
     r2 = mu * r02 / (r02 + (mu - r02) * jnp.exp(-2 * mu * t))
@@ -173,6 +181,53 @@ def test_variational_rodas5p_carries_the_flow_derivative_at_fourth_order_in_the_
     assert np.all(order > 3.6), (errors, order)
     assert np.all(dense_order > 3.6), (dense_errors, dense_order)
     assert errors[-1] < 1e-6, errors
+
+
+def test_forced_variational_rodas5p_carries_the_parameter_derivative_at_fourth_order():
+    """With the forcing B = df/dp (mu, omega and gamma of the Stuart-Landau oscillator) and
+    zero tangents at the start, the tangents are dx(t)/dp: over fixed steps against the
+    closed-form flow's `jax.jacfwd` in p, their error falls at fourth order in the step, at
+    the end and in the dense output; the state is still Rodas5P's own."""
+    y0 = jnp.array([0.2, -0.1, 0.7])
+    t1 = 3.0
+    ts = jnp.array([0.37, 1.41, 2.23, t1])
+    exact = jax.vmap(lambda t: jax.jacfwd(_stuart_landau_flow, argnums=2)(y0, t, _SL))(ts)
+    assert float(jnp.max(jnp.abs(exact[-1]))) > 0.5  # every parameter moves the state
+
+    def forcing(x):
+        return jax.jacfwd(lambda p: _stuart_landau(0.0, x, None, p))(_SL)
+
+    term = diffrax.ODETerm(_stuart_landau)
+    errors, dense_errors = [], []
+    for n in (10, 20, 40, 80):
+        dt0 = jnp.asarray(t1 / n)
+        sol = diffrax.diffeqsolve(
+            variational_term(term, forcing),
+            VariationalRodas5P(term, forcing),
+            0.0,
+            t1,
+            dt0,
+            (y0, jnp.zeros((3, 3))),
+            saveat=diffrax.SaveAt(ts=ts),
+        )
+        plain = diffrax.diffeqsolve(term, jaxfil.Rodas5P(), 0.0, t1, dt0, y0)
+        np.testing.assert_allclose(sol.ys[0][-1], plain.ys[-1], rtol=1e-13, atol=1e-15)
+        errors.append(float(jnp.max(jnp.abs(sol.ys[1][-1] - exact[-1]))))
+        dense_errors.append(float(jnp.max(jnp.abs(sol.ys[1][:-1] - exact[:-1]))))
+    order = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    dense_order = np.log2(np.array(dense_errors[:-1]) / np.array(dense_errors[1:]))
+    assert np.all(order > 3.6), (errors, order)
+    assert np.all(dense_order > 3.6), (dense_errors, dense_order)
+    assert errors[-1] < 1e-6, errors
+    with pytest.raises(ValueError, match=r"`forcing` B\(x\) has shape \(3, 3\)"):
+        diffrax.diffeqsolve(
+            variational_term(term),
+            VariationalRodas5P(term, forcing),
+            0.0,
+            1.0,
+            0.1,
+            (y0, jnp.zeros((3, 2))),
+        )
 
 
 def test_variational_rodas5p_carries_a_filaments_symmetries_and_velocity_to_their_images():
