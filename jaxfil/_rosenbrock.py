@@ -183,29 +183,39 @@ class _RosenbrockInterpolation(diffrax.AbstractLocalInterpolation):
         return jax.tree.map(quartic, self.y0, self.y1, self.q)
 
 
+# every stage's argument y0 + sum_j A8[i, j] u_j (stages 7 and 8: the previous stage's
+# argument plus its increment, so that stage 8's argument is the embedded solution)
+_A8 = np.zeros((8, 8))
+_A8[:6, :5] = _A
+_A8[6] = _A8[5] + np.eye(8)[5]
+_A8[7] = _A8[6] + np.eye(8)[6]
+
+
 def _stages(y0, first, field, solve, h, f_t=None):
-    """The eight Rodas5P stages from `y0`: `(y1, increments u_1..u_8)`.
+    """The eight Rodas5P stages from `y0`: `(y1, increments u_1..u_8)`, the increments stacked
+    `(8, *y0.shape)`.
 
     `first`: the first stage's right-hand side, f at `y0`; `field(i, point)`: stage i's
-    right-hand side at its argument `point` (i >= 1); `solve(rhs)`: the solve with
-    `I / (h gamma) - J`; `f_t`: df/dt at the start, or `None` for an autonomous field."""
+    right-hand side at its argument `point` (i >= 1, a traced integer: stages 2-8 are one
+    `lax.fori_loop`, so the field is traced and compiled once, not seven times); `solve(rhs)`:
+    the solve with `I / (h gamma) - J`; `f_t`: df/dt at the start, or `None` for an
+    autonomous field."""
     dtype = y0.dtype
-    a, cc = jnp.asarray(_A, dtype), jnp.asarray(_C, dtype) / h
-    us = []
-    point = y0
-    for i in range(8):
-        if i == 0:
-            rhs = first
-        else:
-            if i < 6:
-                point = y0 + sum(a[i, j] * us[j] for j in range(i))
-            else:  # stages 7 and 8: the previous stage's point plus its increment
-                point = point + us[-1]
-            rhs = field(i, point) + sum(cc[i, j] * us[j] for j in range(i))
-        if f_t is not None and _d[i] != 0.0:
-            rhs = rhs + (h * _d[i]) * f_t
-        us.append(solve(rhs))
-    return point + us[-1], us
+    a, cc = jnp.asarray(_A8, dtype), jnp.asarray(_C, dtype) / h
+    d = jnp.asarray(_d, dtype) * h
+
+    def rhs_of(i, rhs):
+        return rhs if f_t is None else rhs + d[i] * f_t
+
+    us = jnp.zeros((8, *y0.shape), dtype).at[0].set(solve(rhs_of(0, first)))
+
+    def stage(i, us):
+        point = y0 + jnp.tensordot(a[i], us, axes=1)
+        rhs = field(i, point) + jnp.tensordot(cc[i], us[:7], axes=1)
+        return us.at[i].set(solve(rhs_of(i, rhs)))
+
+    us = jax.lax.fori_loop(1, 8, stage, us)
+    return y0 + jnp.tensordot(a[7], us, axes=1) + us[7], us
 
 
 class Rodas5P(diffrax.AbstractAdaptiveSolver):
@@ -252,10 +262,10 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         def solve(rhs):
             return jsl.lu_solve(lu, rhs.reshape(-1)).reshape(y0.shape)
 
-        y1, us = _stages(y0, f0, lambda i, y: field(t0 + _c[i] * h, y), solve, h, f_t)
+        c = jnp.asarray(_c, dtype)
+        y1, us = _stages(y0, f0, lambda i, y: field(t0 + c[i] * h, y), solve, h, f_t)
         y_error = us[-1]
-        stacked = jnp.stack(us)
-        q = jnp.tensordot(jnp.asarray(_H, dtype), stacked, axes=1)
+        q = jnp.tensordot(jnp.asarray(_H, dtype), us, axes=1)
         dense_info = dict(y0=y0, y1=y1, q=q)
         # a singular W or a blown-up stage gives a non-finite error estimate, which the
         # step-size controller rejects (a shorter step)
@@ -373,37 +383,40 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
 
         x1, us = _stages(x0, field(x0), lambda i, y: field(y), solve, h)
         h_coef = jnp.asarray(_H, dtype)
-        q_x = jnp.tensordot(h_coef, jnp.stack(us), axes=1)
+        q_x = jnp.tensordot(h_coef, us, axes=1)
         # the Jacobian along the step, a cubic in s = (t - t0) / h through its values at
         # s = 0, 1/3, 2/3, 1 (the inner two at the dense output's states)
-        inner = [
-            self._nodes(_RosenbrockInterpolation(t0, t1, x0, x1, q_x).evaluate(t0 + s * h))
-            for s in _NODES[1:-1]
-        ]
-        end = self._nodes(x1)
-        nodes = (solver_state, *inner, end)
+        # the Jacobians (and forcings) at the inner two nodes and the end, by one batched
+        # evaluation (traced once)
+        dense = _RosenbrockInterpolation(t0, t1, x0, x1, q_x)
+        points = jnp.stack([dense.evaluate(t0 + s * h) for s in _NODES[1:-1]] + [x1])
+        later = jax.vmap(self._nodes)(points)
+        end = jax.tree.map(lambda v: v[-1], later)
+        nodes = jax.tree.map(lambda v0, v: jnp.concatenate([v0[None], v]), solver_state, later)
         if self.forcing is None:
             jacobians, forcings = nodes, None
         else:
-            jacobians, forcings = zip(*nodes, strict=True)
+            jacobians, forcings = nodes
 
-        def at(weights, values):
-            return sum(float(w) * v for w, v in zip(weights, values, strict=True))
+        def at(weights, values):  # the cubic through the four stacked node values
+            return jnp.tensordot(weights, values, axes=1)
+
+        cubic = jnp.asarray(_CUBIC, dtype)
 
         def tangent_field(weights, y):  # J(s) Y (+ B(s)) with the cubics at weights
             rate = at(weights, jacobians) @ y
             return rate if forcings is None else rate + at(weights, forcings)
 
-        f_t = tangent_field(_CUBIC_SLOPE0, tangents0) / h
+        f_t = tangent_field(jnp.asarray(_CUBIC_SLOPE0, dtype), tangents0) / h
         tangents1, vs = _stages(
             tangents0,
-            tangent_field(_CUBIC[0], tangents0),
-            lambda i, y: tangent_field(_CUBIC[i], y),
+            tangent_field(cubic[0], tangents0),
+            lambda i, y: tangent_field(cubic[i], y),
             solve,
             h,
             f_t,
         )
-        q = (q_x, jnp.tensordot(h_coef, jnp.stack(vs), axes=1))
+        q = (q_x, jnp.tensordot(h_coef, vs, axes=1))
         y1 = (x1, tangents1)
         y_error = (us[-1], jnp.zeros_like(tangents1))
         dense_info = dict(y0=y0, y1=y1, q=q)
