@@ -87,14 +87,20 @@ def test_gradients_through_an_unstable_run_match_finite_differences_for_every_pa
 
 def test_checkpointed_reverse_and_forward_mode_adjoints_agree():
     # two routes to one derivative: reverse mode with only 4 checkpoints (recomputing the rest)
-    # and forward mode (diffrax.ForwardMode, jax.jvp)
+    # and forward mode (diffrax.ForwardMode, jax.jvp), both passed through `simulate`'s
+    # `adjoint`. An explicit solver (this filament is not stiff over 200 time units: about 100
+    # Tsit5 steps) keeps the two compiles short; the default implicit solver's derivatives in
+    # both modes are checked in test_simulate.py and test_stage_tangents.py.
     fil0 = jaxfil.ActiveFilament(n_beads=5, stresslet=0.3, boundary="tethered")
     r0 = jaxfil.straight(5, perturbation=0.4, seed=1)
     w = jnp.linspace(-1.0, 1.0, 5)
 
     def final(s0, adjoint):
         fil = jaxfil.with_parameters(fil0, stresslet=s0)
-        traj = jaxfil.simulate(fil, r0, 200.0, n_saves=3, rtol=1e-8, atol=1e-10, adjoint=adjoint)
+        traj = jaxfil.simulate(
+            fil, r0, 200.0, n_saves=3, rtol=1e-8, atol=1e-10, adjoint=adjoint,
+            solver=diffrax.Tsit5(),
+        )  # fmt: skip
         return traj.positions[-1, :, 1] @ w
 
     checkpointed = diffrax.RecursiveCheckpointAdjoint(checkpoints=4)
