@@ -191,22 +191,45 @@ _A8[6] = _A8[5] + np.eye(8)[5]
 _A8[7] = _A8[6] + np.eye(8)[6]
 
 
-def _stages(y0, first, field, solve, h, f_t=None):
+def _stages(y0, first, field, solve, h, f_t=None, rolled=False):
     """The eight Rodas5P stages from `y0`: `(y1, increments u_1..u_8)`, the increments stacked
     `(8, *y0.shape)`.
 
     `first`: the first stage's right-hand side, f at `y0`; `field(i, point)`: stage i's
-    right-hand side at its argument `point` (i >= 1, a traced integer: stages 2-8 are one
-    `lax.fori_loop`, so the field is traced and compiled once, not seven times); `solve(rhs)`:
-    the solve with `I / (h gamma) - J`; `f_t`: df/dt at the start, or `None` for an
-    autonomous field."""
+    right-hand side at its argument `point` (i >= 1); `solve(rhs)`: the solve with
+    `I / (h gamma) - J`; `f_t`: df/dt at the start, or `None` for an autonomous field.
+
+    `rolled`: stages 2-8 as one `lax.fori_loop` (`i` then a traced integer), so that the field
+    is traced and compiled once instead of seven times: `VariationalRodas5P`'s solve compiles
+    in about 60 % of the time (tethered N = 32: 21.4 s -> 12.6 s of XLA) and runs as fast.
+    `Rodas5P` keeps the stages unrolled: its solves are the programs that `jaxfil` stores with
+    `jax.export`, and with the loop the stored program and the same program jitted directly
+    round differently (by 1e-10 relative over a short run), where unrolled they agree to the
+    bit (`tests/test_cache.py`)."""
     dtype = y0.dtype
-    a, cc = jnp.asarray(_A8, dtype), jnp.asarray(_C, dtype) / h
+    cc = jnp.asarray(_C, dtype) / h
     d = jnp.asarray(_d, dtype) * h
 
     def rhs_of(i, rhs):
-        return rhs if f_t is None else rhs + d[i] * f_t
+        return rhs if f_t is None or (not rolled and _d[i] == 0.0) else rhs + d[i] * f_t
 
+    if not rolled:
+        a = jnp.asarray(_A, dtype)
+        us = []
+        point = y0
+        for i in range(8):
+            if i == 0:
+                rhs = first
+            else:
+                if i < 6:
+                    point = y0 + sum(a[i, j] * us[j] for j in range(i))
+                else:  # stages 7 and 8: the previous stage's point plus its increment
+                    point = point + us[-1]
+                rhs = field(i, point) + sum(cc[i, j] * us[j] for j in range(i))
+            us.append(solve(rhs_of(i, rhs)))
+        return point + us[-1], jnp.stack(us)
+
+    a = jnp.asarray(_A8, dtype)
     us = jnp.zeros((8, *y0.shape), dtype).at[0].set(solve(rhs_of(0, first)))
 
     def stage(i, us):
@@ -262,8 +285,7 @@ class Rodas5P(diffrax.AbstractAdaptiveSolver):
         def solve(rhs):
             return jsl.lu_solve(lu, rhs.reshape(-1)).reshape(y0.shape)
 
-        c = jnp.asarray(_c, dtype)
-        y1, us = _stages(y0, f0, lambda i, y: field(t0 + c[i] * h, y), solve, h, f_t)
+        y1, us = _stages(y0, f0, lambda i, y: field(t0 + _c[i] * h, y), solve, h, f_t)
         y_error = us[-1]
         q = jnp.tensordot(jnp.asarray(_H, dtype), us, axes=1)
         dense_info = dict(y0=y0, y1=y1, q=q)
@@ -381,7 +403,7 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
         def solve(rhs):
             return jsl.lu_solve(lu, rhs.reshape(n, -1)).reshape(rhs.shape)
 
-        x1, us = _stages(x0, field(x0), lambda i, y: field(y), solve, h)
+        x1, us = _stages(x0, field(x0), lambda i, y: field(y), solve, h, rolled=True)
         h_coef = jnp.asarray(_H, dtype)
         q_x = jnp.tensordot(h_coef, us, axes=1)
         # the Jacobian along the step, a cubic in s = (t - t0) / h through its values at
@@ -415,6 +437,7 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
             solve,
             h,
             f_t,
+            rolled=True,
         )
         q = (q_x, jnp.tensordot(h_coef, vs, axes=1))
         y1 = (x1, tangents1)
