@@ -5,8 +5,10 @@ notebook kernel, test). Usage:
 
     python experiments/bench_compile.py [--n-beads 12] [--boundary tethered] [--json]
 
-Prints one line per program (forward solve, reverse-mode gradient w.r.t. s0): trace, lower,
-XLA compile and run times (the run: best of 3, compiled). To compare two versions of jaxfil, run
+Prints one line per program (forward solve, reverse-mode gradient w.r.t. s0; with
+`--rosenbrock` also a `Rodas5P` solve and a `VariationalRodas5P` solve with all 3N tangents,
+the two solves of a limit cycle's Newton passes): trace, lower, XLA compile and run times (the
+run: best of 3, compiled). To compare two versions of jaxfil, run
 it once with each (e.g. `PYTHONPATH=path/to/other/checkout`); the numbers are absolute seconds,
 so run both on the same idle host, one after the other.
 """
@@ -21,6 +23,7 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 import jaxfil  # noqa: E402
+from jaxfil._limit_cycle import _flow, _flow_tangents  # noqa: E402
 
 # compile times are measured: compile afresh, nothing loaded from the persistent cache
 jax.config.update("jax_enable_compilation_cache", False)
@@ -54,6 +57,7 @@ def main():
     parser.add_argument("--boundary", default="tethered", choices=("free", "tethered", "clamped"))
     parser.add_argument("--t-final", type=float, default=3000.0)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--rosenbrock", action="store_true", help="also the Rosenbrock solves")
     args = parser.parse_args()
     n = args.n_beads
     fil = jaxfil.ActiveFilament(n_beads=n, stresslet=0.3, boundary=args.boundary)
@@ -66,9 +70,18 @@ def main():
     def loss(s0):
         return jnp.sum(forward(s0) ** 2)
 
+    def rodas5p(x):
+        return _flow(fil, x, args.t_final, 1e-8, 1e-10, 100_000, jaxfil.Rodas5P(), (1.0,))
+
+    def variational(x):
+        return _flow_tangents(fil, x, args.t_final, 1e-8, 1e-10, 100_000, (0.5, 1.0))
+
+    programs = [("forward", forward, jnp.asarray(0.3)), ("gradient", jax.grad(loss), 0.3)]
+    if args.rosenbrock:
+        programs += [("rodas5p", rodas5p, r0), ("variational", variational, r0)]
     report = {"jaxfil": jaxfil.__file__, "n_beads": n, "boundary": args.boundary}
-    for name, fn in (("forward", forward), ("gradient", jax.grad(loss))):
-        m = measure(fn, jnp.asarray(0.3))
+    for name, fn, arg in programs:
+        m = measure(fn, jnp.asarray(arg))
         report[name] = m
         print(
             f"{name:9s} trace {m['trace_s']:6.2f} s  lower {m['lower_s']:5.2f} s  "
