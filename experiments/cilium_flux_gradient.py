@@ -3,6 +3,8 @@ through the state it settles into: which beads' activity drives the pumping, onc
 own response is counted.
 
     python experiments/cilium_flux_gradient.py [--n-beads 16] [--activity 250] [--tilt 20]
+    python experiments/cilium_flux_gradient.py --n-beads 32 --activity 100 --tilt 45 \
+        --from-run experiments/output/cilium_beat_tilt45.npz
 
 A clamped filament standing on the no-slip wall, its clamp tilted from the wall normal by
 `--tilt` degrees in the x-z plane (first bead at height 3a, paper parameters), above the
@@ -35,16 +37,18 @@ over towards the wall, its lowest beads at z = 2.3-2.4a, and stays there, pumpin
 wall; that state is quasi-periodic, and `limit_cycle` stops early, saying that no periodic
 orbit lies near the guess):
 
-1. its limit cycle by `jaxfil.limit_cycle` from the run's last frame; an independent solve
-   over one period closes the orbit;
-2. the mean flux over the orbit's phase grid (spectral) against the trapezoidal time average
-   over the whole periods of the run;
-3. its gradient in s0(n) by `jax.grad` through `limit_cycle` (reverse mode: one adjoint pass),
-   checked against central differences of converged orbits;
+1. its limit cycle by `jaxfil.limit_cycle` from the run's last frame (kept as
+   `..._orbit.npz`: a rerun starts Newton from it); an independent solve over one period
+   closes the orbit;
+2. the mean flux over the orbit's phase grid (`--n-phases`) against the trapezoidal time
+   average over the whole periods of the run, and against a grid four times finer;
+3. its gradient in s0(n) by `jax.grad` through `limit_cycle` (the implicit function theorem),
+   checked against Richardson-extrapolated central differences of converged orbits (steps h
+   and 2h);
 4. the orbit mean of the direct sensitivity at frozen shapes, against the whole derivative.
 
-Writes `experiments/output/cilium_flux_gradient.json` and `cilium_flux_gradient.png`; exits
-with status 1 if a check fails.
+Writes `experiments/output/cilium_flux_gradient.json` and `cilium_flux_gradient.png` (names
+suffixed `_N{n}_A{A_s}_tilt{tilt}` for another cilium); exits with status 1 if a check fails.
 """
 
 import argparse
@@ -81,9 +85,30 @@ def main():
     p.add_argument("--tilt", type=float, default=20.0, help="clamp tilt from the normal (deg)")
     p.add_argument("--t-settle", type=float, default=3e6)
     p.add_argument("--step", type=float, default=1e-3, help="relative central-difference step")
+    p.add_argument(
+        "--n-phases", type=int, default=256, help="a beat's phase grid (the orbit means)"
+    )
+    p.add_argument(
+        "--fd-tol",
+        type=float,
+        default=1e-8,
+        help="a beat's Newton tolerance for the central differences' orbits (their mean flux is "
+        "as accurate as the orbit: at 1e-7 and a step of 1e-3, about 6e-4 of noise in the "
+        "derivative)",
+    )
+    p.add_argument(
+        "--from-run",
+        type=pathlib.Path,
+        default=None,
+        help="an .npz of a settled run of the same cilium (arrays t and positions, e.g. "
+        "experiments/output/cilium_beat_tilt45.npz from cilium_beat.py) instead of the settle",
+    )
     args = p.parse_args()
     n = args.n_beads
-    checks = CheckReport(OUT / "cilium_flux_gradient.json", args=vars(args))
+    checks = CheckReport(
+        OUT / f"{output_stem(args)}.json",
+        args={k: str(v) if isinstance(v, pathlib.Path) else v for k, v in vars(args).items()},
+    )
     report, check = checks.report, checks.check
 
     r0, d = start_shape(n, 4.0, math.radians(args.tilt), kick=0.05)
@@ -97,7 +122,17 @@ def main():
     # 1. the beat
     t0 = time.perf_counter()
     cache = OUT / f"cilium_flux_settle_N{n}_A{args.activity:g}_tilt{args.tilt:g}.npz"
-    if cache.exists() and float(np.load(cache)["t"][-1]) == args.t_settle:
+    if args.from_run is not None:
+        saved = np.load(args.from_run)
+        if saved["positions"].shape[1:] != (n, 3):
+            raise ValueError(
+                f"--from-run {args.from_run}: positions of shape {saved['positions'].shape}, "
+                f"not (frames, {n}, 3) for --n-beads {n}"
+            )
+        run = types.SimpleNamespace(
+            t=jnp.asarray(saved["t"]), positions=jnp.asarray(saved["positions"])
+        )
+    elif cache.exists() and float(np.load(cache)["t"][-1]) == args.t_settle:
         saved = np.load(cache)
         run = types.SimpleNamespace(t=jnp.asarray(saved["t"]), positions=jnp.asarray(saved["r"]))
     else:
@@ -125,11 +160,17 @@ def main():
     if state.state != "oscillating":
         return checks.finish()
 
-    # 2. its limit cycle
-    kw = dict(rtol=1e-9, atol=1e-11, tol=1e-7)
+    # 2. its limit cycle (kept under experiments/output/: a rerun starts from it)
+    kw = dict(rtol=1e-9, atol=1e-11, tol=1e-7, n_phases=args.n_phases)
     t0 = time.perf_counter()
+    orbit_file = OUT / f"{output_stem(args)}_orbit.npz"
+    if orbit_file.exists():
+        saved = np.load(orbit_file)
+        guess, t_guess, window = jnp.asarray(saved["positions"]), float(saved["period"]), None
+    else:
+        guess, t_guess, window = run.positions[-1], float(state.period), (0.8, 1.2)
     cyc = jaxfil.limit_cycle(
-        fil_p, run.positions[-1], float(state.period), verbose=True, throw=False, **kw
+        fil_p, guess, t_guess, verbose=True, throw=False, period_window=window, **kw
     )
     if int(cyc.status) != 0:  # e.g. a quasi-periodic state: Newton stops early and says so
         check(
@@ -140,13 +181,27 @@ def main():
         )
         return checks.finish()
     period = float(cyc.period)
+    np.savez(orbit_file, positions=np.asarray(cyc.positions), period=period)
     back = jaxfil.simulate(fil_p, cyc.positions, period, n_saves=2, rtol=1e-10, atol=1e-12)
     closure = float(jnp.max(jnp.abs(back.positions[-1] - cyc.positions)))
     mu = np.abs(np.asarray(cyc.multipliers))
+    # the unstable multipliers' Floquet vectors: their share out of the tilt plane (y), where a
+    # run kicked in the plane never goes (the dynamics keeps a planar state planar)
+    vectors = np.asarray(cyc.floquet_vectors).reshape(len(mu), n, 3)
+    unstable = np.flatnonzero(mu > 1 + 1e-3)
+    out_of_plane = [
+        float(np.linalg.norm(vectors[k][:, 1]) / np.linalg.norm(vectors[k])) for k in unstable
+    ]
     report["limit_cycle"] = dict(
         period=period, closure=closure, iterations=int(cyc.iterations),
-        multipliers=mu[:8].tolist(), seconds=time.perf_counter() - t0,
+        multipliers=mu[:8].tolist(), unstable_out_of_plane_share=out_of_plane,
+        seconds=time.perf_counter() - t0,
     )  # fmt: skip
+    print(
+        f"{len(unstable)} multipliers outside the unit circle, their vectors' share out of the "
+        f"tilt plane: {np.round(out_of_plane, 6)}",
+        flush=True,
+    )
     check(
         "limit cycle of the tilted beat",
         int(cyc.status) == 0 and closure < 1e-4,
@@ -154,9 +209,19 @@ def main():
         f"|multipliers| {np.round(mu[:5], 4)} ({time.perf_counter() - t0:.0f} s)",
     )
 
-    # 3. the mean flux: orbit phases against the run's whole periods
+    # 3. the mean flux: orbit phases against the run's whole periods, and against a grid four
+    # times finer (the states between the phases from the orbit's dense output): the
+    # harmonics that alias into the grid's mean
     flux = jax.jit(jax.vmap(fil_p.volume_flux))
     q_orbit = float(jnp.mean(flux(cyc.orbit)))
+    fine = jnp.arange(4 * args.n_phases) * (period / (4 * args.n_phases))
+    q_fine = float(jnp.mean(flux(jax.jit(jax.vmap(cyc.at))(fine))))
+    report["mean_flux_fine_grid"] = dict(phases=4 * args.n_phases, mean=q_fine)
+    print(
+        f"mean flux on {args.n_phases} phases {q_orbit:.10g}, on {4 * args.n_phases} "
+        f"{q_fine:.10g} (relative {abs(q_fine / q_orbit - 1):.1e})",
+        flush=True,
+    )
     t, qs = np.asarray(run.t), np.asarray(flux(run.positions))
     n_per = int((t[-1] - t[half]) // period)
     sel = t >= t[-1] - n_per * period
@@ -171,14 +236,24 @@ def main():
     )
 
     # 4. its gradient in the stresslet profile, through the limit cycle
-    def mean_flux(profile):
+    def mean_flux(profile, tol=kw["tol"]):
         f = jaxfil.with_parameters(fil, stresslet=profile)
-        c = jaxfil.limit_cycle(f, cyc.positions, period, period_window=None, **kw)
+        c = jaxfil.limit_cycle(f, cyc.positions, period, period_window=None, **dict(kw, tol=tol))
         return jnp.mean(jax.vmap(f.volume_flux)(c.orbit))
 
     t0 = time.perf_counter()
     grad = np.asarray(jax.grad(mean_flux)(profile0))
-    check_gradient(checks, "mean flux", mean_flux, grad, profile0, args.step * s0, 1e-4, t0)
+    check_gradient(
+        checks,
+        "mean flux",
+        lambda p: mean_flux(p, args.fd_tol),
+        grad,
+        profile0,
+        args.step * s0,
+        1e-4,
+        t0,
+        richardson=True,
+    )
 
     # 5. the frozen-shape part: the direct sensitivity at fixed shapes, averaged over the orbit
     sensitivity = jax.jit(jax.vmap(jax.jacfwd(lambda p, r: flux_at(fil, p, r)), in_axes=(None, 0)))
@@ -264,30 +339,56 @@ def steady(fil, fil_p, profile0, s0, run, checks, args):
     return checks.finish()
 
 
+def output_stem(args):
+    """`cilium_flux_gradient` at the default cilium, else with its size, activity and tilt."""
+    if (args.n_beads, args.activity, args.tilt) == (16, 250.0, 20.0):
+        return "cilium_flux_gradient"
+    return f"cilium_flux_gradient_N{args.n_beads}_A{args.activity:g}_tilt{args.tilt:g}"
+
+
 def flux_at(fil, profile, r):
     """The flux at fixed positions `r` with the stresslet profile `profile`."""
     return jaxfil.with_parameters(fil, stresslet=profile).volume_flux(r)
 
 
-def check_gradient(checks, label, fn, grad, profile0, h, tol, t0):
+def check_gradient(checks, label, fn, grad, profile0, h, tol, t0, richardson=False):
     """`grad` (computed since `t0`) of `fn` at `profile0` against central differences with
-    step `h` along the uniform direction and a random one, each a check at relative `tol`."""
+    step `h` along the uniform direction and a random one, each a check at relative `tol`.
+    With `richardson`, also at step `2 h`, and the check is on the extrapolation
+    `(4 D(h) - D(2h)) / 3`, whose truncation error is O(h^4) instead of O(h^2) (the orbits of
+    a beat are converged only to the solve's tolerance, so h cannot be made very small)."""
     t_grad = time.perf_counter() - t0
     rng = np.random.default_rng(3)
     checks.report["gradient"] = dict(profile=grad.tolist(), seconds=t_grad, directions={})
+
+    def central(v, step):
+        return (float(fn(profile0 + step * jnp.asarray(v))) - float(fn(profile0 - step * v))) / (
+            2 * step
+        )
+
     for name, v in {"uniform": np.ones(len(grad)), "random": rng.normal(size=len(grad))}.items():
         v = v / np.linalg.norm(v)
         t1 = time.perf_counter()
-        central = (float(fn(profile0 + h * jnp.asarray(v))) - float(fn(profile0 - h * v))) / (2 * h)
+        d_h = central(v, h)
+        entry = dict(central=d_h)
+        ref, how = d_h, f"central differences {d_h:.8g} (h = {h:.2g})"
+        if richardson:
+            d_2h = central(v, 2 * h)
+            ref = (4 * d_h - d_2h) / 3
+            entry.update(central_2h=d_2h, richardson=ref)
+            how = (
+                f"central differences {d_h:.8g} (h = {h:.2g}) and {d_2h:.8g} (2h), "
+                f"extrapolated {ref:.8g}"
+            )
         ift = float(grad @ v)
-        rel = abs(ift / central - 1)
-        checks.report["gradient"]["directions"][name] = dict(ift=ift, central=central, relative=rel)
+        rel = abs(ift / ref - 1)
+        entry.update(ift=ift, relative=rel, relative_plain=abs(ift / d_h - 1))
+        checks.report["gradient"]["directions"][name] = entry
         checks.check(
             f"d({label})/d(s0 profile) along the {name} direction",
             rel < tol,
-            f"IFT {ift:.8g}, central differences {central:.8g} (h = {h:.2g}), relative "
-            f"{rel:.1e} ({time.perf_counter() - t1:.0f} s; the gradient: {t_grad:.0f} s with "
-            "compiling)",
+            f"IFT {ift:.8g}, {how}, relative {rel:.1e} ({time.perf_counter() - t1:.0f} s; the "
+            f"gradient: {t_grad:.0f} s with compiling)",
         )
 
 
@@ -312,7 +413,7 @@ def figure(grad, frozen, q, s0, args, through="the beat (limit cycle, IFT)"):
     ax.legend(fontsize=8)
     fig.tight_layout()
     OUT.mkdir(exist_ok=True)
-    fig.savefig(OUT / "cilium_flux_gradient.png", dpi=130)
+    fig.savefig(OUT / f"{output_stem(args)}.png", dpi=130)
 
 
 if __name__ == "__main__":
