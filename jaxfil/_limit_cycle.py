@@ -93,8 +93,9 @@ tangents). The parameter part $\mathbf{P}_k\,d\mathbf{p}$ comes by one of two ro
 
 Measured on the tethered $N = 32$ beat (`experiments/bench_cycle_gradient.py`): the gradient of
 the mean power with respect to the 32-entry stresslet profile costs 3.5 Rodas5P period solves
-beyond the limit cycle's own convergence pass (one Newton pass from the converged orbit, 4.1)
-by the variational route, and 17.6 by the replay route (through `Kvaerno5`).
+beyond the limit cycle's own convergence pass (one Newton pass from the converged orbit, 4.3)
+by the variational route, and 23.5 by the replay route (through `Kvaerno5`) in the same
+process.
 
 The flow is integrated in the model's own time, $t \in [0, T]$ with $T$ the end time. (Scaling
 time to $s = t/T \in [0, 1]$ multiplies the stage derivatives by $T$; diffrax's chord-Newton
@@ -361,25 +362,33 @@ def _state_norm(error):
     return optx.rms_norm(error[0])
 
 
-def _flow_tangents(system, x0, period, rtol, atol, max_steps, fractions):
-    """phi_t(x0) and its derivative in x0 at t = f T for the (sorted, static) `fractions` f:
-    `(len(fractions), *x0.shape)` and `(len(fractions), n, n)` (`n = x0.size`), by one
-    `VariationalRodas5P` solve of the flow with its variational equation (the tangents of
-    all n directions), its steps those of a `Rodas5P` solve of the state alone."""
-    n = x0.size
-    term = diffrax.ODETerm(_vector_field(system))
+def _variational_flow(term, x0, tangents0, period, rtol, atol, max_steps, fractions, forcing=None):
+    """The state and the tangents from `(x0, tangents0)` at t = f T for the (sorted, static)
+    `fractions` f, by one `VariationalRodas5P` solve (with `forcing`, if given) on the steps of
+    a `Rodas5P` solve of the state alone: `(len(fractions), *x0.shape)` and
+    `(len(fractions), *tangents0.shape)`."""
     sol = diffrax.diffeqsolve(
-        variational_term(term),
-        VariationalRodas5P(term),
+        variational_term(term, forcing),
+        VariationalRodas5P(term, forcing),
         t0=0.0,
         t1=period,
         dt0=None,
-        y0=(x0, jnp.eye(n, dtype=x0.dtype)),
+        y0=(x0, tangents0),
         saveat=diffrax.SaveAt(ts=period * jnp.asarray(fractions)),
         stepsize_controller=_controller(rtol, atol, norm=_state_norm),
         max_steps=max_steps,
     )
     return sol.ys
+
+
+def _flow_tangents(system, x0, period, rtol, atol, max_steps, fractions):
+    """phi_t(x0) and its derivative in x0 at t = f T for the (sorted, static) `fractions` f:
+    `(len(fractions), *x0.shape)` and `(len(fractions), n, n)` (`n = x0.size`), by one
+    `VariationalRodas5P` solve of the flow with its variational equation (the tangents of
+    all n directions), its steps those of a `Rodas5P` solve of the state alone."""
+    term = diffrax.ODETerm(_vector_field(system))
+    eye = jnp.eye(x0.size, dtype=x0.dtype)
+    return _variational_flow(term, x0, eye, period, rtol, atol, max_steps, fractions)
 
 
 def _flow_parameter_tangents(system_of, values, x0, period, rtol, atol, max_steps, fractions):
@@ -399,18 +408,8 @@ def _flow_parameter_tangents(system_of, values, x0, period, rtol, atol, max_step
         return jax.jacfwd(rate)(flat)
 
     term = diffrax.ODETerm(_vector_field(system_of(values)))
-    sol = diffrax.diffeqsolve(
-        variational_term(term, forcing),
-        VariationalRodas5P(term, forcing),
-        t0=0.0,
-        t1=period,
-        dt0=None,
-        y0=(x0, jnp.zeros((n, flat.size), x0.dtype)),
-        saveat=diffrax.SaveAt(ts=period * jnp.asarray(fractions)),
-        stepsize_controller=_controller(rtol, atol, norm=_state_norm),
-        max_steps=max_steps,
-    )
-    return sol.ys[1]
+    zeros = jnp.zeros((n, flat.size), x0.dtype)
+    return _variational_flow(term, x0, zeros, period, rtol, atol, max_steps, fractions, forcing)[1]
 
 
 def _record(system, x0, period, rtol, atol, n_record, solver, grid):

@@ -406,10 +406,9 @@ class VariationalRodas5P(diffrax.AbstractAdaptiveSolver):
         x1, us = _stages(x0, field(x0), lambda i, y: field(y), solve, h, rolled=True)
         h_coef = jnp.asarray(_H, dtype)
         q_x = jnp.tensordot(h_coef, us, axes=1)
-        # the Jacobian along the step, a cubic in s = (t - t0) / h through its values at
-        # s = 0, 1/3, 2/3, 1 (the inner two at the dense output's states)
-        # the Jacobians (and forcings) at the inner two nodes and the end, by one batched
-        # evaluation (traced once)
+        # the Jacobian (and the forcing) along the step, a cubic in s = (t - t0) / h through
+        # its values at s = 0, 1/3, 2/3, 1 (the inner two at the dense output's states), the
+        # last three by one batched evaluation (traced once)
         dense = _RosenbrockInterpolation(t0, t1, x0, x1, q_x)
         points = jnp.stack([dense.evaluate(t0 + s * h) for s in _NODES[1:-1]] + [x1])
         later = jax.vmap(self._nodes)(points)

@@ -137,7 +137,9 @@ def _stuart_landau_flow(y0, t, p=_SL):
     return jnp.stack([r * jnp.cos(theta), r * jnp.sin(theta), w * jnp.exp(-3.0 * t)])
 
 
-def _variational_solve(field, y0, t1, dt0=None, rtol=1e-8, saveat=None, max_steps=100_000):
+def _variational_solve(
+    field, y0, t1, dt0=None, rtol=1e-8, saveat=None, max_steps=100_000, forcing=None, tangents0=None
+):
     term = diffrax.ODETerm(field)
     controller = (
         diffrax.ConstantStepSize()
@@ -145,12 +147,12 @@ def _variational_solve(field, y0, t1, dt0=None, rtol=1e-8, saveat=None, max_step
         else diffrax.PIDController(rtol=rtol, atol=1e-2 * rtol, norm=lambda e: optx.rms_norm(e[0]))
     )
     return diffrax.diffeqsolve(
-        variational_term(term),
-        VariationalRodas5P(term),
+        variational_term(term, forcing),
+        VariationalRodas5P(term, forcing),
         0.0,
         t1,
         dt0,
-        (y0, jnp.eye(y0.size, dtype=y0.dtype)),
+        (y0, jnp.eye(y0.size, dtype=y0.dtype) if tangents0 is None else tangents0),
         saveat=saveat or diffrax.SaveAt(t1=True),
         stepsize_controller=controller,
         max_steps=max_steps,
@@ -166,10 +168,20 @@ def test_variational_rodas5p_carries_the_flow_derivative_at_fourth_order_in_the_
     t1 = 3.0
     ts = jnp.array([0.37, 1.41, 2.23, t1])  # between steps, and the end
     exact = jax.vmap(lambda t: jax.jacfwd(_stuart_landau_flow)(y0, t))(ts)
+    _assert_fourth_order_tangents(y0, t1, ts, exact)
+
+
+def _assert_fourth_order_tangents(y0, t1, ts, exact, **kwargs):
+    """Over 10, 20, 40 and 80 fixed steps of `_stuart_landau` from `y0` to `t1`: the state is
+    Rodas5P's own, and the tangents' error against `exact` (at `ts`, the last `t1`) falls at
+    fourth order in the step at the end and in the dense output (`kwargs`: the forcing and the
+    start tangents of `_variational_solve`)."""
     errors, dense_errors = [], []
     for n in (10, 20, 40, 80):
         dt0 = jnp.asarray(t1 / n)  # an array: one compiled solve for all four step sizes
-        sol = _variational_solve(_stuart_landau, y0, t1, dt0=dt0, saveat=diffrax.SaveAt(ts=ts))
+        sol = _variational_solve(
+            _stuart_landau, y0, t1, dt0=dt0, saveat=diffrax.SaveAt(ts=ts), **kwargs
+        )
         plain = diffrax.diffeqsolve(
             diffrax.ODETerm(_stuart_landau), jaxfil.Rodas5P(), 0.0, t1, dt0, y0
         )
@@ -197,28 +209,8 @@ def test_forced_variational_rodas5p_carries_the_parameter_derivative_at_fourth_o
     def forcing(x):
         return jax.jacfwd(lambda p: _stuart_landau(0.0, x, None, p))(_SL)
 
+    _assert_fourth_order_tangents(y0, t1, ts, exact, forcing=forcing, tangents0=jnp.zeros((3, 3)))
     term = diffrax.ODETerm(_stuart_landau)
-    errors, dense_errors = [], []
-    for n in (10, 20, 40, 80):
-        dt0 = jnp.asarray(t1 / n)
-        sol = diffrax.diffeqsolve(
-            variational_term(term, forcing),
-            VariationalRodas5P(term, forcing),
-            0.0,
-            t1,
-            dt0,
-            (y0, jnp.zeros((3, 3))),
-            saveat=diffrax.SaveAt(ts=ts),
-        )
-        plain = diffrax.diffeqsolve(term, jaxfil.Rodas5P(), 0.0, t1, dt0, y0)
-        np.testing.assert_allclose(sol.ys[0][-1], plain.ys[-1], rtol=1e-13, atol=1e-15)
-        errors.append(float(jnp.max(jnp.abs(sol.ys[1][-1] - exact[-1]))))
-        dense_errors.append(float(jnp.max(jnp.abs(sol.ys[1][:-1] - exact[:-1]))))
-    order = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
-    dense_order = np.log2(np.array(dense_errors[:-1]) / np.array(dense_errors[1:]))
-    assert np.all(order > 3.6), (errors, order)
-    assert np.all(dense_order > 3.6), (dense_errors, dense_order)
-    assert errors[-1] < 1e-6, errors
     with pytest.raises(ValueError, match=r"`forcing` B\(x\) has shape \(3, 3\)"):
         diffrax.diffeqsolve(
             variational_term(term),
